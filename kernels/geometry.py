@@ -1,0 +1,292 @@
+"""Footprints, collision tests and the proximity barrier (Eq. 22, Algorithms 1-3, Eqs. 24, 28-29).
+
+Conventions: a body rectangle is a (4, 2) array ordered back-right, front-right, front-left,
+back-left (counter-clockwise).  Obstacles are convex polygons stored flat: V (n_vertices, 2)
+counter-clockwise, offs (n_obstacles + 1) start indices, with bounding circles (centres, radii).
+
+What we changed against the paper:
+* Eq. (22) ("a vertex of one quadrilateral lies inside the other") misses two rectangles that
+  cross like a plus sign with no vertex inside the other; `convex_overlap` adds a proper
+  edge-crossing test, so the cost sees those too.
+* Algorithm 3's printed form is lost from our copy of the paper; we keep its parts - a log barrier
+  W1 * -log(d / W2) on the distance d between a body and an obstacle, and a finite q_inf for a
+  collision - but make the collision branch continuous and growing with the penetration depth
+  (q_inf per metre), so a finite-difference gradient points out of the obstacle instead of being
+  flat inside and a cliff at the boundary (SOLNP differences its functions numerically).
+* Distances are measured to obstacles inflated by a safety `margin` (the paper's outlook).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def footprints_into(s, a, d, back, front, width, out):
+    """Rectangles of the truck and each trailer for state s = [x, y, phi0, theta0, phi_1..].
+
+    Hitch Q_{i-1} = R_{i-1} - a_{i-1} e_{i-1};  R_i = Q_{i-1} - d_i e_i;  theta_i = theta_{i-1} - phi_i.
+    Body i spans [R_i + back_i e_i, R_i + front_i e_i] along its axis, `width_i` across.
+    """
+    nb = back.shape[0]
+    rx = s[0]
+    ry = s[1]
+    th = s[3]
+    for i in range(nb):
+        if i > 0:
+            qx = rx - a[i - 1] * math.cos(th)
+            qy = ry - a[i - 1] * math.sin(th)
+            th = th - s[3 + i]
+            rx = qx - d[i - 1] * math.cos(th)
+            ry = qy - d[i - 1] * math.sin(th)
+        ex = math.cos(th)
+        ey = math.sin(th)
+        hw = 0.5 * width[i]
+        nx = -ey * hw
+        ny = ex * hw
+        bx = rx + back[i] * ex
+        by = ry + back[i] * ey
+        fx = rx + front[i] * ex
+        fy = ry + front[i] * ey
+        out[i, 0, 0] = bx - nx
+        out[i, 0, 1] = by - ny
+        out[i, 1, 0] = fx - nx
+        out[i, 1, 1] = fy - ny
+        out[i, 2, 0] = fx + nx
+        out[i, 2, 1] = fy + ny
+        out[i, 3, 0] = bx + nx
+        out[i, 3, 1] = by + ny
+
+
+@njit(cache=True)
+def footprints(s, a, d, back, front, width):
+    """Allocating twin of `footprints_into`: (n_bodies, 4, 2)."""
+    out = np.empty((back.shape[0], 4, 2))
+    footprints_into(s, a, d, back, front, width, out)
+    return out
+
+
+@njit(cache=True)
+def vertex_in_quad(kx, ky, quad):
+    """Eq. (22): 0 < AK.AB < AB.AB  and  0 < AK.AD < AD.AD  (A, B, D = quad[0], quad[1], quad[3]).
+
+    Exact for parallelograms (every body rectangle).  Strict inequalities: a vertex on the
+    boundary is not inside.
+    """
+    ax = quad[0, 0]
+    ay = quad[0, 1]
+    abx = quad[1, 0] - ax
+    aby = quad[1, 1] - ay
+    adx = quad[3, 0] - ax
+    ady = quad[3, 1] - ay
+    akx = kx - ax
+    aky = ky - ay
+    p = akx * abx + aky * aby
+    q = akx * adx + aky * ady
+    return 0.0 < p < abx * abx + aby * aby and 0.0 < q < adx * adx + ady * ady
+
+
+@njit(cache=True)
+def point_in_convex(px, py, P, n):
+    """Strictly inside the counter-clockwise convex polygon P[:n] (the Eq. 22 test for any convex shape)."""
+    for i in range(n):
+        j = (i + 1) % n
+        cr = (P[j, 0] - P[i, 0]) * (py - P[i, 1]) - (P[j, 1] - P[i, 1]) * (px - P[i, 0])
+        if cr <= 0.0:
+            return False
+    return True
+
+
+@njit(cache=True)
+def segments_cross(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
+    """Proper crossing of segments p1p2 and q1q2 (each strictly separates the other's ends)."""
+    d1 = (q2x - q1x) * (p1y - q1y) - (q2y - q1y) * (p1x - q1x)
+    d2 = (q2x - q1x) * (p2y - q1y) - (q2y - q1y) * (p2x - q1x)
+    d3 = (p2x - p1x) * (q1y - p1y) - (p2y - p1y) * (q1x - p1x)
+    d4 = (p2x - p1x) * (q2y - p1y) - (p2y - p1y) * (q2x - p1x)
+    return d1 * d2 < 0.0 and d3 * d4 < 0.0
+
+
+@njit(cache=True)
+def convex_overlap(A, na, B, nb):
+    """Do convex polygons A[:na] and B[:nb] (counter-clockwise) share interior points?
+
+    Eq. (22) both ways (a vertex of either strictly inside the other) plus the edge-crossing test.
+    Polygons that only touch along an edge or at a vertex do not overlap.
+    """
+    for i in range(na):
+        if point_in_convex(A[i, 0], A[i, 1], B, nb):
+            return True
+    for i in range(nb):
+        if point_in_convex(B[i, 0], B[i, 1], A, na):
+            return True
+    for i in range(na):
+        i2 = (i + 1) % na
+        for j in range(nb):
+            j2 = (j + 1) % nb
+            if segments_cross(A[i, 0], A[i, 1], A[i2, 0], A[i2, 1], B[j, 0], B[j, 1], B[j2, 0], B[j2, 1]):
+                return True
+    return False
+
+
+@njit(cache=True)
+def point_segment_distance2(px, py, ax, ay, bx, by):
+    """Squared Euclidean distance from P to segment AB."""
+    abx = bx - ax
+    aby = by - ay
+    l2 = abx * abx + aby * aby
+    t = 0.0
+    if l2 > 0.0:
+        t = ((px - ax) * abx + (py - ay) * aby) / l2
+        if t < 0.0:
+            t = 0.0
+        elif t > 1.0:
+            t = 1.0
+    dx = px - (ax + t * abx)
+    dy = py - (ay + t * aby)
+    return dx * dx + dy * dy
+
+
+@njit(cache=True)
+def point_segment_distance(px, py, ax, ay, bx, by):
+    """Euclidean distance from P to segment AB."""
+    return math.sqrt(point_segment_distance2(px, py, ax, ay, bx, by))
+
+
+@njit(cache=True)
+def boundary_distance(A, na, B, nb):
+    """Smallest distance between the boundaries of polygons A and B (vertex-to-edge both ways)."""
+    best = np.inf
+    for i in range(na):
+        for j in range(nb):
+            j2 = (j + 1) % nb
+            best = min(best, point_segment_distance2(A[i, 0], A[i, 1], B[j, 0], B[j, 1], B[j2, 0], B[j2, 1]))
+    for j in range(nb):
+        for i in range(na):
+            i2 = (i + 1) % na
+            best = min(best, point_segment_distance2(B[j, 0], B[j, 1], A[i, 0], A[i, 1], A[i2, 0], A[i2, 1]))
+    return math.sqrt(best)
+
+
+@njit(cache=True)
+def penetration_depth(A, na, B, nb):
+    """Separating-axis depth of two overlapping convex polygons (0 if some edge normal separates them).
+
+    The smallest overlap of the projections over all edge normals of A and B: the length of the
+    shortest translation along an edge normal that pulls them apart.
+    """
+    best = np.inf
+    for pass_ in range(2):
+        P = A if pass_ == 0 else B
+        n = na if pass_ == 0 else nb
+        for i in range(n):
+            i2 = (i + 1) % n
+            ex = P[i2, 0] - P[i, 0]
+            ey = P[i2, 1] - P[i, 1]
+            ln = math.sqrt(ex * ex + ey * ey)
+            if ln == 0.0:
+                continue
+            nx = ey / ln
+            ny = -ex / ln
+            amin = np.inf
+            amax = -np.inf
+            for k in range(na):
+                v = A[k, 0] * nx + A[k, 1] * ny
+                amin = min(amin, v)
+                amax = max(amax, v)
+            bmin = np.inf
+            bmax = -np.inf
+            for k in range(nb):
+                v = B[k, 0] * nx + B[k, 1] * ny
+                bmin = min(bmin, v)
+                bmax = max(bmax, v)
+            ov = min(amax, bmax) - max(amin, bmin)
+            if ov <= 0.0:
+                return 0.0
+            if ov < best:
+                best = ov
+    return best
+
+
+@njit(cache=True)
+def signed_distance(A, na, B, nb):
+    """Distance between convex polygons when apart, minus the penetration depth when they overlap."""
+    if convex_overlap(A, na, B, nb):
+        return -penetration_depth(A, na, B, nb)
+    return boundary_distance(A, na, B, nb)
+
+
+@njit(cache=True)
+def barrier(sd, W1, W2, q_inf, eps=1e-3):
+    """Proximity cost of one body-obstacle pair at signed distance sd (Algorithm 3, see module doc).
+
+    sd >= W2: 0;   eps < sd < W2: -W1 log(sd / W2);
+    sd <= eps: -W1 log(eps / W2) + q_inf (eps - sd)   (q_inf per metre of penetration).
+    Continuous everywhere, so a forward difference across the obstacle boundary stays bounded.
+    """
+    if sd >= W2:
+        return 0.0
+    if sd > eps:
+        return -W1 * math.log(sd / W2)
+    return -W1 * math.log(eps / W2) + q_inf * (eps - sd)
+
+
+@njit(cache=True)
+def collision_cost(states, a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf, out):
+    """Proximity cost q of every sampled state (out[m]): all bodies against all obstacles and each other.
+
+    Body-obstacle pairs use `barrier(signed_distance - margin)`; pairs whose bounding circles are
+    farther apart than margin + W2 contribute exactly 0 and are skipped.  Body-body pairs
+    (jack-knifing) cost q_inf * depth while they overlap.
+    """
+    nb = back.shape[0]
+    nobs = offs.shape[0] - 1
+    rect = np.empty((nb, 4, 2))
+    for m in range(states.shape[0]):
+        footprints_into(states[m], a, d, back, front, width, rect)
+        q = 0.0
+        for b in range(nb):
+            cx = 0.25 * (rect[b, 0, 0] + rect[b, 1, 0] + rect[b, 2, 0] + rect[b, 3, 0])
+            cy = 0.25 * (rect[b, 0, 1] + rect[b, 1, 1] + rect[b, 2, 1] + rect[b, 3, 1])
+            rb = 0.5 * math.sqrt((front[b] - back[b]) ** 2 + width[b] ** 2)
+            for o in range(nobs):
+                gap = math.hypot(cx - centres[o, 0], cy - centres[o, 1]) - rb - radii[o]
+                if gap >= margin + W2:
+                    continue
+                P = V[offs[o]:offs[o + 1]]
+                sd = signed_distance(rect[b], 4, P, P.shape[0])
+                q += barrier(sd - margin, W1, W2, q_inf)
+            for c in range(b + 1, nb):
+                if convex_overlap(rect[b], 4, rect[c], 4):
+                    q += q_inf * penetration_depth(rect[b], 4, rect[c], 4)
+        out[m] = q
+
+
+@njit(cache=True)
+def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf, q):
+    """q[k] = summed `collision_cost` of the sub-step states S[k] of each interval k in `ks`."""
+    buf = np.empty(S.shape[1])
+    for k in ks:
+        collision_cost(S[k], a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf, buf)
+        q[k] = np.sum(buf)
+
+
+@njit(cache=True)
+def goal_coordinates(rects, cx, cy, heading):
+    """Every vertex of every body in the goal frame (along, across): the left sides of Eqs. (24), (28)-(29).
+
+    rects (nb, 4, 2) -> (nb * 4, 2); the goal rectangle is centred at (cx, cy), long side along heading.
+    """
+    ex = math.cos(heading)
+    ey = math.sin(heading)
+    nb = rects.shape[0]
+    out = np.empty((nb * 4, 2))
+    for b in range(nb):
+        for k in range(4):
+            px = rects[b, k, 0] - cx
+            py = rects[b, k, 1] - cy
+            out[4 * b + k, 0] = px * ex + py * ey
+            out[4 * b + k, 1] = -px * ey + py * ex
+    return out

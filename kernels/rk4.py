@@ -1,0 +1,103 @@
+"""RK4 transcription of the N-trailer model: differential defects, Eqs. (9)-(11).
+
+    x_{k+1} = x_k + h/6 (k1 + 2 k2 + 2 k3 + k4)                                  (9)
+    xi_k    = x_{k+1} - x_k - h/6 (k1 + 2 k2 + 2 k3 + k4)                        (10)
+    k1 = f(x_k, u_k), k2 = f(x_k + h/2 k1, (u_k + u_{k+1})/2),
+    k3 = f(x_k + h/2 k2, (u_k + u_{k+1})/2), k4 = f(x_k + h k3, u_{k+1})          (11)
+
+What we changed: an interval may be split into `nsub` equal RK4 sub-steps with the input
+interpolated linearly (first-order hold) at each sub-step's stage times.  With nsub = 1 this is
+Eq. (11) exactly (the midpoint input is the average).  The steering servo is stiff when tau is
+small against h (RK4 is unstable for h/tau > 2.79 and inaccurate well before); sub-steps keep the
+defects an accurate model of the motion a vehicle would drive.
+
+Arrays: X (n_nodes, ns) states, U (n_nodes, 2) inputs [u1, u2]; model parameters as in `model`.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .model import rhs_into
+
+
+@njit(cache=True)
+def rk4_interval(x0, ua, ub, h, nsub, d0, tau, a, d, out, subs):
+    """Integrate one interval of length h from x0 with inputs ramping from ua to ub.
+
+    Writes the end state into `out` and the state at the end of every sub-step j into
+    subs[j] (subs has shape (nsub, ns); subs[nsub-1] equals out).
+    """
+    ns = x0.shape[0]
+    k1 = np.empty(ns)
+    k2 = np.empty(ns)
+    k3 = np.empty(ns)
+    k4 = np.empty(ns)
+    tmp = np.empty(ns)
+    x = x0.copy()
+    hs = h / nsub
+    for j in range(nsub):
+        s0 = j / nsub
+        sm = (j + 0.5) / nsub
+        s1 = (j + 1.0) / nsub
+        u1a = ua[0] + s0 * (ub[0] - ua[0])
+        u2a = ua[1] + s0 * (ub[1] - ua[1])
+        u1m = ua[0] + sm * (ub[0] - ua[0])
+        u2m = ua[1] + sm * (ub[1] - ua[1])
+        u1b = ua[0] + s1 * (ub[0] - ua[0])
+        u2b = ua[1] + s1 * (ub[1] - ua[1])
+        rhs_into(x, u1a, u2a, d0, tau, a, d, k1)
+        for i in range(ns):
+            tmp[i] = x[i] + 0.5 * hs * k1[i]
+        rhs_into(tmp, u1m, u2m, d0, tau, a, d, k2)
+        for i in range(ns):
+            tmp[i] = x[i] + 0.5 * hs * k2[i]
+        rhs_into(tmp, u1m, u2m, d0, tau, a, d, k3)
+        for i in range(ns):
+            tmp[i] = x[i] + hs * k3[i]
+        rhs_into(tmp, u1b, u2b, d0, tau, a, d, k4)
+        for i in range(ns):
+            x[i] = x[i] + hs / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            subs[j, i] = x[i]
+    for i in range(ns):
+        out[i] = x[i]
+
+
+@njit(cache=True)
+def defects_at(X, U, h, nsub, d0, tau, a, d, ks, D, S):
+    """Eq. (10) on the intervals listed in `ks` only (rows ks of D and S are written).
+
+    A forward-difference probe moves one node's state or input, which changes two intervals:
+    the planner re-evaluates just those and keeps the rest.
+    """
+    ns = X.shape[1]
+    end = np.empty(ns)
+    for k in ks:
+        rk4_interval(X[k], U[k], U[k + 1], h, nsub, d0, tau, a, d, end, S[k])
+        for i in range(ns):
+            D[k, i] = X[k + 1, i] - end[i]
+
+
+@njit(cache=True)
+def defects(X, U, h, nsub, d0, tau, a, d, D, S):
+    """Eq. (10) over the whole horizon.
+
+    D (n_nodes-1, ns) receives xi_k; S (n_nodes-1, nsub, ns) receives every sub-step end state
+    (the points at which the collision cost samples the motion between nodes).
+    """
+    defects_at(X, U, h, nsub, d0, tau, a, d, np.arange(X.shape[0] - 1), D, S)
+
+
+@njit(cache=True)
+def simulate(x0, U, h, nsub, d0, tau, a, d):
+    """Roll the RK4 scheme forward from x0 under inputs U: the nodes Eq. (9) predicts."""
+    n = U.shape[0]
+    ns = x0.shape[0]
+    X = np.empty((n, ns))
+    X[0] = x0
+    subs = np.empty((nsub, ns))
+    end = np.empty(ns)
+    for k in range(n - 1):
+        rk4_interval(X[k], U[k], U[k + 1], h, nsub, d0, tau, a, d, end, subs)
+        X[k + 1] = end
+    return X

@@ -1,0 +1,170 @@
+"""Phase 1: shortest path of R0 on a grid (the paper's Section 2.3.1, Dijkstra).
+
+The workspace is sampled with k_g nodes per metre; a node is free when its exact distance to
+every obstacle (and to the workspace border) exceeds the vehicle's half width plus a margin.
+Free nodes are joined 8-connected and searched with Dijkstra on a sparse graph
+(scipy.sparse.csgraph).
+
+What we changed: the paper builds a dense N x N transition matrix (64 GB for k_g = 5 on its
+case); the sparse graph holds 8 edges a node (a few MB).  The path starts with a short straight
+departure along the start heading and ends with a straight approach along the goal heading
+(the length of the straightened vehicle), so the trailers arrive aligned.  An edge costs its
+length times (1 + w_clear (1 - slack / slack_pref)) while its clearance slack beyond the
+inflation radius is below slack_pref: the path keeps to the middle of gaps where it can, which
+leaves room for the trailers' off-tracking at corners (the shortest path hugs every corner).
+The grid staircase is then smoothed by a moving average over about 1.5 m.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from .scenario import Scenario
+
+
+class NoPath(Exception):
+    """Phase 1 found no collision-free path: the scenario admits no plan at this clearance."""
+
+
+@dataclass(frozen=True)
+class Path:
+    points: np.ndarray   # (k, 2) polyline of R0 from the start to the R0 target
+    length: float
+    target: np.ndarray   # R0 target in the goal area
+    grid_nodes: int
+    free_nodes: int
+
+    def resample(self, n: int) -> np.ndarray:
+        """n points equally spaced by arc length along the polyline (the C_n of Eqs. 15, 21)."""
+        seg = np.hypot(*np.diff(self.points, axis=0).T)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        q = np.linspace(0.0, s[-1], n)
+        return np.column_stack([np.interp(q, s, self.points[:, 0]), np.interp(q, s, self.points[:, 1])])
+
+
+def motion_sign(scenario: Scenario) -> float:
+    """+1 when the vehicle drives forward into the goal, -1 when it reverses in."""
+    return -1.0 if scenario.motion == "reverse" else 1.0
+
+
+def r0_target(scenario: Scenario) -> np.ndarray:
+    """R0 where the straightened vehicle is centred in the goal rectangle (heading = goal heading)."""
+    rear, front = scenario.vehicle.straight_extent()
+    g = scenario.goal
+    e = np.array([math.cos(g.heading), math.sin(g.heading)])
+    return np.array([g.x, g.y]) - 0.5 * (front - rear) * e
+
+
+def bounds_of(scenario: Scenario) -> tuple[float, float, float, float]:
+    if scenario.workspace is not None:
+        return scenario.workspace
+    pts = [scenario.start[:2], np.array([scenario.goal.x, scenario.goal.y])] + scenario.obstacles
+    allp = np.vstack([np.atleast_2d(p) for p in pts])
+    lo, hi = allp.min(axis=0) - 15.0, allp.max(axis=0) + 15.0
+    return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+
+
+class _Clearance:
+    """Exact distance from points to the nearest obstacle or workspace border."""
+
+    def __init__(self, scenario: Scenario):
+        self.obst = shapely.union_all([shapely.Polygon(o) for o in scenario.obstacles]) if scenario.obstacles else None
+        self.ws = scenario.workspace
+
+    def __call__(self, pts: np.ndarray) -> np.ndarray:
+        d = np.full(len(pts), np.inf)
+        if self.obst is not None:
+            d = shapely.distance(shapely.points(pts), self.obst)
+            d = np.where(shapely.contains_xy(self.obst, pts[:, 0], pts[:, 1]), -1.0, d)
+        if self.ws is not None:
+            x0, x1, y0, y1 = self.ws
+            d = np.minimum(d, np.minimum.reduce([pts[:, 0] - x0, x1 - pts[:, 0], pts[:, 1] - y0, y1 - pts[:, 1]]))
+        return d
+
+
+def _segment_free(clear: _Clearance, p, q, r, step) -> bool:
+    n = max(2, int(math.ceil(np.hypot(*(q - p)) / step)) + 1)
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    return bool(np.all(clear(p + s * (q - p)) > r))
+
+
+def shortest_path(scenario: Scenario, kg: float = 5.0, margin: float = 0.3, w_clear: float = 2.0,
+                  slack_pref: float = 2.0) -> Path:
+    """Phase 1.  Raises NoPath when start and goal are not connected at this clearance."""
+    veh = scenario.vehicle
+    r = 0.5 * float(np.max(veh.width)) + margin
+    x0, x1, y0, y1 = bounds_of(scenario)
+    hstep = 1.0 / kg
+    xs = np.arange(x0, x1 + 1e-9, hstep)
+    ys = np.arange(y0, y1 + 1e-9, hstep)
+    nx, ny = len(xs), len(ys)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    clear = _Clearance(scenario)
+    slack = (clear(pts) - r).reshape(nx, ny)
+    free = slack > 0
+    idx = np.arange(nx * ny).reshape(nx, ny)
+
+    rows, cols, w = [], [], []
+    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):   # each undirected 8-neighbour pair once
+        jlo, jhi = max(0, -dj), ny - max(0, dj)
+        sa, ia = slack[0:nx - di, jlo:jhi], idx[0:nx - di, jlo:jhi]
+        sb, ib = slack[di:nx, jlo + dj:jhi + dj], idx[di:nx, jlo + dj:jhi + dj]
+        m = (sa > 0) & (sb > 0)
+        rows.append(ia[m])
+        cols.append(ib[m])
+        mid = 0.5 * (sa[m] + sb[m])
+        w.append(hstep * math.hypot(di, dj) * (1.0 + w_clear * np.maximum(0.0, 1.0 - mid / slack_pref)))
+    rows, cols, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
+    G = coo_matrix((w, (rows, cols)), shape=(nx * ny, nx * ny)).tocsr()
+
+    sgn = motion_sign(scenario)
+    start = scenario.start[:2].copy()
+    th0 = scenario.start[3]
+    target = r0_target(scenario)
+    g = scenario.goal
+    rear, front = veh.straight_extent()
+    eg = np.array([math.cos(g.heading), math.sin(g.heading)])
+    e0 = np.array([math.cos(th0), math.sin(th0)])
+    # straight departure and approach legs (kept only where they are free)
+    depart = start + sgn * min(3.0, rear + front) * e0
+    approach = target - sgn * (rear + front) * eg
+    head = [start] + ([depart] if _segment_free(clear, start, depart, r, hstep / 2) else [])
+    tail = ([approach] if _segment_free(clear, approach, target, r, hstep / 2) else []) + [target]
+
+    flat_free = free.ravel()
+    fidx = np.flatnonzero(flat_free)
+    if fidx.size == 0:
+        raise NoPath(f"no grid node has {r:.2f} m clearance from the obstacles")
+
+    def nearest_free(p):
+        d2 = np.sum((pts[fidx] - p) ** 2, axis=1)
+        return int(fidx[int(np.argmin(d2))])
+
+    s_node, t_node = nearest_free(head[-1]), nearest_free(tail[0])
+    dist, pred = dijkstra(G, directed=False, indices=s_node, return_predecessors=True)
+    if not np.isfinite(dist[t_node]):
+        raise NoPath(f"the goal area is not reachable with {r:.2f} m clearance (vehicle half width + {margin} m)")
+    chain = [t_node]
+    while chain[-1] != s_node:
+        chain.append(int(pred[chain[-1]]))
+    grid_pts = pts[np.array(chain[::-1])]
+    win = max(1, int(round(1.5 * kg)))
+    if len(grid_pts) > 2 * win + 1:
+        kern = np.ones(2 * win + 1) / (2 * win + 1)
+        padded = np.vstack([np.repeat(grid_pts[:1], win, 0), grid_pts, np.repeat(grid_pts[-1:], win, 0)])
+        smooth = np.column_stack([np.convolve(padded[:, j], kern, mode="valid") for j in range(2)])
+        ok = clear(smooth) > r
+        grid_pts = np.where(ok[:, None], smooth, grid_pts)
+    grid_pts = np.vstack([grid_pts[:-1:max(1, int(round(0.5 * kg)))], grid_pts[-1:]])
+    raw = np.vstack(head + [grid_pts] + tail)
+    keep = np.concatenate([[True], np.hypot(*np.diff(raw, axis=0).T) > 1e-9])
+    out = raw[keep]
+    P = np.array(out)
+    length = float(np.sum(np.hypot(*np.diff(P, axis=0).T)))
+    return Path(P, length, target, nx * ny, int(flat_free.sum()))

@@ -1,0 +1,305 @@
+"""The six phases (Table 1 of the paper) as data plus small functions.
+
+Each `phaseN_*` takes the run `Context` and the previous phase's `Trajectory`, builds that
+phase's OCP (`transcription.OCP`), warm-starts it from the previous result and returns the new
+`Trajectory` with the solver's `Solution`.  Phase 1 (the grid path) lives in `rtplan.path`.
+
+    2  total time     truck model, u1 = 1 fixed, T free (Eq. 12), cost Eq. (15), R0 in its box (Eq. 14)
+    3  velocity       u1 free, zero end speeds (Eqs. 19-20), T fixed, cost Eq. (21)
+    4  truck          truck footprint, barrier q, truck vertices in the goal area + heading (Eqs. 23-25)
+    5  whole vehicle  full N-trailer model, every body's barrier, every body in the goal (Eqs. 26-29)
+    6  refinement     more nodes, spline warm start from Phase 5, cost Eq. (32); repeated with more
+                      nodes and a larger obstacle margin until the dense check passes
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import CubicSpline, PchipInterpolator
+
+from . import kernels as K
+from .path import Path, motion_sign
+from .scenario import ObstacleArrays, Scenario, Vehicle, pack_obstacles, workspace_walls
+from .solver import Solution, solve
+from .transcription import OCP, Barrier, Weights, substeps
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    max_major_iter: int = 10
+    max_minor_iter: int = 10
+    delta: float = 1e-5
+    tolerance: float = 1e-4
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Planner settings; every field can be set in the scenario's optional [planner] table."""
+
+    kg: float = 5.0                  # Phase 1 grid nodes per metre
+    path_margin: float = 0.3         # Phase 1 clearance beyond the half width [m]
+    nodes: int = 26                  # nodes of Phases 2-5
+    refine_nodes: tuple[int, ...] = (40, 52)   # Phase 6 node counts, tried in turn
+    margins: tuple[float, ...] = (0.15, 0.25)  # obstacle margin of Phase 5 and each Phase 6 round [m]
+    truck_margin: float = 0.4         # extra Phase-4 margin of the truck, room for the trailers [m]
+    goal_margin: float = 0.05        # containment margin inside the goal rectangle [m]
+    W1: float = 0.001                # Algorithm 3 weights
+    W2: float = 10.0
+    q_inf: float = 100.0
+    budget_s: float = 300.0          # wall-clock budget of the whole run
+    solver: SolverSettings = SolverSettings()
+    phase_solver: dict[int, SolverSettings] = field(default_factory=dict)
+
+    def solver_for(self, phase: int) -> SolverSettings:
+        return self.phase_solver.get(phase, self.solver)
+
+
+def settings_from(table: dict[str, Any], base: Settings = Settings()) -> Settings:
+    """Settings with the scenario's [planner] table applied (unknown keys raise KeyError)."""
+    kw: dict[str, Any] = {}
+    for k, v in table.items():
+        if k == "solver":
+            kw["solver"] = replace(base.solver, **v)
+        elif k.startswith("phase") and k[5:].isdigit() and isinstance(v, dict):
+            kw.setdefault("phase_solver", dict(base.phase_solver))[int(k[5:])] = replace(base.solver, **v)
+        elif k in ("refine_nodes", "margins"):
+            kw[k] = tuple(v)
+        elif k in Settings.__dataclass_fields__:
+            kw[k] = type(getattr(base, k))(v)
+        else:
+            raise KeyError(k)
+    return replace(base, **kw)
+
+
+@dataclass
+class Trajectory:
+    """Nodes of one phase's result: X (n, ns), U (n, 2) = [u1, u2], horizon T."""
+
+    X: np.ndarray
+    U: np.ndarray
+    T: float
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.linspace(0.0, self.T, len(self.X))
+
+
+@dataclass
+class PhaseResult:
+    name: str
+    trajectory: Trajectory
+    solution: Solution | None
+    nodes: int
+    seconds: float
+    info: dict = field(default_factory=dict)
+
+
+@dataclass
+class Context:
+    """What every phase of one run shares."""
+
+    scenario: Scenario
+    settings: Settings
+    path: Path
+    obstacles: ObstacleArrays          # scenario obstacles + workspace walls
+    heading_target: float
+    xy_bounds: tuple[float, float, float, float]
+    deadline: float | None = None
+
+    @property
+    def sign(self) -> float:
+        return motion_sign(self.scenario)
+
+    def speed_bounds(self) -> tuple[float, float]:
+        vmax = self.scenario.vehicle.max_speed
+        m = self.scenario.motion
+        return (0.0, vmax) if m == "forward" else (-vmax, 0.0) if m == "reverse" else (-vmax, vmax)
+
+    def heading_window(self) -> tuple[float, float]:
+        tol = self.scenario.goal.heading_tolerance - 0.01
+        return self.heading_target - tol, self.heading_target + tol
+
+    def goal_frame(self) -> tuple[float, float, float]:
+        g = self.scenario.goal
+        return g.x, g.y, g.heading
+
+    # ---- goal boxes in the goal frame: [[along lo, hi], [across lo, hi]] ----------------------
+    def r0_box(self) -> np.ndarray:
+        """Eq. (14): where R0 may end so that the straightened vehicle fits the goal rectangle."""
+        g, v, m = self.scenario.goal, self.scenario.vehicle, self.settings.goal_margin
+        rear, front = v.straight_extent()
+        hw = 0.5 * float(np.max(v.width))
+        return np.array([[[-g.length / 2 + rear + m, g.length / 2 - front - m],
+                          [-g.width / 2 + hw + m, g.width / 2 - hw - m]]])
+
+    def body_box(self, n_bodies: int, truck_only: bool) -> np.ndarray:
+        """Eqs. (24), (28)-(29): every vertex inside the goal; for the truck alone (Phase 4) the rear
+        of the goal is kept free for the trailers."""
+        g, v, m = self.scenario.goal, self.scenario.vehicle, self.settings.goal_margin
+        rear, _ = v.straight_extent()
+        lo_along = -g.length / 2 + m + (rear + v.back[0] if truck_only else 0.0)
+        box = np.array([[lo_along, g.length / 2 - m], [-g.width / 2 + m, g.width / 2 - m]])
+        return np.repeat(box[None], 4 * n_bodies, axis=0)
+
+    def barrier(self, margin: float) -> Barrier:
+        s = self.settings
+        return Barrier(W1=s.W1, W2=s.W2, q_inf=s.q_inf, margin=margin)
+
+
+def make_context(scenario: Scenario, settings: Settings, path: Path, deadline: float | None) -> Context:
+    from .path import bounds_of
+    obstacles = pack_obstacles(scenario.obstacles + workspace_walls(scenario.workspace))
+    # the goal heading, wrapped to the turn the path makes (theta is continuous from the start)
+    d = np.diff(path.points[-2:], axis=0)[0]
+    th_end = math.atan2(d[1], d[0]) if motion_sign(scenario) > 0 else math.atan2(-d[1], -d[0])
+    th_end = _unwrap_near(th_end, scenario.start[3] + _turning(path, scenario))
+    target = _unwrap_near(scenario.goal.heading, th_end)
+    return Context(scenario, settings, path, obstacles, target, bounds_of(scenario), deadline)
+
+
+def _unwrap_near(angle: float, ref: float) -> float:
+    return angle + 2 * math.pi * round((ref - angle) / (2 * math.pi))
+
+
+def _turning(path: Path, scenario: Scenario) -> float:
+    """Net heading change along the path (continuous), used to wrap the goal heading."""
+    d = np.diff(path.points, axis=0)
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    if motion_sign(scenario) < 0:
+        ang = ang + math.pi
+    ang = np.unwrap(np.concatenate([[scenario.start[3]], ang]))
+    return float(ang[-1] - ang[0])
+
+
+# ------------------------------------------------------------------------------------------------
+def _run(ctx: Context, phase: int, ocp: OCP, X0, U0, T0) -> tuple[Trajectory, Solution]:
+    s = ctx.settings.solver_for(phase)
+    sol = solve(ocp.problem(X0, U0, T0), "solnp", max_major_iter=s.max_major_iter, max_minor_iter=s.max_minor_iter,
+                delta=s.delta, tolerance=s.tolerance, deadline=ctx.deadline)
+    X, U, T = ocp.unpack(sol.x)
+    return Trajectory(X.copy(), U.copy(), T), sol
+
+
+def _truck_ocp(ctx: Context, n: int, T: float, **kw) -> OCP:
+    veh = ctx.scenario.vehicle.truck_only()
+    return OCP(vehicle=veh, start=ctx.scenario.start[:4].copy(), nodes=n, T=T,
+               nsub=substeps(T / (n - 1), veh.tau), speed_bounds=ctx.speed_bounds(), xy_bounds=ctx.xy_bounds,
+               goal_frame=ctx.goal_frame(), heading_window=ctx.heading_window(), **kw)
+
+
+def phase2_initial_guess(ctx: Context, n: int) -> Trajectory:
+    """States along the Phase-1 path at unit speed: heading from the tangent, steering from curvature."""
+    C = ctx.path.resample(n)
+    sgn = ctx.sign
+    d = np.gradient(C, axis=0)
+    th = np.arctan2(d[:, 1], d[:, 0]) + (0.0 if sgn > 0 else math.pi)
+    th = np.unwrap(np.concatenate([[ctx.scenario.start[3]], th[1:]]))
+    ds = ctx.path.length / (n - 1)
+    kappa = np.gradient(th) / ds
+    v = ctx.scenario.vehicle
+    phi = np.clip(np.arctan(v.d0 * kappa * sgn), -0.9 * v.max_steer, 0.9 * v.max_steer)
+    X = np.column_stack([C, phi, th])
+    X[0] = ctx.scenario.start[:4]
+    U = np.column_stack([np.full(n, sgn), phi])
+    return Trajectory(X, U, ctx.path.length)
+
+
+def phase2_total_time(ctx: Context) -> tuple[Trajectory, Solution]:
+    n = ctx.settings.nodes
+    guess = phase2_initial_guess(ctx, n)
+    L = ctx.path.length
+    ocp = _truck_ocp(ctx, n, guess.T, free_time=True, fixed_speed=ctx.sign, track=ctx.path.resample(n),
+                     weights=Weights(track=50.0, time=1.0), goal_mode="r0_box", goal_box=ctx.r0_box(),
+                     T_bounds=(0.5 * L, 3.0 * L))
+    return _run(ctx, 2, ocp, guess.X, guess.U, guess.T)
+
+
+def retime(traj: Trajectory, T: float, sign: float, ramp: float = 0.2) -> Trajectory:
+    """Phase-3 warm start: the same path driven in time T with a trapezoidal speed profile that
+    starts and ends at rest (Eq. 19); states are interpolated by arc length."""
+    n = len(traj.X)
+    seg = np.hypot(*np.diff(traj.X[:, :2], axis=0).T)
+    s_old = np.concatenate([[0.0], np.cumsum(seg)])
+    L = s_old[-1]
+    t = np.linspace(0.0, T, n)
+    ta = ramp * T
+    vpk = L / (T - ta)
+    v = vpk * np.minimum(1.0, np.minimum(t / ta, (T - t) / ta))
+    s_new = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    s_new *= L / s_new[-1]
+    X = np.column_stack([np.interp(s_new, s_old, traj.X[:, j]) for j in range(traj.X.shape[1])])
+    u2 = np.interp(s_new, s_old, traj.U[:, 1])
+    X[0] = traj.X[0]
+    return Trajectory(X, np.column_stack([sign * v, u2]), T)
+
+
+def phase3_velocity(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
+    n = ctx.settings.nodes
+    guess = retime(prev, prev.T, ctx.sign)
+    ocp = _truck_ocp(ctx, n, prev.T, zero_end_speed=True, track=ctx.path.resample(n),
+                     weights=Weights(track=1.0, du1=100.0, du2=10.0), goal_mode="r0_box", goal_box=ctx.r0_box())
+    return _run(ctx, 3, ocp, guess.X, guess.U, guess.T)
+
+
+def phase4_truck(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
+    n = ctx.settings.nodes
+    ocp = _truck_ocp(ctx, n, prev.T, zero_end_speed=True, weights=Weights(du1=10.0, du2=10.0, length=1.0),
+                     obstacles=ctx.obstacles,
+                     barrier=ctx.barrier(ctx.settings.margins[0] + (ctx.settings.truck_margin if ctx.scenario.vehicle.n_trailers else 0.0)),
+                     goal_mode="bodies", goal_box=ctx.body_box(1, truck_only=True))
+    return _run(ctx, 4, ocp, prev.X, prev.U, prev.T)
+
+
+def _full_ocp(ctx: Context, n: int, T: float, margin: float, **kw) -> OCP:
+    veh = ctx.scenario.vehicle
+    return OCP(vehicle=veh, start=ctx.scenario.start.copy(), nodes=n, T=T, nsub=substeps(T / (n - 1), veh.tau),
+               speed_bounds=ctx.speed_bounds(), xy_bounds=ctx.xy_bounds, zero_end_speed=True,
+               obstacles=ctx.obstacles, barrier=ctx.barrier(margin), goal_mode="bodies",
+               goal_box=ctx.body_box(1 + veh.n_trailers, truck_only=False), goal_frame=ctx.goal_frame(),
+               heading_window=ctx.heading_window(), **kw)
+
+
+def with_trailers(ctx: Context, truck: Trajectory) -> Trajectory:
+    """Phase-5 warm start: the full model driven by the truck's controls from the start (the trailer
+    angles follow; the truck's own states are those the controls produce)."""
+    v = ctx.scenario.vehicle
+    n = len(truck.X)
+    h = truck.T / (n - 1)
+    X = K.simulate(ctx.scenario.start.copy(), np.ascontiguousarray(truck.U), h, substeps(h, v.tau), v.d0, v.tau, v.a, v.d)
+    lim = 0.98 * v.max_articulation
+    X[:, 4:] = np.clip(X[:, 4:], -lim, lim)
+    return Trajectory(X, truck.U.copy(), truck.T)
+
+
+def phase5_vehicle(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
+    n = len(prev.X)
+    guess = with_trailers(ctx, prev)
+    ocp = _full_ocp(ctx, n, prev.T, ctx.settings.margins[0], weights=Weights(du1=10.0, du2=10.0, length=1.0))
+    return _run(ctx, 5, ocp, guess.X, guess.U, guess.T)
+
+
+def resample(traj: Trajectory, n: int) -> Trajectory:
+    """Phase-6 warm start: cubic splines through the previous nodes, evaluated at n nodes
+    (shape-preserving PCHIP for the speed so the end speeds stay zero and the sign is kept)."""
+    t_old = traj.t
+    t = np.linspace(0.0, traj.T, n)
+    X = CubicSpline(t_old, traj.X, axis=0)(t)
+    u1 = PchipInterpolator(t_old, traj.U[:, 0])(t)
+    u2 = CubicSpline(t_old, traj.U[:, 1])(t)
+    X[0] = traj.X[0]
+    return Trajectory(X, np.column_stack([u1, u2]), traj.T)
+
+
+def phase6_refine(ctx: Context, prev: Trajectory, n: int, margin: float) -> tuple[Trajectory, Solution]:
+    guess = resample(prev, n)
+    v = ctx.scenario.vehicle
+    guess.U[:, 1] = np.clip(guess.U[:, 1], -v.max_steer, v.max_steer)
+    guess.X[:, 2] = np.clip(guess.X[:, 2], -v.max_steer, v.max_steer)
+    lim = 0.98 * v.max_articulation
+    guess.X[:, 4:] = np.clip(guess.X[:, 4:], -lim, lim)
+    ocp = _full_ocp(ctx, n, prev.T, margin, weights=Weights(du1=10.0, du2=10.0, length=1.0, ref=1.0),
+                    ref_xy=guess.X[:, :2].copy())
+    return _run(ctx, 6, ocp, guess.X, guess.U, guess.T)

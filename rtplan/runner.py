@@ -1,0 +1,227 @@
+"""The phase runner: scenario in, verified plan out.
+
+    pre-checks -> Phase 1 (path) -> 2 -> 3 -> 4 -> 5 -> 6 (refinement rounds) -> dense check
+
+Each phase warm-starts the next.  Phase 6 runs once and then again with more nodes and a larger
+obstacle margin while the dense check rejects its result, as long as the budget lasts.
+`status` is "ok" only for a plan that passed `verify.dense_check`; "infeasible" when the scenario
+admits no plan (blocked start, goal too small, no path); "failed" otherwise, with the phase and
+the cause in `message` and the best attempt kept.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import shapely
+
+from . import phases as P
+from .path import NoPath, shortest_path
+from .scenario import Scenario
+from .solver import Solution
+from .verify import Verdict, body_polygons, dense_check
+
+PHASE_NAMES = {1: "path", 2: "total time", 3: "velocity profile", 4: "truck footprint", 5: "whole vehicle",
+               6: "refinement"}
+
+Progress = Callable[[dict], None]
+
+
+@dataclass
+class PlanResult:
+    status: str                       # "ok" | "infeasible" | "failed"
+    message: str
+    scenario: Scenario
+    trajectory: P.Trajectory | None = None
+    verdict: Verdict | None = None
+    phases: list[dict] = field(default_factory=list)
+    cost: float | None = None
+    seconds: float = 0.0
+
+
+class _Stop(Exception):
+    def __init__(self, status: str, message: str):
+        super().__init__(message)
+        self.status, self.message = status, message
+
+
+def precheck(scenario: Scenario) -> str | None:
+    """Why the scenario admits no plan before any optimisation, or None."""
+    v = scenario.vehicle
+    polys = body_polygons(scenario, scenario.start[None])[0]
+    names = ["truck"] + [f"trailer {i + 1}" for i in range(v.n_trailers)]
+    for b, p in enumerate(polys):
+        for i, o in enumerate(scenario.obstacles):
+            if p.intersects(shapely.Polygon(o)):
+                return f"start footprint: the {names[b]} hits obstacles[{i}]"
+        if scenario.workspace is not None:
+            x0, x1, y0, y1 = scenario.workspace
+            if not shapely.box(x0, y0, x1, y1).contains(p):
+                return f"start footprint: the {names[b]} leaves the workspace"
+    for i in range(len(polys)):
+        for j in range(i + 1, len(polys)):
+            if polys[i].intersection(polys[j]).area > 1e-6:
+                return f"start footprint: the {names[i]} and the {names[j]} overlap"
+    rear, front = v.straight_extent()
+    g = scenario.goal
+    if rear + front >= g.length:
+        return f"goal.length {g.length:g} m cannot hold the straightened vehicle ({rear + front:.2f} m long)"
+    if float(np.max(v.width)) >= g.width:
+        return f"goal.width {g.width:g} m cannot hold the vehicle ({float(np.max(v.width)):g} m wide)"
+    return None
+
+
+def _phase_record(phase: int, name: str, seconds: float, nodes: int, sol: Solution | None, **extra) -> dict:
+    rec = {"phase": phase, "name": name, "seconds": round(seconds, 4), "nodes": nodes}
+    if sol is not None:
+        rec.update(objective=float(sol.fun), eq_residual=float(sol.eq_residual),
+                   ineq_violation=float(sol.ineq_violation), evaluations=int(sol.nfev), iterations=int(sol.nit),
+                   converged=bool(sol.success), solver_status=int(sol.status), solver_message=sol.message)
+    rec.update(extra)
+    return rec
+
+
+def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: float | None = None,
+         progress: Progress | None = None, skip_phases: tuple[int, ...] = ()) -> PlanResult:
+    """Plan a parking manoeuvre for `scenario`; never raises for a scenario that loaded."""
+    settings = settings or P.settings_from(scenario.planner)
+    budget = settings.budget_s if budget_s is None else budget_s
+    t_start = time.monotonic()
+    deadline = t_start + budget
+    res = PlanResult("failed", "", scenario)
+    emit = progress or (lambda rec: None)
+
+    def record(rec: dict) -> None:
+        res.phases.append(rec)
+        emit(rec)
+
+    def check_budget(after: str) -> None:
+        if time.monotonic() > deadline:
+            raise _Stop("failed", f"time budget of {budget:g} s exhausted after {after}")
+
+    def run_phase(phase: int, fn, *args):
+        t0 = time.perf_counter()
+        traj, sol = fn(*args)
+        sec = time.perf_counter() - t0
+        record(_phase_record(phase, PHASE_NAMES[phase], sec, len(traj.X), sol))
+        res.trajectory, res.cost = traj, float(sol.fun)
+        if sol.status == 2:
+            raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): {sol.message}")
+        if sol.status == 3:
+            raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): {sol.message} ({budget:g} s)")
+        if not np.all(np.isfinite(traj.X)) or not np.all(np.isfinite(traj.U)):
+            raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): non-finite trajectory")
+        return traj, sol
+
+    try:
+        why = precheck(scenario)
+        if why:
+            raise _Stop("infeasible", why)
+        t0 = time.perf_counter()
+        try:
+            path = shortest_path(scenario, settings.kg, settings.path_margin)
+        except NoPath as e:
+            record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
+            raise _Stop("infeasible", f"phase 1 (path): {e}") from None
+        record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, len(path.points), None,
+                             length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes))
+        check_budget("phase 1")
+        ctx = P.make_context(scenario, settings, path, deadline)
+
+        traj, _ = run_phase(2, P.phase2_total_time, ctx)
+        check_budget("phase 2")
+        traj, _ = run_phase(3, P.phase3_velocity, ctx, traj)
+        check_budget("phase 3")
+        if 4 not in skip_phases:
+            traj, _ = run_phase(4, P.phase4_truck, ctx, traj)
+            check_budget("phase 4")
+        traj, _ = run_phase(5, P.phase5_vehicle, ctx, traj)
+        best = _candidate(scenario, traj, res.cost)
+        # Phase 6 runs once; further rounds (more nodes, larger margin) only while nothing has passed
+        margins = settings.margins[1:] or settings.margins
+        for r, n in enumerate(settings.refine_nodes):
+            if (r > 0 and best is not None) or time.monotonic() > deadline:
+                break
+            margin = margins[min(r, len(margins) - 1)]
+            try:
+                traj6, sol6 = run_phase(6, P.phase6_refine, ctx, traj, n, margin)
+            except _Stop:
+                if best is None:
+                    raise
+                break
+            cand = _candidate(scenario, traj6, float(sol6.fun))
+            res.phases[-1].update(margin_m=margin, dense_check="passed" if cand else "rejected")
+            emit({"phase": 6, "name": "dense check", "passed": cand is not None})
+            best, traj = (cand, traj6) if cand is not None else (best, traj6)
+        if best is None:
+            v = dense_check(scenario, res.trajectory.t, res.trajectory.X, res.trajectory.U[:, 0], res.trajectory.U[:, 1])
+            res.verdict = v
+            raise _Stop("failed", "dense verification rejected every attempt: " + "; ".join(v.problems[:3]))
+        res.trajectory, res.cost, res.verdict = best
+        res.status, res.message = "ok", ""
+    except _Stop as s:
+        res.status, res.message = s.status, s.message
+    res.seconds = time.monotonic() - t_start
+    return res
+
+
+def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float):
+    """(trajectory, cost, verdict) if the dense check passes, else None."""
+    v = dense_check(scenario, traj.t, traj.X, traj.U[:, 0], traj.U[:, 1])
+    return (traj, cost, v) if v.passed else None
+
+
+def metrics(res: PlanResult) -> dict:
+    """The paper's Table 2 columns plus clearance, articulation and timing."""
+    m: dict = {"total_seconds": round(res.seconds, 3)}
+    tr = res.trajectory
+    if tr is None:
+        return m
+    v = res.verdict
+    xy = v.dense_states[:, :2] if v is not None and v.dense_states is not None else tr.X[:, :2]
+    m.update(cost=res.cost, driving_time_s=float(tr.T), points=int(len(tr.X)),
+             distance_m=float(np.sum(np.hypot(*np.diff(xy, axis=0).T))),
+             cumulative_steer_change_rad=float(np.sum(np.abs(np.diff(tr.X[:, 2])))),
+             max_speed_mps=float(np.max(np.abs(tr.U[:, 0]))))
+    if v is not None:
+        m["min_clearance_m"] = v.figures.get("min_clearance_m")
+        m["max_articulation_rad"] = v.figures.get("max_articulation")
+    m["phase_seconds"] = {str(p["phase"]) if p["phase"] != 6 else f"6.{i}": p["seconds"]
+                          for i, p in enumerate(res.phases)}
+    return m
+
+
+def plan_document(res: PlanResult) -> dict:
+    """The rtplan.plan/1 JSON object (../shared/spec/formats.md)."""
+    doc: dict = {"schema": "rtplan.plan/1", "status": res.status, "message": res.message,
+                 "scenario": res.scenario.name}
+    tr = res.trajectory
+    if tr is not None:
+        v = res.verdict
+        # the nodes a vehicle reaches under the plan's controls (re-simulated); the optimiser's own
+        # nodes differ from them by verification.max_node_drift_m
+        X = v.node_states if (v is not None and v.passed and v.node_states is not None) else tr.X
+        ntr = res.scenario.vehicle.n_trailers
+        doc["trajectory"] = {
+            "t": tr.t.tolist(), "x": X[:, 0].tolist(), "y": X[:, 1].tolist(), "heading": X[:, 3].tolist(),
+            "steer": X[:, 2].tolist(), "articulation": [X[:, 4 + i].tolist() for i in range(ntr)],
+            "speed": tr.U[:, 0].tolist(), "steer_command": tr.U[:, 1].tolist(),
+        }
+    doc["metrics"] = metrics(res)
+    doc["phases"] = res.phases
+    doc["verification"] = res.verdict.as_dict() if res.verdict is not None else {"passed": False, "problems": ["not verified"]}
+    return _finite(doc)
+
+
+def _finite(obj):
+    """JSON has no NaN/inf: write them as null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    return obj

@@ -1,0 +1,351 @@
+"""Scenario files (rtplan.scenario/1, ../shared/spec/formats.md): load, validate, pack for the kernels.
+
+Every rule names the key it checks (`obstacles[3].vertices`) so a user can fix the file from the
+message alone; `ScenarioError` is the only exception `load_scenario` raises for bad input.
+Unknown keys are reported as warnings, not errors.
+"""
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SCHEMA = "rtplan.scenario/1"
+MOTIONS = ("forward", "reverse", "any")
+
+
+class ScenarioError(ValueError):
+    """A scenario that breaks a rule of the format; str() is one line naming the key."""
+
+    def __init__(self, key: str, rule: str):
+        self.key = key
+        self.rule = rule
+        super().__init__(f"{key}: {rule}")
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Truck + N trailers as arrays (the kernels' parameter layout).
+
+    a[0..N]: hitch offsets (a[0] the truck's), d[0..N-1]: trailer lengths,
+    back/front/width[0..N]: body extents along each body's axis from its axle point R_i.
+    """
+
+    tau: float
+    max_steer: float
+    max_speed: float
+    max_articulation: float
+    d0: float
+    a: np.ndarray
+    d: np.ndarray
+    back: np.ndarray
+    front: np.ndarray
+    width: np.ndarray
+
+    @property
+    def n_trailers(self) -> int:
+        return int(self.d.shape[0])
+
+    @property
+    def n_states(self) -> int:
+        return 4 + self.n_trailers
+
+    def truck_only(self) -> "Vehicle":
+        """The truck alone: the reduced model and footprint of Phases 2-4."""
+        return Vehicle(self.tau, self.max_steer, self.max_speed, self.max_articulation, self.d0,
+                       self.a[:1].copy(), self.d[:0].copy(), self.back[:1].copy(), self.front[:1].copy(),
+                       self.width[:1].copy())
+
+    def straight_extent(self) -> tuple[float, float]:
+        """(rear, front): how far the straightened vehicle reaches behind and ahead of R0."""
+        behind = 0.0
+        rear = -self.back[0]
+        for i in range(self.n_trailers):
+            behind += self.a[i] + self.d[i]
+            rear = max(rear, behind - self.back[i + 1])
+        return float(rear), float(self.front[0])
+
+
+@dataclass(frozen=True)
+class Goal:
+    x: float
+    y: float
+    heading: float
+    length: float
+    width: float
+    heading_tolerance: float
+
+    def polygon(self, shrink: float = 0.0) -> np.ndarray:
+        """Corners (4, 2) counter-clockwise, each side moved inwards by `shrink`."""
+        e = np.array([math.cos(self.heading), math.sin(self.heading)])
+        n = np.array([-e[1], e[0]])
+        c = np.array([self.x, self.y])
+        hl, hw = self.length / 2 - shrink, self.width / 2 - shrink
+        return np.array([c - hl * e - hw * n, c + hl * e - hw * n, c + hl * e + hw * n, c - hl * e + hw * n])
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    motion: str
+    vehicle: Vehicle
+    start: np.ndarray            # [x, y, phi0, theta0, phi_1..phi_N]
+    goal: Goal
+    workspace: tuple[float, float, float, float] | None   # xmin, xmax, ymin, ymax
+    obstacles: list[np.ndarray]  # convex, counter-clockwise (k, 2)
+    planner: dict[str, Any] = field(default_factory=dict)
+    source: dict[str, Any] = field(default_factory=dict)  # the raw document, for plan files
+
+
+# ---------------------------------------------------------------------------------------------
+# low-level readers: each names the key and the rule it enforces
+
+def _number(doc: dict, key: str, path: str, default=None, *, positive=False, nonneg=False):
+    if key not in doc:
+        if default is None:
+            raise ScenarioError(f"{path}{key}", "missing required key")
+        return float(default)
+    v = doc[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ScenarioError(f"{path}{key}", f"must be a number, got {type(v).__name__}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise ScenarioError(f"{path}{key}", f"must be finite, got {v}")
+    if positive and v <= 0:
+        raise ScenarioError(f"{path}{key}", f"must be positive, got {v:g}")
+    if nonneg and v < 0:
+        raise ScenarioError(f"{path}{key}", f"must be non-negative, got {v:g}")
+    return v
+
+
+def _table(doc: dict, key: str, path: str, required=True) -> dict:
+    if key not in doc:
+        if required:
+            raise ScenarioError(f"{path}{key}", "missing required table")
+        return {}
+    v = doc[key]
+    if not isinstance(v, dict):
+        raise ScenarioError(f"{path}{key}", f"must be a table, got {type(v).__name__}")
+    return v
+
+
+def _angle_bound(doc: dict, key: str, path: str, default=None) -> float:
+    v = _number(doc, key, path, default)
+    if not 0.0 < v < math.pi / 2:
+        raise ScenarioError(f"{path}{key}", f"must lie in (0, pi/2), got {v:g}")
+    return v
+
+
+def _unknown(doc: dict, known: set[str], path: str) -> None:
+    for k in doc:
+        if k not in known:
+            warnings.warn(f"{path}{k}: unknown key, ignored", stacklevel=3)
+
+
+def _polygon(raw, key: str) -> np.ndarray:
+    if not isinstance(raw, list) or len(raw) < 3:
+        raise ScenarioError(key, "must be a list of at least three [x, y] vertices")
+    pts = []
+    for i, p in enumerate(raw):
+        if (not isinstance(p, list) or len(p) != 2
+                or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in p)):
+            raise ScenarioError(f"{key}[{i}]", "must be a pair of numbers [x, y]")
+        if not all(math.isfinite(c) for c in p):
+            raise ScenarioError(f"{key}[{i}]", "must be finite")
+        pts.append((float(p[0]), float(p[1])))
+    P = np.array(pts)
+    n = len(P)
+    e = np.roll(P, -1, axis=0) - P
+    if np.any(np.hypot(e[:, 0], e[:, 1]) < 1e-9):
+        raise ScenarioError(key, "has repeated consecutive vertices")
+    area2 = float(np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1]))
+    scale = max(1.0, float(np.max(np.abs(P))))
+    if abs(area2) < 1e-9 * scale * scale:
+        raise ScenarioError(key, "is degenerate (zero area)")
+    if area2 < 0:
+        P = P[::-1].copy()
+        e = np.roll(P, -1, axis=0) - P
+    e_next = np.roll(e, -1, axis=0)
+    cross = e[:, 0] * e_next[:, 1] - e[:, 1] * e_next[:, 0]
+    turning = float(np.sum(np.arctan2(cross, np.sum(e * e_next, axis=1))))
+    if abs(turning - 2 * math.pi) > 1e-6:
+        raise ScenarioError(key, "must be a convex polygon with vertices in order (self-intersecting)")
+    if np.any(cross < -1e-12 * scale * scale):
+        raise ScenarioError(key, "must be a convex polygon with vertices in order (non-convex)")
+    return P
+
+
+# ---------------------------------------------------------------------------------------------
+
+def parse_scenario(doc: dict[str, Any]) -> Scenario:
+    """Validate a scenario document (the parsed TOML/JSON) and build the `Scenario`."""
+    if not isinstance(doc, dict):
+        raise ScenarioError("<document>", "must be a table")
+    _unknown(doc, {"schema", "name", "motion", "vehicle", "start", "goal", "workspace", "obstacles", "planner"}, "")
+    if doc.get("schema") != SCHEMA:
+        raise ScenarioError("schema", f"must be {SCHEMA!r}, got {doc.get('schema')!r}")
+    name = doc.get("name", "")
+    if not isinstance(name, str):
+        raise ScenarioError("name", "must be a string")
+    motion = doc.get("motion", "forward")
+    if motion not in MOTIONS:
+        raise ScenarioError("motion", f"must be one of {', '.join(MOTIONS)}, got {motion!r}")
+
+    v = _table(doc, "vehicle", "")
+    _unknown(v, {"steer_time_constant", "max_steer", "max_speed", "max_articulation", "truck", "trailers"}, "vehicle.")
+    tau = _number(v, "steer_time_constant", "vehicle.", positive=True)
+    max_steer = _angle_bound(v, "max_steer", "vehicle.")
+    max_speed = _number(v, "max_speed", "vehicle.", positive=True)
+    max_art = _angle_bound(v, "max_articulation", "vehicle.", default=1.5707963267948966 - 1e-9)
+    t = _table(v, "truck", "vehicle.")
+    _unknown(t, {"wheelbase", "hitch_offset", "front_overhang", "rear_overhang", "width"}, "vehicle.truck.")
+    d0 = _number(t, "wheelbase", "vehicle.truck.", positive=True)
+    a = [_number(t, "hitch_offset", "vehicle.truck.", 0.0)]
+    front = [d0 + _number(t, "front_overhang", "vehicle.truck.", nonneg=True)]
+    back = [-_number(t, "rear_overhang", "vehicle.truck.", nonneg=True)]
+    width = [_number(t, "width", "vehicle.truck.", positive=True)]
+    trailers = v.get("trailers", [])
+    if not isinstance(trailers, list):
+        raise ScenarioError("vehicle.trailers", "must be an array of tables")
+    if len(trailers) > 3:
+        raise ScenarioError("vehicle.trailers", f"at most 3 trailers are supported, got {len(trailers)}")
+    d = []
+    for i, tr in enumerate(trailers):
+        p = f"vehicle.trailers[{i}]."
+        if not isinstance(tr, dict):
+            raise ScenarioError(p[:-1], "must be a table")
+        _unknown(tr, {"length", "hitch_offset", "front_overhang", "rear_overhang", "width"}, p)
+        d.append(_number(tr, "length", p, positive=True))
+        a.append(_number(tr, "hitch_offset", p, 0.0))
+        front.append(_number(tr, "front_overhang", p, nonneg=True))
+        back.append(-_number(tr, "rear_overhang", p, nonneg=True))
+        width.append(_number(tr, "width", p, positive=True))
+        if front[-1] - back[-1] <= 0:
+            raise ScenarioError(p + "front_overhang", "body has zero length")
+    vehicle = Vehicle(tau, max_steer, max_speed, max_art, d0, np.array(a), np.array(d),
+                      np.array(back), np.array(front), np.array(width))
+
+    s = _table(doc, "start", "")
+    _unknown(s, {"x", "y", "heading", "steer", "articulation"}, "start.")
+    art = s.get("articulation", [0.0] * len(d))
+    if not isinstance(art, list):
+        raise ScenarioError("start.articulation", "must be an array of numbers")
+    if len(art) != len(d):
+        raise ScenarioError("start.articulation", f"needs one angle per trailer ({len(d)}), got {len(art)}")
+    art_vals = [_number({f"[{i}]": x}, f"[{i}]", "start.articulation") for i, x in enumerate(art)]
+    steer = _number(s, "steer", "start.", 0.0)
+    if abs(steer) > max_steer:
+        raise ScenarioError("start.steer", f"|{steer:g}| exceeds vehicle.max_steer {max_steer:g}")
+    for i, phi in enumerate(art_vals):
+        if abs(phi) > max_art:
+            raise ScenarioError(f"start.articulation[{i}]", f"|{phi:g}| exceeds vehicle.max_articulation {max_art:g}")
+    start = np.array([_number(s, "x", "start."), _number(s, "y", "start."), steer,
+                      _number(s, "heading", "start.")] + art_vals)
+
+    g = _table(doc, "goal", "")
+    _unknown(g, {"x", "y", "heading", "length", "width", "heading_tolerance"}, "goal.")
+    htol = _number(g, "heading_tolerance", "goal.", math.pi / 2, positive=True)
+    if htol > math.pi:
+        raise ScenarioError("goal.heading_tolerance", f"must be at most pi, got {htol:g}")
+    goal = Goal(_number(g, "x", "goal."), _number(g, "y", "goal."), _number(g, "heading", "goal.", 0.0),
+                _number(g, "length", "goal.", positive=True), _number(g, "width", "goal.", positive=True), htol)
+
+    workspace = None
+    if "workspace" in doc:
+        w = _table(doc, "workspace", "")
+        _unknown(w, {"x", "y"}, "workspace.")
+        lim = []
+        for k in ("x", "y"):
+            if k not in w:
+                raise ScenarioError(f"workspace.{k}", "missing required key")
+            r = w[k]
+            if (not isinstance(r, list) or len(r) != 2
+                    or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in r)):
+                raise ScenarioError(f"workspace.{k}", "must be a pair of numbers [min, max]")
+            if not all(math.isfinite(c) for c in r):
+                raise ScenarioError(f"workspace.{k}", "must be finite")
+            if not r[0] < r[1]:
+                raise ScenarioError(f"workspace.{k}", f"min must be below max, got {r}")
+            lim += [float(r[0]), float(r[1])]
+        workspace = tuple(lim)
+
+    obstacles = []
+    obs = doc.get("obstacles", [])
+    if not isinstance(obs, list):
+        raise ScenarioError("obstacles", "must be an array of tables")
+    for i, o in enumerate(obs):
+        if not isinstance(o, dict):
+            raise ScenarioError(f"obstacles[{i}]", "must be a table")
+        _unknown(o, {"vertices"}, f"obstacles[{i}].")
+        if "vertices" not in o:
+            raise ScenarioError(f"obstacles[{i}].vertices", "missing required key")
+        obstacles.append(_polygon(o["vertices"], f"obstacles[{i}].vertices"))
+
+    planner = doc.get("planner", {})
+    if not isinstance(planner, dict):
+        raise ScenarioError("planner", "must be a table")
+    return Scenario(name, motion, vehicle, start, goal, workspace, obstacles, planner, doc)
+
+
+def read_document(path: str | Path) -> dict[str, Any]:
+    """Parse a scenario file (TOML, or JSON by extension) without validating it."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as e:
+        raise ScenarioError(str(p), f"cannot read file ({e.strerror or e})") from None
+    try:
+        if p.suffix.lower() == ".json":
+            return json.loads(raw.decode("utf-8"))
+        return tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ScenarioError(str(p), f"not valid {'JSON' if p.suffix.lower() == '.json' else 'TOML'}: {e}") from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    return parse_scenario(read_document(path))
+
+
+def builtin_scenario_path() -> Path:
+    """The paper-like case study shipped with the package (used when no scenario is given)."""
+    return Path(__file__).with_name("data") / "paper_like.toml"
+
+
+# ---------------------------------------------------------------------------------------------
+# packing for the kernels
+
+@dataclass(frozen=True)
+class ObstacleArrays:
+    """Convex obstacles flattened for `kernels.geometry.collision_cost`."""
+
+    V: np.ndarray
+    offs: np.ndarray
+    centres: np.ndarray
+    radii: np.ndarray
+
+
+def pack_obstacles(polys: list[np.ndarray]) -> ObstacleArrays:
+    if not polys:
+        return ObstacleArrays(np.zeros((0, 2)), np.zeros(1, np.int64), np.zeros((0, 2)), np.zeros(0))
+    V = np.ascontiguousarray(np.concatenate(polys))
+    offs = np.cumsum([0] + [len(p) for p in polys]).astype(np.int64)
+    centres = np.array([p.mean(axis=0) for p in polys])
+    radii = np.array([np.max(np.hypot(*(p - c).T)) for p, c in zip(polys, centres)])
+    return ObstacleArrays(V, offs, centres, radii)
+
+
+def workspace_walls(workspace, thickness: float = 5.0) -> list[np.ndarray]:
+    """The workspace border as four rectangles just outside it, so the barrier keeps bodies inside."""
+    if workspace is None:
+        return []
+    x0, x1, y0, y1 = workspace
+    t = thickness
+    boxes = [(x0 - t, x0, y0 - t, y1 + t), (x1, x1 + t, y0 - t, y1 + t),
+             (x0, x1, y0 - t, y0), (x0, x1, y1, y1 + t)]
+    return [np.array([[a, c], [b, c], [b, e], [a, e]], float) for a, b, c, e in boxes]

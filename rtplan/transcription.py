@@ -1,0 +1,249 @@
+"""Direct transcription of one phase's optimal-control problem into an NLP (Section 2.2, Eqs. 3-11).
+
+Decision vector z = [X_1..X_{n-1} (states of the free nodes), u2_0..u2_{n-1}, u1 (free nodes),
+T (Phase 2 only)].  Node 0 is the start and the end speeds of Phases 3-6 are zero: those boundary
+equalities (Eqs. 13, 19-20, 23) are imposed by elimination - they are not decision variables -
+which is exact and gives SOLNP fewer variables and constraints.  The remaining equalities are
+the RK4 defects of Eq. (10) over the whole horizon; the step is h = T / (n - 1), with T a
+decision variable in Phase 2 (the time scaling of Eq. 12, written with one T instead of a state
+x_T with x_T' = 0) and fixed afterwards.
+
+Cost terms (each phase picks its weights; see `phases`):
+    track   sum_n |R0_n - C_n|                       (Eqs. 15, 21: distance to the Phase-1 path)
+    time    u1_ref * T                               (Eq. 15; see `Weights.time`)
+    du1/du2 (1/N)(1/2 (u_1-u_2)^2 + sum (u_n-u_{n+1})^2 + 1/2 (u_{N-1}-u_N)^2)   (Eqs. 21, 25, 32)
+    length  sum_n |R0_{n+1} - R0_n|                  (Eqs. 25, 32)
+    q       proximity barrier of every sampled body/obstacle pair   (Algorithm 3; Eqs. 25, 32)
+    ref     (1/N) sum_n |R0_n - R0ref_n|^2            (Eq. 32's z_w-weighted difference to the warm start)
+Inequalities: the goal-area containment of Eq. (14) (R0 in its box), Eq. (24) (truck vertices)
+or Eqs. (28)-(29) (every vertex of every body), plus the final-heading window.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernels as K
+from .scenario import ObstacleArrays, Vehicle
+from .solver import Problem
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Cost weights of one phase.  `time` multiplies u1_ref * T: Eq. (15)'s time term read as the
+    trapezoidal integral of x_T over the unit horizon, times the fixed speed to give metres like
+    the tracking term (the dimensionally consistent reading)."""
+
+    track: float = 0.0
+    time: float = 0.0
+    du1: float = 0.0
+    du2: float = 0.0
+    length: float = 0.0
+    ref: float = 0.0
+
+
+@dataclass(frozen=True)
+class Barrier:
+    W1: float = 0.001
+    W2: float = 10.0
+    q_inf: float = 100.0
+    margin: float = 0.1
+
+
+@dataclass
+class OCP:
+    """Everything one phase's NLP needs: data in, `problem()` out."""
+
+    vehicle: Vehicle              # full vehicle or truck_only()
+    start: np.ndarray             # state at node 0
+    nodes: int
+    T: float                      # horizon (initial value when free_time)
+    nsub: int                     # RK4 sub-steps per interval
+    weights: Weights
+    speed_bounds: tuple[float, float]
+    xy_bounds: tuple[float, float, float, float]
+    free_time: bool = False
+    fixed_speed: float | None = None
+    zero_end_speed: bool = False
+    track: np.ndarray | None = None          # (n, 2) path points C_n
+    ref_xy: np.ndarray | None = None         # (n, 2) warm-start R0 positions (Eq. 32)
+    obstacles: ObstacleArrays | None = None  # None: no collision cost
+    barrier: Barrier = Barrier()
+    goal_mode: str = "r0_box"                # "r0_box" | "bodies"
+    goal_frame: tuple[float, float, float] = (0.0, 0.0, 0.0)   # cx, cy, heading
+    goal_box: np.ndarray | None = None       # (n_points, 2, 2): [along lo, hi], [across lo, hi] per checked point
+    heading_window: tuple[float, float] | None = None
+    T_bounds: tuple[float, float] = (1.0, 1e3)
+
+    # ---- layout -------------------------------------------------------------------------------
+    def __post_init__(self):
+        n, ns = self.nodes, self.vehicle.n_states
+        self.ns = ns
+        self.nx = (n - 1) * ns
+        self.u1_nodes = (np.arange(0) if self.fixed_speed is not None
+                         else np.arange(1, n - 1) if self.zero_end_speed else np.arange(n))
+        self.i_u2 = self.nx
+        self.i_u1 = self.nx + n
+        self.i_T = self.i_u1 + len(self.u1_nodes)
+        self.size = self.i_T + (1 if self.free_time else 0)
+        self._X = np.empty((n, ns))
+        self._X[0] = self.start
+        self._U = np.zeros((n, 2))
+        if self.fixed_speed is not None:
+            self._U[:, 0] = self.fixed_speed
+        # per-interval results at the reference point z_ref (the last fully evaluated point)
+        self._D = np.empty((n - 1, ns))
+        self._S = np.empty((n - 1, self.nsub, ns))
+        self._q = np.zeros(n - 1)
+        self._S_work = np.empty_like(self._S)
+        self._z_ref: np.ndarray | None = None
+        # intervals each coordinate of z enters: a node's state or input moves intervals k-1 and k
+        node = np.concatenate([np.repeat(np.arange(1, n), ns), np.arange(n), self.u1_nodes,
+                               np.array([-1] * (1 if self.free_time else 0), int)])
+        self._k_lo = np.maximum(node - 1, 0)
+        self._k_hi = np.minimum(node, n - 2)
+        self._all = np.arange(n - 1)
+        self.full_evaluations = 0
+        self.partial_evaluations = 0
+
+    def pack(self, X: np.ndarray, U: np.ndarray, T: float) -> np.ndarray:
+        z = np.empty(self.size)
+        z[:self.nx] = X[1:].ravel()
+        z[self.i_u2:self.i_u1] = U[:, 1]
+        z[self.i_u1:self.i_T] = U[self.u1_nodes, 0]
+        if self.free_time:
+            z[self.i_T] = T
+        return z
+
+    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """(X, U, T) views of z; X and U are work arrays overwritten by the next call."""
+        X, U = self._X, self._U
+        X[1:] = z[:self.nx].reshape(-1, self.ns)
+        U[:, 1] = z[self.i_u2:self.i_u1]
+        U[self.u1_nodes, 0] = z[self.i_u1:self.i_T]
+        T = float(z[self.i_T]) if self.free_time else self.T
+        return X, U, T
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        v = self.vehicle
+        big_th = 4 * math.pi
+        x0, x1, y0, y1 = self.xy_bounds
+        lo_s = np.array([x0, y0, -v.max_steer, self.start[3] - big_th] + [-0.99 * v.max_articulation] * v.n_trailers)
+        hi_s = np.array([x1, y1, v.max_steer, self.start[3] + big_th] + [0.99 * v.max_articulation] * v.n_trailers)
+        lb = np.empty(self.size)
+        ub = np.empty(self.size)
+        lb[:self.nx] = np.tile(lo_s, self.nodes - 1)
+        ub[:self.nx] = np.tile(hi_s, self.nodes - 1)
+        lb[self.i_u2:self.i_u1], ub[self.i_u2:self.i_u1] = -v.max_steer, v.max_steer
+        lb[self.i_u1:self.i_T], ub[self.i_u1:self.i_T] = self.speed_bounds
+        if self.free_time:
+            lb[self.i_T], ub[self.i_T] = self.T_bounds
+        return lb, ub
+
+    # ---- evaluation ---------------------------------------------------------------------------
+    def final_points(self, xN: np.ndarray) -> np.ndarray:
+        """The points whose goal-frame coordinates the containment inequalities bound."""
+        cx, cy, hd = self.goal_frame
+        if self.goal_mode == "r0_box":
+            c, s = math.cos(hd), math.sin(hd)
+            px, py = xN[0] - cx, xN[1] - cy
+            return np.array([[px * c + py * s, -px * s + py * c]])
+        v = self.vehicle
+        rects = K.footprints(xN, v.a, v.d, v.back, v.front, v.width)
+        return K.goal_coordinates(rects, cx, cy, hd)
+
+    def _intervals(self, z: np.ndarray) -> np.ndarray | None:
+        """Intervals whose defects and samples differ from those at z_ref; None: evaluate all."""
+        if self._z_ref is None:
+            return None
+        changed = np.flatnonzero(z != self._z_ref)
+        if changed.size > 4 or (self.free_time and changed.size and changed[-1] == self.i_T):
+            return None
+        ks = [k for c in changed for k in range(self._k_lo[c], self._k_hi[c] + 1)]
+        return np.unique(np.array(ks, np.int64))
+
+    def evaluate(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Objective, defects (Eq. 10) and containment inequalities at z.
+
+        Incremental but exact: a point that differs from the reference point in a few coordinates
+        (a forward-difference probe) recomputes only the intervals they enter; every total is summed
+        from the same per-interval arrays, so the result is bit-identical to a full evaluation.
+        """
+        X, U, T = self.unpack(z)
+        v = self.vehicle
+        h = T / (self.nodes - 1)
+        ks = self._intervals(z)
+        if ks is None:
+            K.defects(X, U, h, self.nsub, v.d0, v.tau, v.a, v.d, self._D, self._S)
+            if self.obstacles is not None:
+                self._interval_collision(self._S, self._all, self._q)
+            self._z_ref = z.copy()
+            D, q = self._D, self._q
+            self.full_evaluations += 1
+        else:
+            D, q = self._D.copy(), self._q.copy()
+            if ks.size:
+                K.defects_at(X, U, h, self.nsub, v.d0, v.tau, v.a, v.d, ks, D, self._S_work)
+                if self.obstacles is not None:
+                    self._interval_collision(self._S_work, ks, q)
+            self.partial_evaluations += 1
+        w = self.weights
+        f = 0.0
+        if w.track:
+            f += w.track * float(np.sum(np.hypot(X[:, 0] - self.track[:, 0], X[:, 1] - self.track[:, 1])))
+        if w.time:
+            f += w.time * abs(self.fixed_speed or 1.0) * T
+        if w.du1:
+            f += w.du1 * smoothness(U[:, 0])
+        if w.du2:
+            f += w.du2 * smoothness(U[:, 1])
+        if w.length:
+            f += w.length * float(np.sum(np.hypot(np.diff(X[:, 0]), np.diff(X[:, 1]))))
+        if w.ref:
+            f += w.ref * float(np.mean((X[:, 0] - self.ref_xy[:, 0]) ** 2 + (X[:, 1] - self.ref_xy[:, 1]) ** 2))
+        if self.obstacles is not None:
+            f += float(np.sum(q))
+        ineq = self.final_points(X[-1]).ravel()
+        if self.heading_window is not None:
+            ineq = np.append(ineq, X[-1, 3])
+        return f, D.ravel().copy(), ineq
+
+    def _interval_collision(self, S: np.ndarray, ks: np.ndarray, q: np.ndarray) -> None:
+        v, o, b = self.vehicle, self.obstacles, self.barrier
+        K.interval_collision_cost(S, ks, v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.centres, o.radii,
+                                  b.margin, b.W1, b.W2, b.q_inf, q)
+
+    def collision(self, states: np.ndarray) -> float:
+        v, o, b = self.vehicle, self.obstacles, self.barrier
+        q = np.empty(states.shape[0])
+        K.collision_cost(states, v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.centres, o.radii,
+                         b.margin, b.W1, b.W2, b.q_inf, q)
+        return float(np.sum(q))
+
+    def problem(self, X0: np.ndarray, U0: np.ndarray, T0: float) -> Problem:
+        lb, ub = self.bounds()
+        ilo, ihi = self.ineq_bounds()
+        return Problem(self.evaluate, self.pack(X0, U0, T0), lb, ub, ilo, ihi, (self.nodes - 1) * self.ns)
+
+    def ineq_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        box = self.goal_box
+        lo = box[:, :, 0].ravel()
+        hi = box[:, :, 1].ravel()
+        if self.heading_window is not None:
+            lo = np.append(lo, self.heading_window[0])
+            hi = np.append(hi, self.heading_window[1])
+        return lo, hi
+
+
+def smoothness(u: np.ndarray) -> float:
+    """(1/N)(1/2 (u_1-u_2)^2 + sum_{n=2}^{N-2} (u_n-u_{n+1})^2 + 1/2 (u_{N-1}-u_N)^2): Eqs. (21), (25), (32)."""
+    du2 = np.diff(u) ** 2
+    return float((np.sum(du2) - 0.5 * (du2[0] + du2[-1])) / len(u))
+
+
+def substeps(h: float, tau: float) -> int:
+    """RK4 sub-steps per interval: sub-steps of at most min(0.4 s, 0.75 tau) keep the stiff servo
+    mode at |lambda h| <= 0.75, where RK4's per-step error is below 0.2 % (see kernels.rk4)."""
+    return max(1, int(math.ceil(h / min(0.4, 0.75 * tau) - 1e-9)))

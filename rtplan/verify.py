@@ -1,0 +1,143 @@
+"""Dense verification: would a vehicle that drives the plan's controls stay clear and park?
+
+The plan's controls (first-order hold between nodes) are re-simulated from the scenario's start
+with an adaptive high-accuracy integrator (DOP853, rtol = atol = 1e-9) of the N-trailer model.
+Every `dt` seconds each body rectangle is checked with exact polygon tests (shapely) against every
+obstacle, the workspace and the other bodies; then the final footprint must lie in the goal area,
+the final heading within tolerance, speed zero at both ends, every bound must hold, and the
+planned nodes may drift at most `max_drift` from the re-simulated motion.  The same rules as
+../shared/tools/verify_plan.py, written against the planner's own data structures.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from scipy.integrate import solve_ivp
+
+from . import kernels as K
+from .scenario import Scenario
+
+
+@dataclass
+class Verdict:
+    passed: bool
+    problems: list[str] = field(default_factory=list)
+    figures: dict = field(default_factory=dict)
+    dense_t: np.ndarray | None = None
+    dense_states: np.ndarray | None = None   # (m, ns) re-simulated states at dense_t
+    node_states: np.ndarray | None = None    # (n, ns) re-simulated states at the plan's nodes
+
+    def as_dict(self) -> dict:
+        return {"passed": self.passed, "problems": list(self.problems), **self.figures}
+
+
+def resimulate(scenario: Scenario, t: np.ndarray, u1: np.ndarray, u2: np.ndarray, t_eval: np.ndarray):
+    """States at t_eval under first-order-hold controls, from the scenario's start (DOP853)."""
+    v = scenario.vehicle
+
+    def f(tt, s):
+        return K.rhs(s, float(np.interp(tt, t, u1)), float(np.interp(tt, t, u2)), v.d0, v.tau, v.a, v.d)
+
+    sol = solve_ivp(f, (0.0, float(t[-1])), scenario.start.astype(float), method="DOP853", rtol=1e-9, atol=1e-9,
+                    t_eval=t_eval, max_step=max(0.05, float(t[-1]) / 2000))
+    if not sol.success:
+        raise RuntimeError(sol.message)
+    return sol.y.T
+
+
+def body_polygons(scenario: Scenario, states: np.ndarray) -> np.ndarray:
+    """(m, n_bodies) shapely polygons of every body at every state."""
+    v = scenario.vehicle
+    rects = np.stack([K.footprints(s, v.a, v.d, v.back, v.front, v.width) for s in states])
+    m, nb = rects.shape[:2]
+    return shapely.polygons(rects.reshape(m * nb, 4, 2)).reshape(m, nb)
+
+
+def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray, u2: np.ndarray,
+                dt: float = 0.01, max_drift: float = 0.3) -> Verdict:
+    """Check a plan given by node times t, planned node states X (n, ns) and controls u1, u2."""
+    v = scenario.vehicle
+    probs: list[str] = []
+    fig: dict = {}
+    t = np.asarray(t, float)
+    if len(t) < 2 or np.any(np.diff(t) <= 0) or abs(t[0]) > 1e-9:
+        return Verdict(False, ["node times must start at 0 and increase"])
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(u1)) and np.all(np.isfinite(u2))):
+        return Verdict(False, ["trajectory holds non-finite numbers"])
+    if np.max(np.abs(X[0] - scenario.start)) > 1e-3:
+        probs.append("first node is not the start state")
+    tol = 1e-6
+    if np.max(np.abs(u1)) > v.max_speed + tol:
+        probs.append(f"speed {np.max(np.abs(u1)):.4f} exceeds {v.max_speed}")
+    if np.max(np.abs(u2)) > v.max_steer + tol:
+        probs.append(f"steer command {np.max(np.abs(u2)):.4f} exceeds {v.max_steer:.4f}")
+    if abs(u1[0]) > 1e-3 or abs(u1[-1]) > 1e-3:
+        probs.append(f"speed at start/end is {u1[0]:.4f}/{u1[-1]:.4f}, not zero")
+    if scenario.motion == "forward" and np.min(u1) < -tol:
+        probs.append("motion is 'forward' but the plan reverses")
+    if scenario.motion == "reverse" and np.max(u1) > tol:
+        probs.append("motion is 'reverse' but the plan drives forward")
+
+    ts = np.arange(0.0, t[-1] + 1e-12, dt)
+    if ts[-1] < t[-1]:
+        ts = np.append(ts, t[-1])
+    all_t = np.union1d(ts, t)
+    try:
+        S = resimulate(scenario, t, u1, u2, all_t)
+    except RuntimeError as e:
+        return Verdict(False, probs + [f"re-simulation failed: {e}"])
+    node_rows = np.searchsorted(all_t, t)
+    sim_nodes = S[node_rows]
+    drift = np.hypot(sim_nodes[:, 0] - X[:, 0], sim_nodes[:, 1] - X[:, 1])
+    fig["max_node_drift_m"] = float(drift.max())
+    if drift.max() > max_drift:
+        probs.append(f"re-simulated motion leaves the planned nodes by {drift.max():.3f} m (> {max_drift} m)")
+    dense = S[np.searchsorted(all_t, ts)]
+    fig["max_steer"] = float(np.max(np.abs(dense[:, 2])))
+    fig["max_articulation"] = float(np.max(np.abs(dense[:, 4:]))) if v.n_trailers else 0.0
+    if fig["max_steer"] > v.max_steer + 1e-3:
+        probs.append(f"steering reaches {fig['max_steer']:.4f} rad (> {v.max_steer:.4f})")
+    if v.n_trailers and fig["max_articulation"] > v.max_articulation + 1e-3:
+        probs.append(f"articulation reaches {fig['max_articulation']:.4f} rad (> {v.max_articulation:.4f})")
+
+    polys = body_polygons(scenario, dense)
+    m, nb = polys.shape
+    if scenario.obstacles:
+        obst = shapely.polygons([o for o in scenario.obstacles])
+        flat = polys.ravel()
+        hit = shapely.intersects(flat[:, None], obst[None, :]).reshape(m, nb, len(obst))
+        dist = shapely.distance(flat[:, None], obst[None, :]).reshape(m, nb, len(obst))
+        fig["min_clearance_m"] = float(dist.min())
+        for k, b, o in np.argwhere(hit)[:5]:
+            probs.append(f"t={ts[k]:.2f}s body {b} hits obstacle {o}")
+        if hit.sum() > 5:
+            probs.append(f"... {int(hit.sum()) - 5} more body/obstacle contacts")
+    else:
+        fig["min_clearance_m"] = None
+    if scenario.workspace is not None:
+        x0, x1, y0, y1 = scenario.workspace
+        rects = shapely.get_coordinates(polys.ravel()).reshape(m, nb, 5, 2)
+        out = ((rects[..., 0] < x0) | (rects[..., 0] > x1) | (rects[..., 1] < y0) | (rects[..., 1] > y1)).any(axis=(1, 2))
+        if out.any():
+            probs.append(f"t={ts[int(np.argmax(out))]:.2f}s a body leaves the workspace")
+    for i in range(nb):
+        for j in range(i + 1, nb):
+            area = shapely.area(shapely.intersection(polys[:, i], polys[:, j]))
+            if np.any(area > 1e-6):
+                probs.append(f"t={ts[int(np.argmax(area > 1e-6))]:.2f}s bodies {i} and {j} overlap")
+
+    g = scenario.goal
+    goal = shapely.Polygon(g.polygon()).buffer(1e-6)
+    final = dense[-1]
+    if not all(goal.contains(p) for p in polys[-1]):
+        probs.append("final footprint (re-simulated) is not inside the goal area")
+    herr = abs((final[3] - g.heading + math.pi) % (2 * math.pi) - math.pi)
+    fig["final_heading_error"] = float(herr)
+    if herr > g.heading_tolerance + 1e-6:
+        probs.append(f"final heading error {herr:.3f} rad exceeds {g.heading_tolerance:.3f}")
+    fig["final_pose"] = {"x": float(final[0]), "y": float(final[1]), "heading": float(final[3])}
+    fig["samples"] = int(m)
+    return Verdict(not probs, probs, fig, ts, dense, sim_nodes)
