@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 
 SCHEMA = "rtplan.scenario/1"
 MOTIONS = ("forward", "reverse", "any")
@@ -160,22 +161,20 @@ def _polygon(raw, key: str) -> np.ndarray:
             raise ScenarioError(f"{key}[{i}]", "must be finite")
         pts.append((float(p[0]), float(p[1])))
     P = np.array(pts)
-    n = len(P)
     e = np.roll(P, -1, axis=0) - P
     if np.any(np.hypot(e[:, 0], e[:, 1]) < 1e-9):
         raise ScenarioError(key, "has repeated consecutive vertices")
-    area2 = float(np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1]))
     scale = max(1.0, float(np.max(np.abs(P))))
-    if abs(area2) < 1e-9 * scale * scale:
+    if np.linalg.svd(P - P.mean(axis=0), compute_uv=False)[-1] < 1e-9 * scale:
         raise ScenarioError(key, "is degenerate (zero area)")
+    if not shapely.LinearRing(P).is_simple:
+        raise ScenarioError(key, "must be a convex polygon with vertices in order (self-intersecting)")
+    area2 = float(np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1]))
     if area2 < 0:
         P = P[::-1].copy()
-        e = np.roll(P, -1, axis=0) - P
+    e = np.roll(P, -1, axis=0) - P
     e_next = np.roll(e, -1, axis=0)
     cross = e[:, 0] * e_next[:, 1] - e[:, 1] * e_next[:, 0]
-    turning = float(np.sum(np.arctan2(cross, np.sum(e * e_next, axis=1))))
-    if abs(turning - 2 * math.pi) > 1e-6:
-        raise ScenarioError(key, "must be a convex polygon with vertices in order (self-intersecting)")
     if np.any(cross < -1e-12 * scale * scale):
         raise ScenarioError(key, "must be a convex polygon with vertices in order (non-convex)")
     return P

@@ -1,0 +1,17 @@
+import sys
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+REPO = HERE.parent
+EXAMPLES = REPO / "examples"
+# the independent checker lives in the shared folder beside the checkout (CI copies it there too)
+VERIFIER = REPO.parent / "shared" / "tools" / "verify_plan.py"
+
+
+@pytest.fixture(scope="session")
+def paper_like():
+    from rtplan.scenario import load_scenario
+    return load_scenario(EXAMPLES / "paper_like.toml")

@@ -1,0 +1,112 @@
+"""Independent NumPy/shapely twins of the kernels, written from ../shared/spec/formats.md and the
+paper's equations, not from the kernels' code.  Tests compare the Numba kernels against these."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import shapely
+
+
+def rhs(s, u1, u2, d0, tau, a, d):
+    """General N-trailer model exactly as formats.md writes it."""
+    s = np.asarray(s, float)
+    ds = np.zeros_like(s)
+    ds[0] = u1 * np.cos(s[3])
+    ds[1] = u1 * np.sin(s[3])
+    ds[2] = (u2 - s[2]) / tau
+    w = [u1 * np.tan(s[2]) / d0]
+    vv = [u1]
+    ds[3] = w[0]
+    for i in range(len(d)):
+        phi = s[4 + i]
+        w.append((vv[i] * np.sin(phi) - a[i] * w[i] * np.cos(phi)) / d[i])
+        vv.append(vv[i] * np.cos(phi) + a[i] * w[i] * np.sin(phi))
+        ds[4 + i] = w[i] - w[i + 1]
+    return ds
+
+
+def paper_eq2(s, u1, u2, d0, tau, a, d1, d2):
+    """The paper's Eq. (2) (N = 2, on-axle second hitch) with the brackets restored."""
+    x1, x2, x3, x4, x5, x6 = s
+    return np.array([
+        u1 * math.cos(x4),
+        u1 * math.sin(x4),
+        -x3 / tau + u2 / tau,
+        u1 / d0 * math.tan(x3),
+        u1 / d0 * math.tan(x3) - u1 / d1 * math.sin(x5) + a / d0 * u1 / d1 * math.cos(x5) * math.tan(x3),
+        u1 / d1 * math.sin(x5) - a / d0 * u1 / d1 * math.cos(x5) * math.tan(x3)
+        - u1 / d2 * math.sin(x6) * math.cos(x5) - a / d0 * u1 / d2 * math.sin(x6) * math.sin(x5) * math.tan(x3),
+    ])
+
+
+def rk4_defects(X, U, h, nsub, d0, tau, a, d):
+    """Eqs. (9)-(11) with nsub first-order-hold sub-steps."""
+    n = len(X)
+    D = np.zeros((n - 1, X.shape[1]))
+    for k in range(n - 1):
+        x = X[k].astype(float).copy()
+        hs = h / nsub
+        for j in range(nsub):
+            ua = U[k] + (U[k + 1] - U[k]) * j / nsub
+            um = U[k] + (U[k + 1] - U[k]) * (j + 0.5) / nsub
+            ub = U[k] + (U[k + 1] - U[k]) * (j + 1) / nsub
+            k1 = rhs(x, *ua, d0, tau, a, d)
+            k2 = rhs(x + hs / 2 * k1, *um, d0, tau, a, d)
+            k3 = rhs(x + hs / 2 * k2, *um, d0, tau, a, d)
+            k4 = rhs(x + hs * k3, *ub, d0, tau, a, d)
+            x = x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        D[k] = X[k + 1] - x
+    return D
+
+
+def footprints(s, a, d, back, front, width):
+    """Body rectangles from formats.md's geometry section."""
+    out = []
+    R = np.array(s[:2], float)
+    th = s[3]
+    for i in range(len(back)):
+        if i > 0:
+            Q = R - a[i - 1] * np.array([np.cos(th), np.sin(th)])
+            th = th - s[3 + i]
+            R = Q - d[i - 1] * np.array([np.cos(th), np.sin(th)])
+        e = np.array([np.cos(th), np.sin(th)])
+        n = np.array([-e[1], e[0]]) * width[i] / 2
+        out.append([R + back[i] * e - n, R + front[i] * e - n, R + front[i] * e + n, R + back[i] * e + n])
+    return np.array(out)
+
+
+def barrier(sd, W1, W2, q_inf, eps=1e-3):
+    if sd >= W2:
+        return 0.0
+    if sd > eps:
+        return -W1 * math.log(sd / W2)
+    return -W1 * math.log(eps / W2) + q_inf * (eps - sd)
+
+
+def signed_distance(A, B):
+    """shapely distance when apart; minus the smallest edge-normal overlap when overlapping."""
+    pa, pb = shapely.Polygon(A), shapely.Polygon(B)
+    if pa.intersection(pb).area <= 1e-12:
+        return float(pa.distance(pb))
+    best = np.inf
+    for P in (np.asarray(A), np.asarray(B)):
+        for i in range(len(P)):
+            e = P[(i + 1) % len(P)] - P[i]
+            nrm = np.array([e[1], -e[0]]) / np.hypot(*e)
+            pa_, pb_ = np.asarray(A) @ nrm, np.asarray(B) @ nrm
+            best = min(best, min(pa_.max(), pb_.max()) - max(pa_.min(), pb_.min()))
+    return -best
+
+
+def collision_cost(state, a, d, back, front, width, obstacles, margin, W1, W2, q_inf):
+    rects = footprints(state, a, d, back, front, width)
+    q = 0.0
+    for r in rects:
+        for o in obstacles:
+            q += barrier(signed_distance(r, o) - margin, W1, W2, q_inf)
+    for i in range(len(rects)):
+        for j in range(i + 1, len(rects)):
+            if shapely.Polygon(rects[i]).intersection(shapely.Polygon(rects[j])).area > 1e-12:
+                q += q_inf * -signed_distance(rects[i], rects[j])
+    return q

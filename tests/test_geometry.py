@@ -1,0 +1,111 @@
+"""Footprints, Eq. (22), overlap, distance and barrier kernels against shapely and NumPy twins."""
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import assume, given, settings, strategies as st
+
+import reference as ref
+from rtplan import kernels as K
+from rtplan.scenario import pack_obstacles
+
+coord = st.floats(-10, 10)
+
+
+def rect(cx, cy, th, L, W):
+    e = np.array([math.cos(th), math.sin(th)])
+    n = np.array([-e[1], e[0]])
+    c = np.array([cx, cy])
+    return np.array([c - L / 2 * e - W / 2 * n, c + L / 2 * e - W / 2 * n, c + L / 2 * e + W / 2 * n,
+                     c - L / 2 * e + W / 2 * n])
+
+
+rects = st.builds(rect, coord, coord, st.floats(-4, 4), st.floats(0.5, 8), st.floats(0.5, 4))
+
+
+@st.composite
+def convex_polygons(draw):
+    """Random convex polygon: the hull of 3-8 random points, counter-clockwise."""
+    pts = draw(st.lists(st.tuples(coord, coord), min_size=3, max_size=8))
+    hull = shapely.MultiPoint(pts).convex_hull
+    assume(hull.geom_type == "Polygon" and hull.area > 0.5)
+    hull = shapely.orient_polygons(hull) if hasattr(shapely, "orient_polygons") else shapely.geometry.polygon.orient(hull)
+    P = np.array(hull.exterior.coords[:-1])
+    e = np.roll(P, -1, 0) - P
+    assume(np.all(np.hypot(*e.T) > 1e-3))
+    return P
+
+
+@settings(max_examples=100, deadline=None)
+@given(s=st.lists(st.floats(-1, 1), min_size=7, max_size=7), n=st.integers(0, 3))
+def test_footprints_match_twin(s, n):
+    s = np.array([s[0] * 20, s[1] * 20, s[2], s[3] * 7] + s[4:4 + n])
+    a, d = np.array([0.3, 0.2, 0.0, 0.1])[:n + 1], np.array([2.6, 3.1, 2.0])[:n]
+    back, front, width = -np.array([0.5, 0.6, 0.5, 0.4])[:n + 1], np.array([2.6, 1.8, 1.6, 1.2])[:n + 1], np.array([1.6, 1.7, 1.5, 1.6])[:n + 1]
+    np.testing.assert_allclose(K.footprints(s, a, d, back, front, width), ref.footprints(s, a, d, back, front, width),
+                               atol=1e-12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(q=rects, px=coord, py=coord)
+def test_vertex_in_quad_is_shapely_contains(q, px, py):
+    poly = shapely.Polygon(q)
+    assume(poly.exterior.distance(shapely.Point(px, py)) > 1e-9)
+    assert K.vertex_in_quad(px, py, q) == poly.contains(shapely.Point(px, py))
+    assert K.point_in_convex(px, py, q, 4) == poly.contains(shapely.Point(px, py))
+
+
+@settings(max_examples=300, deadline=None)
+@given(A=rects, B=convex_polygons())
+def test_overlap_and_signed_distance_match_shapely(A, B):
+    pa, pb = shapely.Polygon(A), shapely.Polygon(B)
+    area = pa.intersection(pb).area
+    assume(area > 1e-6 or pa.distance(pb) > 1e-6)     # not a boundary touch
+    assert K.convex_overlap(A, 4, B, len(B)) == (area > 1e-6)
+    np.testing.assert_allclose(K.signed_distance(A, 4, B, len(B)), ref.signed_distance(A, B), atol=1e-9)
+    # a translation by the reported depth along some edge normal separates them
+    if area > 1e-6:
+        assert K.penetration_depth(A, 4, B, len(B)) > 0
+
+
+def test_crossing_rectangles_with_no_vertex_inside_are_seen():
+    """A plus sign: Eq. (22) alone finds no vertex of either inside the other."""
+    A, B = rect(0, 0, 0, 10, 1), rect(0, 0, math.pi / 2, 10, 1)
+    assert not any(K.vertex_in_quad(x, y, B) for x, y in A)
+    assert not any(K.vertex_in_quad(x, y, A) for x, y in B)
+    assert K.convex_overlap(A, 4, B, 4)
+    assert K.signed_distance(A, 4, B, 4) == pytest.approx(-1.0)
+
+
+def test_barrier_shape_and_continuity():
+    W1, W2, q = 0.001, 10.0, 100.0
+    assert K.barrier(10.0, W1, W2, q) == 0.0 and K.barrier(25.0, W1, W2, q) == 0.0
+    assert K.barrier(1.0, W1, W2, q) == pytest.approx(-W1 * math.log(0.1))
+    e = 1e-3
+    assert K.barrier(e + 1e-12, W1, W2, q) == pytest.approx(K.barrier(e - 1e-12, W1, W2, q), abs=1e-9)
+    assert K.barrier(-0.5, W1, W2, q) == pytest.approx(-W1 * math.log(e / W2) + q * (0.5 + e))
+    xs = np.linspace(-1, 12, 500)
+    vals = [K.barrier(x, W1, W2, q) for x in xs]
+    assert np.all(np.diff(vals) <= 1e-15)      # never increases as the body moves away
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=st.floats(0, 30), y=st.floats(0, 20), th=st.floats(-3.2, 3.2), p1=st.floats(-1, 1), p2=st.floats(-1, 1),
+       margin=st.floats(0, 0.4))
+def test_collision_cost_matches_twin(x, y, th, p1, p2, margin):
+    obst = [rect(12, 8, 0.3, 6, 3), rect(25, 4, -0.7, 4, 8), np.array([[2.0, 14], [8, 12], [9, 18], [4, 19]])]
+    o = pack_obstacles(obst)
+    a, d = np.array([0.3, 0.0, 0.0]), np.array([2.6, 2.6])
+    back, front, width = np.full(3, -0.5), np.array([2.6, 1.8, 1.6]), np.full(3, 1.6)
+    s = np.array([x, y, 0.0, th, p1 * 2.5, p2 * 2.5])
+    out = np.empty(1)
+    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.centres, o.radii, margin, 0.001, 10.0, 100.0, out)
+    expect = ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0)
+    np.testing.assert_allclose(out[0], expect, rtol=1e-9, atol=1e-9)
+
+
+def test_goal_coordinates_rotate_into_goal_frame():
+    rects_ = np.array([rect(5, 6, 0.4, 4, 2)])
+    g = K.goal_coordinates(rects_, 5.0, 6.0, 0.4)
+    np.testing.assert_allclose(np.abs(g), [[2, 1]] * 4, atol=1e-12)

@@ -1,0 +1,43 @@
+"""Phase 1: the grid path is collision-free at its clearance and fails cleanly when blocked."""
+import copy
+import tomllib
+
+import numpy as np
+import pytest
+import shapely
+
+from conftest import EXAMPLES
+from rtplan.path import NoPath, r0_target, shortest_path
+from rtplan.scenario import parse_scenario
+
+
+def test_path_keeps_its_clearance(paper_like):
+    p = shortest_path(paper_like, kg=5, margin=0.3)
+    r = 0.8 + 0.3
+    obst = shapely.union_all([shapely.Polygon(o) for o in paper_like.obstacles])
+    line = shapely.LineString(p.points)
+    assert line.distance(obst) > r - 0.2 / 2 ** 0.5 - 1e-9   # within a grid diagonal of the inflation
+    np.testing.assert_allclose(p.points[0], paper_like.start[:2])
+    np.testing.assert_allclose(p.points[-1], r0_target(paper_like))
+    assert p.length >= np.hypot(*(p.points[-1] - p.points[0]))
+    assert p.length == pytest.approx(line.length)
+
+
+def test_r0_target_centres_the_straightened_vehicle(paper_like):
+    # vehicle spans 6.0 m behind R0 and 2.6 m ahead: centre 1.7 m behind R0
+    np.testing.assert_allclose(r0_target(paper_like), [42.0 + 1.7, 32.0])
+
+
+def test_resample_is_equally_spaced_by_arc_length():
+    from rtplan.path import Path
+    p = Path(np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 4.0]]), 10.0, np.array([6.0, 4.0]), 0, 0)
+    C = p.resample(11)                     # every 1 m of arc: 6 along x, then 4 up
+    np.testing.assert_allclose(C[:7], np.column_stack([np.arange(7.0), np.zeros(7)]), atol=1e-12)
+    np.testing.assert_allclose(C[6:], np.column_stack([np.full(5, 6.0), np.arange(5.0)]), atol=1e-12)
+
+
+def test_walled_off_goal_has_no_path():
+    d = tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
+    d["obstacles"].append({"vertices": [[34.0, 29.5], [36.0, 29.5], [36.0, 35.0], [34.0, 35.0]]})
+    with pytest.raises(NoPath, match="not reachable"):
+        shortest_path(parse_scenario(d))

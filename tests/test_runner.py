@@ -1,0 +1,86 @@
+"""The phase runner's outcomes: infeasible before any NLP, failures named by phase, never an
+unverified `ok`."""
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from conftest import EXAMPLES, REPO
+from rtplan import runner, transcription
+from rtplan.cli import main
+from rtplan.phases import Settings
+from rtplan.scenario import builtin_scenario_path, parse_scenario
+
+FAST = Settings(nodes=12, refine_nodes=(16,))
+
+
+@pytest.fixture
+def doc():
+    return tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
+
+
+def _nlp_count(res):
+    return sum(1 for p in res.phases if p["phase"] >= 2)
+
+
+@pytest.mark.parametrize("mutate,needle", [
+    (lambda d: d["start"].update(x=15.0, y=5.0), "start footprint: the truck hits obstacles[0]"),
+    (lambda d: d["start"].update(x=4.5), "start footprint: the trailer 2 leaves the workspace"),
+    (lambda d: d["goal"].update(length=8.0), "goal.length 8 m cannot hold the straightened vehicle (8.60 m long)"),
+    (lambda d: d["goal"].update(width=1.5), "goal.width 1.5 m cannot hold the vehicle (1.6 m wide)"),
+    (lambda d: d["obstacles"].append({"vertices": [[34.0, 29.5], [36.0, 29.5], [36.0, 35.0], [34.0, 35.0]]}),
+     "phase 1 (path): the goal area is not reachable"),
+])
+def test_infeasible_before_any_nlp(doc, mutate, needle):
+    mutate(doc)
+    res = runner.plan(parse_scenario(doc), FAST)
+    assert res.status == "infeasible" and res.message.startswith(needle), res.message
+    assert _nlp_count(res) == 0
+    out = runner.plan_document(res)
+    assert out["status"] == "infeasible" and out["message"] == res.message
+
+
+def test_infeasible_exit_code(tmp_path, capsys, doc):
+    doc["goal"]["length"] = 8.0
+    p = tmp_path / "s.json"
+    p.write_text(json.dumps(doc))
+    assert main(["plan", str(p), "-o", str(tmp_path / "o.json")]) == 1
+    assert json.loads((tmp_path / "o.json").read_text())["status"] == "infeasible"
+
+
+def test_budget_exhausted_names_the_phase(paper_like):
+    res = runner.plan(paper_like, FAST, budget_s=0.8)
+    assert res.status == "failed"
+    assert "budget" in res.message and "phase" in res.message
+    assert res.trajectory is not None or _nlp_count(res) == 0
+
+
+def test_nan_in_a_kernel_fails_that_phase(paper_like, monkeypatch):
+    real = transcription.OCP.evaluate
+
+    def poisoned(self, z):
+        f, eq, ineq = real(self, z)
+        return (np.nan if self.zero_end_speed and self.obstacles is None else f), eq, ineq   # Phase 3 only
+    monkeypatch.setattr(transcription.OCP, "evaluate", poisoned)
+    res = runner.plan(paper_like, FAST)
+    assert res.status == "failed"
+    assert res.message == "phase 3 (velocity profile): a kernel returned NaN or inf"
+    assert [p["phase"] for p in res.phases] == [1, 2, 3]
+
+
+def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
+    from rtplan.verify import Verdict
+    monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
+    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16)))
+    assert res.status == "failed" and "rejected for the test" in res.message
+    assert [p["phase"] for p in res.phases].count(6) == 2         # every refinement round was tried
+    doc = runner.plan_document(res)
+    assert doc["status"] == "failed" and "trajectory" in doc      # the best attempt is kept
+
+
+def test_builtin_scenario_is_the_paper_like_example():
+    assert builtin_scenario_path().read_text() == (EXAMPLES / "paper_like.toml").read_text()
+    shared = REPO.parent / "shared" / "scenarios" / "paper_like.toml"
+    if shared.exists():
+        assert shared.read_text() == builtin_scenario_path().read_text()

@@ -1,0 +1,107 @@
+"""Scenario validation: every bad input exits 2 with one line naming the key."""
+import copy
+import json
+import math
+import tomllib
+
+import pytest
+
+from conftest import EXAMPLES
+from rtplan.cli import main
+from rtplan.scenario import ScenarioError, parse_scenario
+
+
+@pytest.fixture
+def doc():
+    return tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
+
+
+def _run_cli(tmp_path, capsys, d):
+    p = tmp_path / "s.json"
+    p.write_text(json.dumps(d))
+    code = main(["plan", str(p), "-o", str(tmp_path / "plan.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    return code, err
+
+
+CASES = [
+    (lambda d: d["vehicle"]["truck"].pop("wheelbase"), "vehicle.truck.wheelbase: missing required key"),
+    (lambda d: d.pop("goal"), "goal: missing required table"),
+    (lambda d: d["vehicle"].__setitem__("max_speed", "fast"), "vehicle.max_speed: must be a number, got str"),
+    (lambda d: d["vehicle"]["trailers"][1].__setitem__("width", -1.6), "vehicle.trailers[1].width: must be positive, got -1.6"),
+    (lambda d: d["vehicle"]["truck"].__setitem__("wheelbase", 0), "vehicle.truck.wheelbase: must be positive, got 0"),
+    (lambda d: d["vehicle"].__setitem__("max_steer", 1.7), "vehicle.max_steer: must lie in (0, pi/2), got 1.7"),
+    (lambda d: d["vehicle"].__setitem__("max_articulation", 0.0), "vehicle.max_articulation: must lie in (0, pi/2), got 0"),
+    (lambda d: d["start"].__setitem__("articulation", [0.0]), "start.articulation: needs one angle per trailer (2), got 1"),
+    (lambda d: d["obstacles"][3].__setitem__("vertices", [[0, 0], [4, 0], [1, 1], [0, 4]]),
+     "obstacles[3].vertices: must be a convex polygon with vertices in order (non-convex)"),
+    (lambda d: d["obstacles"][0].__setitem__("vertices", [[0, 0], [4, 4], [4, 0], [0, 4]]),
+     "obstacles[0].vertices: must be a convex polygon with vertices in order (self-intersecting)"),
+    (lambda d: d["obstacles"][2].__setitem__("vertices", [[0, 0], [1, 1], [2, 2]]), "obstacles[2].vertices: is degenerate (zero area)"),
+    (lambda d: d["obstacles"][2].__setitem__("vertices", [[0, 0], [1, 1]]),
+     "obstacles[2].vertices: must be a list of at least three [x, y] vertices"),
+    (lambda d: d["workspace"].__setitem__("x", [50.0, -1.0]), "workspace.x: min must be below max, got [50.0, -1.0]"),
+    (lambda d: d.__setitem__("schema", "rtplan.scenario/9"), "schema: must be 'rtplan.scenario/1', got 'rtplan.scenario/9'"),
+    (lambda d: d.__setitem__("motion", "sideways"), "motion: must be one of forward, reverse, any, got 'sideways'"),
+]
+
+
+@pytest.mark.parametrize("mutate,message", CASES, ids=[m.split(":")[0] for _, m in CASES])
+def test_bad_input_exits_2_with_the_key(tmp_path, capsys, doc, mutate, message):
+    mutate(doc)
+    code, err = _run_cli(tmp_path, capsys, doc)
+    assert code == 2
+    assert err == [f"rtplan: error: {message}"]
+    assert not (tmp_path / "plan.json").exists()
+
+
+def test_nan_is_rejected(tmp_path, capsys, doc):
+    p = tmp_path / "s.toml"
+    text = (EXAMPLES / "paper_like.toml").read_text().replace("max_speed = 3.0", "max_speed = nan")
+    p.write_text(text)
+    assert main(["plan", str(p), "-o", str(tmp_path / "o.json")]) == 2
+    assert capsys.readouterr().err.strip() == "rtplan: error: vehicle.max_speed: must be finite, got nan"
+
+
+def test_unreadable_toml(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text("schema = [")
+    assert main(["plan", str(p)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"rtplan: error: {p}: not valid TOML")
+
+
+def test_missing_file(tmp_path, capsys):
+    assert main(["plan", str(tmp_path / "nope.toml")]) == 2
+    assert "cannot read file" in capsys.readouterr().err
+
+
+def test_unknown_keys_warn_but_load(doc):
+    doc["colour"] = "red"
+    doc["vehicle"]["truck"]["horn"] = True
+    with pytest.warns(UserWarning) as rec:
+        sc = parse_scenario(doc)
+    assert {str(w.message) for w in rec} == {"colour: unknown key, ignored", "vehicle.truck.horn: unknown key, ignored"}
+    assert sc.vehicle.n_trailers == 2
+
+
+def test_unknown_planner_setting(tmp_path, capsys, doc):
+    doc["planner"] = {"nodez": 3}
+    code, err = _run_cli(tmp_path, capsys, doc)
+    assert code == 2 and err == ["rtplan: error: planner.nodez: unknown planner setting"]
+
+
+def test_clockwise_obstacles_are_reoriented(doc):
+    doc["obstacles"][0]["vertices"] = doc["obstacles"][0]["vertices"][::-1]
+    sc = parse_scenario(doc)
+    P = sc.obstacles[0]
+    area2 = sum(P[i, 0] * P[(i + 1) % 4, 1] - P[(i + 1) % 4, 0] * P[i, 1] for i in range(4))
+    assert area2 > 0
+
+
+def test_parsed_vehicle_geometry(doc):
+    sc = parse_scenario(doc)
+    v = sc.vehicle
+    assert v.straight_extent() == pytest.approx((6.0, 2.6))     # 0.3 + 2.6 + 2.6 + 0.5 behind, 2.0 + 0.6 ahead
+    assert list(v.front) == [2.6, 1.8, 1.6] and list(v.back) == [-0.5, -0.5, -0.5]
+    assert sc.goal.heading_tolerance == pytest.approx(math.pi / 2)

@@ -1,0 +1,75 @@
+"""The phase NLP: layout round trip, Eq. (21) smoothness, and exact incremental evaluation."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from rtplan import phases as P
+from rtplan.path import shortest_path
+from rtplan.transcription import OCP, smoothness
+
+
+@pytest.fixture(scope="module")
+def ctx(paper_like):
+    return P.make_context(paper_like, P.Settings(), shortest_path(paper_like), None)
+
+
+def _full_ocp(ctx, n=12, **kw):
+    return P._full_ocp(ctx, n, 30.0, 0.15, weights=P.Weights(du1=10, du2=10, length=1, ref=1),
+                       ref_xy=np.zeros((n, 2)), **kw)
+
+
+def _random_z(ocp, rng):
+    lb, ub = ocp.bounds()
+    return lb + (ub - lb) * rng.uniform(0.05, 0.95, size=lb.shape)
+
+
+def test_smoothness_is_eq21_trapezoid():
+    u = np.array([0.0, 1.0, 3.0, 2.0, 2.5])
+    N = len(u)
+    expect = (0.5 * (u[0] - u[1]) ** 2 + sum((u[n] - u[n + 1]) ** 2 for n in range(1, N - 2))
+              + 0.5 * (u[N - 2] - u[N - 1]) ** 2) / N
+    assert smoothness(u) == pytest.approx(expect)
+
+
+def test_pack_unpack_round_trip(ctx):
+    ocp = _full_ocp(ctx)
+    rng = np.random.default_rng(0)
+    z = _random_z(ocp, rng)
+    X, U, T = ocp.unpack(z)
+    np.testing.assert_array_equal(ocp.pack(X.copy(), U.copy(), T), z)
+    np.testing.assert_array_equal(X[0], ctx.scenario.start)
+    assert U[0, 0] == 0 and U[-1, 0] == 0          # Eq. (19) by elimination
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), j=st.integers(0, 10_000), dz=st.floats(-0.3, 0.3), free_time=st.booleans())
+def test_incremental_evaluation_is_bit_identical(ctx, seed, j, dz, free_time):
+    rng = np.random.default_rng(seed)
+    if free_time:
+        ocp = P._truck_ocp(ctx, 10, 50.0, free_time=True, fixed_speed=1.0, track=ctx.path.resample(10),
+                           weights=P.Weights(track=50, time=1), goal_mode="r0_box", goal_box=ctx.r0_box())
+        make = lambda: P._truck_ocp(ctx, 10, 50.0, free_time=True, fixed_speed=1.0, track=ctx.path.resample(10),
+                                    weights=P.Weights(track=50, time=1), goal_mode="r0_box", goal_box=ctx.r0_box())
+    else:
+        ocp = _full_ocp(ctx)
+        make = lambda: _full_ocp(ctx)
+    z0 = _random_z(ocp, rng)
+    ocp.evaluate(z0)                       # becomes the reference point
+    z1 = z0.copy()
+    z1[j % len(z1)] += dz
+    f_inc, eq_inc, in_inc = ocp.evaluate(z1)
+    f_full, eq_full, in_full = make().evaluate(z1)
+    assert f_inc == f_full
+    np.testing.assert_array_equal(eq_inc, eq_full)
+    np.testing.assert_array_equal(in_inc, in_full)
+
+
+def test_probe_recomputes_only_its_intervals(ctx):
+    ocp = _full_ocp(ctx)
+    z = _random_z(ocp, np.random.default_rng(1))
+    ocp.evaluate(z)
+    for j in range(len(z)):
+        z1 = z.copy()
+        z1[j] += 1e-6
+        ocp.evaluate(z1)
+    assert ocp.full_evaluations == 1 and ocp.partial_evaluations == len(z)

@@ -1,0 +1,106 @@
+"""Dense verification agrees with the shared independent checker and rejects what it should."""
+import json
+import math
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+
+from conftest import EXAMPLES, VERIFIER
+from rtplan import kernels as K
+from rtplan.scenario import parse_scenario
+from rtplan.verify import dense_check
+
+SIMPLE = {
+    "schema": "rtplan.scenario/1", "name": "straight drive",
+    "vehicle": {"steer_time_constant": 0.5, "max_steer": 1.0, "max_speed": 3.0, "max_articulation": 1.0,
+                "truck": {"wheelbase": 2.0, "hitch_offset": 0.3, "front_overhang": 0.6, "rear_overhang": 0.5, "width": 1.6},
+                "trailers": [{"length": 2.6, "hitch_offset": 0.0, "front_overhang": 1.8, "rear_overhang": 0.5, "width": 1.6}]},
+    "start": {"x": 5.0, "y": 5.0, "heading": 0.0, "articulation": [0.0]},
+    "goal": {"x": 21.0, "y": 5.0, "heading": 0.0, "length": 10.0, "width": 3.0},
+    "workspace": {"x": [0.0, 30.0], "y": [0.0, 10.0]},
+    "obstacles": [{"vertices": [[10.0, 7.5], [14.0, 7.5], [14.0, 10.0], [10.0, 10.0]]}],
+}
+
+
+def straight_plan(sc, dist=16.0, T=20.0, n=21):
+    """Speed ramp 0 -> v -> 0 (triangle) covering `dist`; nodes simulated exactly."""
+    t = np.linspace(0, T, n)
+    u1 = np.interp(t, [0, T / 2, T], [0, 2 * dist / T, 0])
+    u2 = np.zeros(n)
+    X = np.tile(sc.start, (n, 1)).astype(float)
+    X[:, 0] = sc.start[0] + np.concatenate([[0], np.cumsum(0.5 * (u1[1:] + u1[:-1]) * np.diff(t))])
+    return t, X, u1, u2
+
+
+def _plan_doc(sc, t, X, u1, u2):
+    return {"schema": "rtplan.plan/1", "status": "ok", "trajectory": {
+        "t": t.tolist(), "x": X[:, 0].tolist(), "y": X[:, 1].tolist(), "heading": X[:, 3].tolist(),
+        "steer": X[:, 2].tolist(), "articulation": [X[:, 4 + i].tolist() for i in range(sc.vehicle.n_trailers)],
+        "speed": u1.tolist(), "steer_command": u2.tolist()}}
+
+
+def _shared(tmp_path, doc_s, doc_p):
+    s, p = tmp_path / "s.json", tmp_path / "p.json"
+    s.write_text(json.dumps(doc_s))
+    p.write_text(json.dumps(doc_p))
+    r = subprocess.run([sys.executable, str(VERIFIER), str(s), str(p)], capture_output=True, text=True)
+    return json.loads(r.stdout)
+
+
+def test_straight_drive_passes():
+    sc = parse_scenario(SIMPLE)
+    v = dense_check(sc, *straight_plan(sc))
+    assert v.passed, v.problems
+    assert v.figures["max_node_drift_m"] < 1e-6
+    assert v.figures["min_clearance_m"] == pytest.approx(7.5 - 5.8, abs=1e-6)   # truck side 0.8 m below y=6
+
+
+@pytest.mark.parametrize("defect,needle", [
+    ("obstacle", "hits obstacle 0"), ("drift", "leaves the planned nodes"), ("end_speed", "not zero"),
+    ("goal", "not inside the goal area"), ("speed", "exceeds 3.0"), ("workspace", "leaves the workspace"),
+])
+def test_rejections(tmp_path, defect, needle):
+    d = json.loads(json.dumps(SIMPLE))
+    sc = parse_scenario(d)
+    t, X, u1, u2 = straight_plan(sc)
+    if defect == "obstacle":
+        d["obstacles"][0]["vertices"] = [[12.0, 5.5], [14.0, 5.5], [14.0, 10.0], [12.0, 10.0]]
+    elif defect == "drift":
+        X[:, 0] += np.linspace(0, 0.5, len(t))
+    elif defect == "end_speed":
+        u1[-1] = 0.1
+    elif defect == "goal":
+        t, X, u1, u2 = straight_plan(sc, dist=8.0)
+    elif defect == "speed":
+        t, X, u1, u2 = straight_plan(sc, dist=16.0, T=10.0)
+    elif defect == "workspace":
+        d["workspace"]["x"] = [4.0, 30.0]
+    sc = parse_scenario(d)
+    v = dense_check(sc, t, X, u1, u2)
+    assert not v.passed and any(needle in p for p in v.problems), v.problems
+    if VERIFIER.exists():
+        assert not _shared(tmp_path, d, _plan_doc(sc, t, X, u1, u2))["executable"]
+
+
+def test_agrees_with_shared_verifier_on_a_turn(tmp_path):
+    """A gentle S-turn in an empty yard: both checkers pass it and report the same articulation."""
+    d = json.loads(json.dumps(SIMPLE))
+    d["obstacles"] = []
+    d["workspace"] = {"x": [0.0, 40.0], "y": [-10.0, 20.0]}
+    d["goal"] = {"x": 21.0, "y": 10.0, "heading": 0.0, "length": 30.0, "width": 20.0}
+    sc = parse_scenario(d)
+    n, T = 31, 20.0
+    t = np.linspace(0, T, n)
+    u1 = np.interp(t, [0, 4, 16, 20], [0, 1.2, 1.2, 0])
+    u2 = 0.3 * np.sin(2 * np.pi * t / T)
+    X = K.simulate(sc.start.copy(), np.column_stack([u1, u2]), T / (n - 1), 8, 2.0, 0.5, sc.vehicle.a, sc.vehicle.d)
+    v = dense_check(sc, t, X, u1, u2)
+    assert v.passed, v.problems
+    if VERIFIER.exists():
+        rep = _shared(tmp_path, d, _plan_doc(sc, t, X, u1, u2))
+        assert rep["executable"], rep["problems"]
+        assert rep["max_articulation"] == pytest.approx(v.figures["max_articulation"], abs=1e-6)
+        assert rep["max_node_drift_m"] == pytest.approx(v.figures["max_node_drift_m"], abs=1e-6)
