@@ -106,7 +106,7 @@ def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray
     polys = body_polygons(scenario, dense)
     m, nb = polys.shape
     if scenario.obstacles:
-        obst = shapely.polygons([o for o in scenario.obstacles])
+        obst = np.array([shapely.Polygon(o) for o in scenario.obstacles], dtype=object)
         flat = polys.ravel()
         hit = shapely.intersects(flat[:, None], obst[None, :]).reshape(m, nb, len(obst))
         dist = shapely.distance(flat[:, None], obst[None, :]).reshape(m, nb, len(obst))

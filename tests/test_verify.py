@@ -21,7 +21,9 @@ SIMPLE = {
     "start": {"x": 5.0, "y": 5.0, "heading": 0.0, "articulation": [0.0]},
     "goal": {"x": 21.0, "y": 5.0, "heading": 0.0, "length": 10.0, "width": 3.0},
     "workspace": {"x": [0.0, 30.0], "y": [0.0, 10.0]},
-    "obstacles": [{"vertices": [[10.0, 7.5], [14.0, 7.5], [14.0, 10.0], [10.0, 10.0]]}],
+    "obstacles": [{"vertices": [[10.0, 7.5], [14.0, 7.5], [14.0, 10.0], [10.0, 10.0]]},
+                  # a pentagon: obstacles need not share a vertex count
+                  {"vertices": [[26.0, 8.0], [28.0, 7.5], [29.5, 8.5], [28.5, 10.0], [26.5, 9.8]]}],
 }
 
 

@@ -1,0 +1,108 @@
+"""python -m rtplan.bench [--cases DIR|FILE ...] [--repeat K] [--out REPORT.json] [--quick] [--skip-phase 4]
+   python -m rtplan.bench compare REPORT ... [--markdown] [--case NAME] [--estimate NAME=SCORE]
+   python -m rtplan.bench --robustness [--count 50] [--seed 0] [--jobs 1] [--out FILE]
+   python -m rtplan.bench score
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _cases(items: list[str] | None) -> list[Path]:
+    from .harness import default_cases
+    if not items:
+        return default_cases()
+    out: list[Path] = []
+    for it in items:
+        p = Path(it)
+        if p.is_dir():
+            out += sorted(p.glob("*.toml"))
+        elif p.exists():
+            out.append(p)
+        else:
+            raise SystemExit(f"rtplan.bench: error: {it}: no such case file or folder")
+    return out
+
+
+def main_bench(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="python -m rtplan.bench", description="Benchmark the planner on this machine.")
+    ap.add_argument("--cases", nargs="+", help="case files or folders (default: examples/)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--out", help="report file (default bench/reports/<label>-<time>.json)")
+    ap.add_argument("--quick", action="store_true", help="smallest settings, one repeat: a smoke check")
+    ap.add_argument("--skip-phase", type=int, choices=[4], help="also run without this phase (Table 3 ablation)")
+    ap.add_argument("--label", help="column name of this machine/configuration in `compare`")
+    ap.add_argument("--geekbench-single", type=int)
+    ap.add_argument("--geekbench-multi", type=int)
+    ap.add_argument("--no-jit", action="store_true", help="skip the cold-cache compile measurement")
+    ap.add_argument("--robustness", action="store_true", help="plan random yards instead (see --count)")
+    ap.add_argument("--count", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=1)
+    a = ap.parse_args(argv)
+    if a.robustness:
+        from .robustness import robustness
+        rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs)
+        out = Path(a.out or f"bench/reports/robustness-seed{a.seed}-n{a.count}.json")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(rep, indent=1))
+        s = {k: v for k, v in rep.items() if k != "runs"}
+        _say(f"robustness: {s['ok_share']:.0%} ok, {s['verified_share_of_ok']:.0%} of ok verified, median "
+             f"{s['median_seconds']:.1f} s, worst {s['worst_seconds']:.1f} s -> {out}"
+             if s["verified_share_of_ok"] is not None else f"robustness: {s['ok_share']:.0%} ok -> {out}")
+        return 0
+    from .harness import run_bench
+    gb = None
+    if a.geekbench_single or a.geekbench_multi:
+        gb = {"single": a.geekbench_single, "multi": a.geekbench_multi}
+    rep = run_bench(_cases(a.cases), repeat=1 if a.quick else a.repeat, quick=a.quick, skip_phase=a.skip_phase,
+                    label=a.label, geekbench=gb, jit=not (a.no_jit or a.quick))
+    out = Path(a.out) if a.out else Path("bench/reports") / f"{rep['label']}-{rep['created'][:19].replace(':', '')}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(rep, indent=1))
+    _say(f"bench: report -> {out}")
+    return 0
+
+
+def main_compare(argv: list[str]) -> int:
+    from .report import ReportError, compare_rows, load, render
+    ap = argparse.ArgumentParser(prog="python -m rtplan.bench compare", description="Compare bench reports.")
+    ap.add_argument("reports", nargs="+")
+    ap.add_argument("--case", default="paper_like")
+    ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--estimate", action="append", default=[], metavar="NAME=SCORE",
+                    help="project a machine with no report from its rtplan CPU score (labelled an estimate)")
+    a = ap.parse_args(argv)
+    try:
+        reps = [load(p) for p in a.reports]
+        est = {}
+        for e in a.estimate:
+            name, _, val = e.rpartition("=")
+            est[name] = float(val)
+    except (ReportError, ValueError) as e:
+        _say(f"rtplan.bench: error: {e}")
+        return 2
+    print(render(*compare_rows(reps, a.case, est), markdown=a.markdown))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["compare"]:
+        return main_compare(argv[1:])
+    if argv[:1] == ["score"]:
+        from .cpuscore import cpu_score
+        print(json.dumps(cpu_score(), indent=1))
+        return 0
+    return main_bench(argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,134 @@
+"""The `rtplan.bench/1` report: its schema, a validator, and the cross-machine comparison table.
+
+A report is one JSON object:
+    schema        "rtplan.bench/1"
+    created       ISO 8601 time (UTC)
+    label         short name of the machine/configuration (a column header in `compare`)
+    machine       facts (rtplan.bench.machine.machine_facts)
+    cpu_score     {"score": float, "seconds_per_call": {...}, "reference": str, ...}
+    geekbench6    null or {"single": int, "multi": int} as measured by the user
+    jit           {"compile_s": float|null, "cache_load_s": float|null}
+    settings      {"repeat": int, "quick": bool, "skip_phase": int|null}
+    cases         [{"name", "file", "variant" ("full" | "skip-phase-4"), "status", "verified",
+                    "total_seconds": {"min","median","max"},
+                    "phases": [{"phase", "name", "seconds": {"min","median","max"},
+                                "evaluations", "iterations", "nodes", "converged"}]}]
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+SCHEMA = "rtplan.bench/1"
+PAPER = {"label": "paper (MATLAB fmincon, i7-11390H)", "paper_like": 363.8}
+
+_REQUIRED = {"schema": str, "created": str, "label": str, "machine": dict, "cpu_score": dict, "jit": dict,
+             "settings": dict, "cases": list}
+_CASE = {"name": str, "variant": str, "status": str, "verified": bool, "total_seconds": dict, "phases": list}
+_PHASE = {"phase": int, "name": str, "seconds": dict}
+
+
+class ReportError(ValueError):
+    pass
+
+
+def validate(doc: dict) -> dict:
+    """Raise ReportError naming the first field that breaks the schema; return doc."""
+    def need(obj, spec, where):
+        for k, t in spec.items():
+            if k not in obj:
+                raise ReportError(f"{where}{k}: missing")
+            if not isinstance(obj[k], t):
+                raise ReportError(f"{where}{k}: must be {t.__name__}")
+    if not isinstance(doc, dict):
+        raise ReportError("report must be a JSON object")
+    need(doc, _REQUIRED, "")
+    if doc["schema"] != SCHEMA:
+        raise ReportError(f"schema: must be {SCHEMA!r}")
+    if not isinstance(doc["cpu_score"].get("score"), (int, float)) or doc["cpu_score"]["score"] <= 0:
+        raise ReportError("cpu_score.score: must be a positive number")
+    for i, c in enumerate(doc["cases"]):
+        need(c, _CASE, f"cases[{i}].")
+        for s in ("min", "median", "max"):
+            if not isinstance(c["total_seconds"].get(s), (int, float)):
+                raise ReportError(f"cases[{i}].total_seconds.{s}: must be a number")
+        for j, p in enumerate(c["phases"]):
+            need(p, _PHASE, f"cases[{i}].phases[{j}].")
+    return doc
+
+
+def load(path: str | Path) -> dict:
+    try:
+        return validate(json.loads(Path(path).read_text()))
+    except (OSError, json.JSONDecodeError) as e:
+        raise ReportError(f"{path}: {e}") from None
+    except ReportError as e:
+        raise ReportError(f"{path}: {e}") from None
+
+
+def _case(doc: dict, name: str, variant: str = "full") -> dict | None:
+    return next((c for c in doc["cases"] if c["name"] == name and c["variant"] == variant), None)
+
+
+def _phase_medians(case: dict) -> dict[int, float]:
+    out: dict[int, float] = {}
+    for p in case["phases"]:
+        out[p["phase"]] = out.get(p["phase"], 0.0) + p["seconds"]["median"]   # Phase 6 rounds add up
+    return out
+
+
+def compare_rows(reports: list[dict], case: str = "paper_like", estimates: dict[str, float] | None = None) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the comparison table for one case (one column per report)."""
+    estimates = estimates or {}
+    cols = [r["label"] for r in reports] + [f"{k} (estimate)" for k in estimates] + [PAPER["label"]]
+    fmt = lambda x, p=2: "-" if x is None else f"{x:.{p}f}"
+    cases = [_case(r, case) for r in reports]
+    base_norm = None
+    norms = []
+    for r, c in zip(reports, cases):
+        norm = c["total_seconds"]["median"] * r["cpu_score"]["score"] / 1000.0 if c else None
+        norms.append(norm)
+        if base_norm is None:
+            base_norm = norm
+    rows: list[list[str]] = []
+    phase_ids = sorted({p for c in cases if c for p in _phase_medians(c)})
+    for ph in phase_ids:
+        row = [f"phase {ph} median [s]"]
+        for c in cases:
+            row.append(fmt(_phase_medians(c).get(ph)) if c else "-")
+        row += ["-"] * len(estimates) + ["-"]
+        rows.append(row)
+    totals = [c["total_seconds"]["median"] if c else None for c in cases]
+    est_totals = [base_norm * 1000.0 / s if base_norm else None for s in estimates.values()]
+    rows.append(["total median [s]"] + [fmt(t) for t in totals] + [fmt(t) for t in est_totals]
+                + [fmt(PAPER.get(case), 1) if case in PAPER else "-"])
+    rows.append(["status / verified"] + [f"{c['status']} / {'yes' if c['verified'] else 'no'}" if c else "-" for c in cases]
+                + ["-"] * len(estimates) + ["ok / -" if case in PAPER else "-"])
+    rows.append(["CPU score (rtplan)"] + [fmt(r["cpu_score"]["score"], 0) for r in reports]
+                + [fmt(s, 0) for s in estimates.values()] + ["-"])
+    gb = [r.get("geekbench6") or {} for r in reports]
+    if any(gb):
+        rows.append(["GeekBench 6 single/multi"] + [f"{g.get('single', '-')}/{g.get('multi', '-')}" if g else "-" for g in gb]
+                    + ["-"] * len(estimates) + ["-"])
+    rows.append(["total x score/1000 [s]"] + [fmt(n) for n in norms] + [fmt(base_norm) if base_norm else "-"] * len(estimates) + ["-"])
+    first = totals[0] if totals and totals[0] else None
+    ratio = [fmt(t / first) if (t and first) else "-" for t in totals] + [fmt(t / first) if (t and first) else "-" for t in est_totals]
+    paper_ratio = fmt(PAPER[case] / first) if (case in PAPER and first) else "-"
+    rows.append(["time / first column"] + ratio + [paper_ratio])
+    skipped = [_case(r, case, "skip-phase-4") for r in reports]
+    if any(skipped):
+        rows.append(["total without phase 4 [s]"] + [fmt(c["total_seconds"]["median"]) if c else "-" for c in skipped]
+                    + ["-"] * len(estimates) + ["-"])
+    jit = [r["jit"].get("compile_s") for r in reports]
+    rows.append(["JIT compile, cold cache [s]"] + [fmt(j) for j in jit] + ["-"] * len(estimates) + ["-"])
+    return [f"{case}"] + cols, rows
+
+
+def render(header: list[str], rows: list[list[str]], markdown: bool = False) -> str:
+    if markdown:
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        return "\n".join(lines)
+    widths = [max(len(str(x[i])) for x in [header] + rows) for i in range(len(header))]
+    line = lambda r: "  ".join(str(x).ljust(w) if i == 0 else str(x).rjust(w) for i, (x, w) in enumerate(zip(r, widths)))
+    return "\n".join([line(header), "  ".join("-" * w for w in widths)] + [line(r) for r in rows])

@@ -1,0 +1,1 @@
+"""Scenario generators (rtplan.scenarios.random)."""

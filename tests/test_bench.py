@@ -1,0 +1,104 @@
+"""rtplan.bench: machine facts from sample /proc trees, the report schema, the compare table."""
+import copy
+import json
+
+import pytest
+
+from conftest import HERE
+from rtplan.bench import report
+from rtplan.bench.__main__ import main as bench_main
+from rtplan.bench.machine import cpu_facts, memory_gib, os_name
+
+MACHINES = HERE / "data" / "machines"
+
+
+def test_raspberry_pi_4_facts():
+    f = cpu_facts(MACHINES / "pi4")
+    assert f["board"] == "Raspberry Pi 4 Model B Rev 1.4"          # NUL stripped
+    assert f["core"] == "Cortex-A72" and f["cpu_part"] == "0xd08"
+    assert f["model"] == "Raspberry Pi 4 Model B Rev 1.4 (Cortex-A72)"   # no "model name" line on a Pi
+    assert f["cores"] == 4
+    assert f["frequency_mhz"] == {"cur_mhz": 1800.0, "max_mhz": 1800.0} and f["governor"] == "ondemand"
+    assert memory_gib(MACHINES / "pi4") == pytest.approx(7.63, abs=0.01)
+    assert os_name(MACHINES / "pi4") == "Debian GNU/Linux 12 (bookworm)"
+
+
+def test_raspberry_pi_5_facts():
+    f = cpu_facts(MACHINES / "pi5")
+    assert f["board"] == "Raspberry Pi 5 Model B Rev 1.0" and f["core"] == "Cortex-A76" and f["cores"] == 4
+    assert f["frequency_mhz"]["max_mhz"] == 2400.0
+
+
+def test_x86_facts():
+    f = cpu_facts(MACHINES / "x86")
+    assert f["model"] == "11th Gen Intel(R) Core(TM) i7-11390H @ 3.40GHz"
+    assert f["board"] is None and f["core"] is None and f["cores"] == 8
+    assert f["frequency_mhz"] == {"max_mhz": 5000.0, "cur_mhz": 2918.4} and f["governor"] == "powersave"
+
+
+def _sample(label, score, phases, total, skip_total=None):
+    case = {"name": "paper_like", "file": "examples/paper_like.toml", "variant": "full", "status": "ok",
+            "verified": True, "total_seconds": {"min": total, "median": total, "max": total},
+            "phases": [{"phase": p, "name": f"p{p}", "seconds": {"min": s, "median": s, "max": s}, "evaluations": 10,
+                        "iterations": 2, "nodes": 26, "converged": True} for p, s in phases]}
+    cases = [case]
+    if skip_total:
+        c2 = copy.deepcopy(case)
+        c2["variant"] = "skip-phase-4"
+        c2["total_seconds"] = {"min": skip_total, "median": skip_total, "max": skip_total}
+        cases.append(c2)
+    return {"schema": "rtplan.bench/1", "created": "2026-12-13T21:00:00+00:00", "label": label,
+            "machine": {"architecture": "x86_64"}, "cpu_score": {"score": score}, "geekbench6": None,
+            "jit": {"compile_s": 20.0, "cache_load_s": 1.0}, "settings": {"repeat": 3, "quick": False},
+            "cases": cases}
+
+
+def test_schema_rejects_what_it_should():
+    good = _sample("a", 1000, [(1, 0.2)], 10.0)
+    assert report.validate(good) is good
+    for mutate, msg in [(lambda d: d.pop("cpu_score"), "cpu_score: missing"),
+                        (lambda d: d.__setitem__("schema", "x"), "schema: must be 'rtplan.bench/1'"),
+                        (lambda d: d["cases"][0]["total_seconds"].pop("median"), "cases[0].total_seconds.median"),
+                        (lambda d: d["cpu_score"].__setitem__("score", -1), "cpu_score.score")]:
+        d = copy.deepcopy(good)
+        mutate(d)
+        with pytest.raises(report.ReportError, match=msg.replace("[", r"\[").replace("]", r"\]")):
+            report.validate(d)
+
+
+def test_compare_table(tmp_path, capsys):
+    a = _sample("x86-1thread", 1000.0, [(1, 0.2), (2, 2.0), (6, 3.0), (6, 1.0)], 20.0, skip_total=80.0)
+    b = _sample("pi5", 400.0, [(1, 0.6), (2, 5.0), (6, 8.0)], 50.0)
+    pa, pb = tmp_path / "a.json", tmp_path / "b.json"
+    pa.write_text(json.dumps(a))
+    pb.write_text(json.dumps(b))
+    assert bench_main(["compare", str(pa), str(pb), "--estimate", "Raspberry Pi 4=200"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split("  ")[0]: line.split() for line in out.splitlines()}
+    assert "x86-1thread" in out and "pi5" in out and "Raspberry Pi 4 (estimate)" in out and "paper" in out
+    assert rows["phase 6 median [s]"][-4:] == ["4.00", "8.00", "-", "-"]          # rounds add up
+    assert rows["total median [s]"][-4:] == ["20.00", "50.00", "100.00", "363.8"]  # estimate: 20 * 1000/200
+    assert rows["time / first column"][-4:] == ["1.00", "2.50", "5.00", "18.19"]
+    assert rows["total without phase 4 [s]"][-4:-2] == ["80.00", "-"]
+    assert rows["total x score/1000 [s]"][-4:-2] == ["20.00", "20.00"]
+    assert bench_main(["compare", str(pa), "--markdown"]) == 0
+    md = capsys.readouterr().out.splitlines()
+    assert md[0].startswith("| paper_like | x86-1thread |") and md[1].startswith("|---|")
+
+
+def test_compare_rejects_a_bad_report(tmp_path, capsys):
+    p = tmp_path / "bad.json"
+    p.write_text("{}")
+    assert bench_main(["compare", str(p)]) == 2
+    assert "schema: missing" in capsys.readouterr().err
+
+
+def test_quick_bench_writes_a_valid_report(tmp_path):
+    """The harness end to end on the smallest settings (the CI smoke check)."""
+    from conftest import EXAMPLES
+    out = tmp_path / "r.json"
+    assert bench_main(["--quick", "--cases", str(EXAMPLES / "zero_trailers.toml"), "--out", str(out)]) == 0
+    doc = report.load(out)
+    c = doc["cases"][0]
+    assert c["name"] == "zero_trailers" and [p["phase"] for p in c["phases"]][:5] == [1, 2, 3, 4, 5]
+    assert doc["cpu_score"]["score"] > 0 and doc["machine"]["cpu"]["cores"]
