@@ -1,4 +1,4 @@
-"""Command line: `rtplan plan`, `rtplan verify`.
+"""Command line: `rtplan plan`, `rtplan verify`, `rtplan serve`, `rtplan request`.
 
 Exit codes: 0 ok, 1 infeasible or failed (or a plan the verifier rejects), 2 bad input.
 Bad input is one line on stderr naming the key; never a traceback (RTPLAN_DEBUG=1 shows one).
@@ -94,6 +94,32 @@ def cmd_verify(args) -> int:
     return 0 if v.passed else 1
 
 
+def cmd_serve(args) -> int:
+    from .service import serve
+    if args.queue < 1:
+        raise ScenarioError("--queue", "must be at least 1")
+    return serve(args.socket, args.queue)
+
+
+def cmd_request(args) -> int:
+    from .scenario import read_document
+    from .service import DEFAULT_SOCKET, request
+    doc = read_document(args.scenario)
+    sock = args.socket or DEFAULT_SOCKET
+    try:
+        ans = request(doc, sock, args.budget_s, lambda p: _say(f"phase {p['phase']}: {p['seconds']:.2f} s"))
+    except OSError as e:
+        _say(f"error: cannot reach the service at {sock}: {e.strerror or e}")
+        return 1
+    if "error" in ans:
+        _say(f"error: {ans['error']}")
+        return 1
+    plan = ans["plan"]
+    Path(args.output).write_text(json.dumps(plan, indent=1))
+    _say(f"status {plan['status']} -> {args.output}" + (f": {plan['message']}" if plan.get("message") else ""))
+    return 0 if plan["status"] == "ok" else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rtplan", description="Parking planner for a truck with 0-3 trailers.")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -110,6 +136,16 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--dt", type=float, default=0.01)
     v.add_argument("--max-drift", type=float, default=0.3)
     v.set_defaults(func=cmd_verify)
+    sv = sub.add_parser("serve", help="run the planning service on a UNIX socket (systemd-aware)")
+    sv.add_argument("--socket", help="socket path (default /run/rtplan/rtplan.sock; ignored when socket-activated)")
+    sv.add_argument("--queue", type=int, default=4, help="requests that may wait (default 4)")
+    sv.set_defaults(func=cmd_serve)
+    rq = sub.add_parser("request", help="ask a running service for a plan")
+    rq.add_argument("scenario")
+    rq.add_argument("--socket", help="service socket (default /run/rtplan/rtplan.sock)")
+    rq.add_argument("-o", "--output", default="plan.json")
+    rq.add_argument("--budget-s", type=float, default=None)
+    rq.set_defaults(func=cmd_request)
     return ap
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
@@ -108,6 +108,7 @@ class Context:
     heading_target: float
     xy_bounds: tuple[float, float, float, float]
     deadline: float | None = None
+    should_stop: Callable[[], str | None] | None = None
 
     @property
     def sign(self) -> float:
@@ -149,7 +150,8 @@ class Context:
         return Barrier(W1=s.W1, W2=s.W2, q_inf=s.q_inf, margin=margin)
 
 
-def make_context(scenario: Scenario, settings: Settings, path: Path, deadline: float | None) -> Context:
+def make_context(scenario: Scenario, settings: Settings, path: Path, deadline: float | None,
+                 should_stop: Callable[[], str | None] | None = None) -> Context:
     from .path import bounds_of
     obstacles = pack_obstacles(scenario.obstacles + workspace_walls(scenario.workspace))
     # the goal heading, wrapped to the turn the path makes (theta is continuous from the start)
@@ -157,7 +159,7 @@ def make_context(scenario: Scenario, settings: Settings, path: Path, deadline: f
     th_end = math.atan2(d[1], d[0]) if motion_sign(scenario) > 0 else math.atan2(-d[1], -d[0])
     th_end = _unwrap_near(th_end, scenario.start[3] + _turning(path, scenario))
     target = _unwrap_near(scenario.goal.heading, th_end)
-    return Context(scenario, settings, path, obstacles, target, bounds_of(scenario), deadline)
+    return Context(scenario, settings, path, obstacles, target, bounds_of(scenario), deadline, should_stop)
 
 
 def _unwrap_near(angle: float, ref: float) -> float:
@@ -178,7 +180,7 @@ def _turning(path: Path, scenario: Scenario) -> float:
 def _run(ctx: Context, phase: int, ocp: OCP, X0, U0, T0) -> tuple[Trajectory, Solution]:
     s = ctx.settings.solver_for(phase)
     sol = solve(ocp.problem(X0, U0, T0), "solnp", max_major_iter=s.max_major_iter, max_minor_iter=s.max_minor_iter,
-                delta=s.delta, tolerance=s.tolerance, deadline=ctx.deadline)
+                delta=s.delta, tolerance=s.tolerance, deadline=ctx.deadline, should_stop=ctx.should_stop)
     X, U, T = ocp.unpack(sol.x)
     return Trajectory(X.copy(), U.copy(), T), sol
 

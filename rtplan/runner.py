@@ -11,6 +11,7 @@ the cause in `message` and the best attempt kept.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -85,8 +86,13 @@ def _phase_record(phase: int, name: str, seconds: float, nodes: int, sol: Soluti
 
 
 def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: float | None = None,
-         progress: Progress | None = None, skip_phases: tuple[int, ...] = ()) -> PlanResult:
-    """Plan a parking manoeuvre for `scenario`; never raises for a scenario that loaded."""
+         progress: Progress | None = None, skip_phases: tuple[int, ...] = (),
+         cancel: threading.Event | None = None) -> PlanResult:
+    """Plan a parking manoeuvre for `scenario`; never raises for a scenario that loaded.
+
+    `budget_s` bounds the whole run (between phases and, through the solver, within them);
+    setting `cancel` stops it at the next evaluation with status "failed" and message "cancelled".
+    """
     settings = settings or P.settings_from(scenario.planner)
     budget = settings.budget_s if budget_s is None else budget_s
     t_start = time.monotonic()
@@ -99,6 +105,8 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         emit(rec)
 
     def check_budget(after: str) -> None:
+        if cancel is not None and cancel.is_set():
+            raise _Stop("failed", f"cancelled after {after}")
         if time.monotonic() > deadline:
             raise _Stop("failed", f"time budget of {budget:g} s exhausted after {after}")
 
@@ -111,6 +119,8 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         if sol.status == 2:
             raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): {sol.message}")
         if sol.status == 3:
+            if cancel is not None and cancel.is_set():
+                raise _Stop("failed", f"cancelled in phase {phase} ({PHASE_NAMES[phase]})")
             raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): {sol.message} ({budget:g} s)")
         if not np.all(np.isfinite(traj.X)) or not np.all(np.isfinite(traj.U)):
             raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): non-finite trajectory")
@@ -129,7 +139,8 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, len(path.points), None,
                              length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes))
         check_budget("phase 1")
-        ctx = P.make_context(scenario, settings, path, deadline)
+        ctx = P.make_context(scenario, settings, path, deadline,
+                             (lambda: "cancelled" if cancel.is_set() else None) if cancel is not None else None)
 
         traj, _ = run_phase(2, P.phase2_total_time, ctx)
         check_budget("phase 2")
@@ -143,7 +154,7 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         # Phase 6 runs once; further rounds (more nodes, larger margin) only while nothing has passed
         margins = settings.margins[1:] or settings.margins
         for r, n in enumerate(settings.refine_nodes):
-            if (r > 0 and best is not None) or time.monotonic() > deadline:
+            if (r > 0 and best is not None) or time.monotonic() > deadline or (cancel is not None and cancel.is_set()):
                 break
             margin = margins[min(r, len(margins) - 1)]
             try:

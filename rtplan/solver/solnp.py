@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Callable
 
 import numpy as np
 import pysolnp
@@ -28,8 +29,12 @@ class _NonFinite(Exception):
 
 def solve_solnp(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 10,
                 delta: float = 1e-5, tolerance: float = 1e-4, rho: float = 1.0,
-                deadline: float | None = None) -> Solution:
-    """Run pysolnp on `problem`; `deadline` is a time.monotonic() value after which it stops."""
+                deadline: float | None = None, should_stop: Callable[[], str | None] | None = None) -> Solution:
+    """Run pysolnp on `problem`.
+
+    `deadline` is a time.monotonic() value after which the solve stops; `should_stop` is asked
+    at every evaluation and stops the solve when it returns a reason (e.g. a cancelled request).
+    """
     lb = np.asarray(problem.lb, float)
     ub = np.asarray(problem.ub, float)
     span = ub - lb
@@ -39,7 +44,11 @@ def solve_solnp(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: i
 
     def obj(p):
         if deadline is not None and time.monotonic() > deadline:
-            raise BudgetExceeded()
+            raise BudgetExceeded("time budget exhausted inside the solve")
+        if should_stop is not None:
+            why = should_stop()
+            if why:
+                raise BudgetExceeded(why)
         x = np.fromiter(p, float, len(p))
         prev = state["x"]
         if prev is not None:
@@ -78,8 +87,8 @@ def solve_solnp(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: i
             x, status, message = state["iterate"], 2, "solver returned a non-finite optimum"
         elif not res.converged:
             status, message = 1, "iteration limit reached before the tolerance was met"
-    except BudgetExceeded:
-        x, status, message = state["iterate"], 3, "time budget exhausted inside the solve"
+    except BudgetExceeded as e:
+        x, status, message = state["iterate"], 3, str(e)
     except _NonFinite:
         x, status, message = state["iterate"], 2, "a kernel returned NaN or inf"
     seconds = time.perf_counter() - t0
