@@ -234,12 +234,15 @@ def barrier(sd, W1, W2, q_inf, eps=1e-3):
 
 
 @njit(cache=True)
-def collision_cost(states, a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf, out):
+def collision_cost(states, a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf, art_lim,
+                   self_margin, out):
     """Proximity cost q of every sampled state (out[m]): all bodies against all obstacles and each other.
 
     Body-obstacle pairs use `barrier(signed_distance - margin)`; pairs whose bounding circles are
     farther apart than margin + W2 contribute exactly 0 and are skipped.  Body-body pairs
-    (jack-knifing) cost q_inf * depth while they overlap.
+    (jack-knifing) cost q_inf * (self_margin - signed distance) while closer than self_margin, and
+    every articulation beyond art_lim costs q_inf per radian: both hold between the nodes too,
+    where the node bounds do not reach.
     """
     nb = back.shape[0]
     nobs = offs.shape[0] - 1
@@ -259,17 +262,24 @@ def collision_cost(states, a, d, back, front, width, V, offs, centres, radii, ma
                 sd = signed_distance(rect[b], 4, P, P.shape[0])
                 q += barrier(sd - margin, W1, W2, q_inf)
             for c in range(b + 1, nb):
-                if convex_overlap(rect[b], 4, rect[c], 4):
-                    q += q_inf * penetration_depth(rect[b], 4, rect[c], 4)
+                sd = signed_distance(rect[b], 4, rect[c], 4)
+                if sd < self_margin:
+                    q += q_inf * (self_margin - sd)
+            if b > 0:
+                over = abs(states[m, 3 + b]) - art_lim
+                if over > 0.0:
+                    q += q_inf * over
         out[m] = q
 
 
 @njit(cache=True)
-def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf, q):
+def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf,
+                            art_lim, self_margin, q):
     """q[k] = summed `collision_cost` of the sub-step states S[k] of each interval k in `ks`."""
     buf = np.empty(S.shape[1])
     for k in ks:
-        collision_cost(S[k], a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf, buf)
+        collision_cost(S[k], a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf, art_lim,
+                       self_margin, buf)
         q[k] = np.sum(buf)
 
 

@@ -31,12 +31,7 @@ def _load(path: str | None):
 
 def _settings(sc):
     from .phases import settings_from
-    try:
-        return settings_from(sc.planner)
-    except KeyError as e:
-        raise ScenarioError(f"planner.{e.args[0]}", "unknown planner setting") from None
-    except (TypeError, ValueError) as e:
-        raise ScenarioError("planner", f"invalid setting ({e})") from None
+    return settings_from(sc.planner)      # validated when the scenario loaded
 
 
 def format_progress(rec: dict) -> str:

@@ -57,20 +57,63 @@ class Settings:
         return self.phase_solver.get(phase, self.solver)
 
 
+_RANGES = {  # key: (lowest, highest) accepted value
+    "kg": (0.5, 20.0), "path_margin": (0.0, 5.0), "nodes": (4, 200), "truck_margin": (0.0, 3.0),
+    "goal_margin": (0.0, 1.0), "W1": (0.0, 1e3), "W2": (1e-3, 1e3), "q_inf": (1e-3, 1e9), "budget_s": (1e-3, 1e6),
+    "max_major_iter": (1, 10_000), "max_minor_iter": (1, 10_000), "delta": (1e-12, 1.0), "tolerance": (1e-14, 1.0),
+}
+
+
+class SettingsError(ValueError):
+    """A [planner] entry that is unknown or out of range; args = (key, rule)."""
+
+
+def _coerce(key: str, value, like):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SettingsError(key, f"must be a number, got {type(value).__name__}")
+    if isinstance(like, int) and value != int(value):
+        raise SettingsError(key, f"must be a whole number, got {value}")
+    v = type(like)(value)
+    lo, hi = _RANGES.get(key.rpartition(".")[2], (-float("inf"), float("inf")))
+    if not (lo <= v <= hi) or v != v:
+        raise SettingsError(key, f"must lie in [{lo:g}, {hi:g}], got {value}")
+    return v
+
+
+def _solver(table, base: SolverSettings, path: str) -> SolverSettings:
+    if not isinstance(table, dict):
+        raise SettingsError(path, "must be a table")
+    kw = {}
+    for k, v in table.items():
+        if k not in SolverSettings.__dataclass_fields__:
+            raise SettingsError(f"{path}.{k}", "unknown planner setting")
+        kw[k] = _coerce(f"{path}.{k}", v, getattr(base, k))
+    return replace(base, **kw)
+
+
 def settings_from(table: dict[str, Any], base: Settings = Settings()) -> Settings:
-    """Settings with the scenario's [planner] table applied (unknown keys raise KeyError)."""
+    """Settings with the scenario's [planner] table applied; SettingsError names a bad key."""
     kw: dict[str, Any] = {}
     for k, v in table.items():
         if k == "solver":
-            kw["solver"] = replace(base.solver, **v)
-        elif k.startswith("phase") and k[5:].isdigit() and isinstance(v, dict):
-            kw.setdefault("phase_solver", dict(base.phase_solver))[int(k[5:])] = replace(base.solver, **v)
+            kw["solver"] = _solver(v, base.solver, "solver")
+        elif k.startswith("phase") and k[5:].isdigit() and 2 <= int(k[5:]) <= 6:
+            kw.setdefault("phase_solver", dict(base.phase_solver))[int(k[5:])] = _solver(v, base.solver, k)
         elif k in ("refine_nodes", "margins"):
-            kw[k] = tuple(v)
-        elif k in Settings.__dataclass_fields__:
-            kw[k] = type(getattr(base, k))(v)
+            if not isinstance(v, list) or not v:
+                raise SettingsError(k, "must be a non-empty list of numbers")
+            like, lo, hi = (int(), 4, 400) if k == "refine_nodes" else (float(), 0.0, 3.0)
+            vals = []
+            for i, x in enumerate(v):
+                x = _coerce(f"{k}[{i}]", x, like)
+                if not lo <= x <= hi:
+                    raise SettingsError(f"{k}[{i}]", f"must lie in [{lo:g}, {hi:g}], got {x}")
+                vals.append(x)
+            kw[k] = tuple(vals)
+        elif k in Settings.__dataclass_fields__ and k not in ("solver", "phase_solver"):
+            kw[k] = _coerce(k, v, getattr(base, k))
         else:
-            raise KeyError(k)
+            raise SettingsError(k, "unknown planner setting")
     return replace(base, **kw)
 
 
@@ -177,8 +220,10 @@ def _turning(path: Path, scenario: Scenario) -> float:
 
 
 # ------------------------------------------------------------------------------------------------
-def _run(ctx: Context, phase: int, ocp: OCP, X0, U0, T0) -> tuple[Trajectory, Solution]:
+def _run(ctx: Context, phase: int, ocp: OCP, X0, U0, T0, effort: int = 1) -> tuple[Trajectory, Solution]:
+    """Solve one phase's NLP from (X0, U0, T0); `effort` multiplies the major-iteration cap."""
     s = ctx.settings.solver_for(phase)
+    s = replace(s, max_major_iter=s.max_major_iter * effort)
     sol = solve(ocp.problem(X0, U0, T0), "solnp", max_major_iter=s.max_major_iter, max_minor_iter=s.max_minor_iter,
                 delta=s.delta, tolerance=s.tolerance, deadline=ctx.deadline, should_stop=ctx.should_stop)
     X, U, T = ocp.unpack(sol.x)
@@ -295,7 +340,7 @@ def resample(traj: Trajectory, n: int) -> Trajectory:
     return Trajectory(X, np.column_stack([u1, u2]), traj.T)
 
 
-def phase6_refine(ctx: Context, prev: Trajectory, n: int, margin: float) -> tuple[Trajectory, Solution]:
+def phase6_refine(ctx: Context, prev: Trajectory, n: int, margin: float, effort: int = 1) -> tuple[Trajectory, Solution]:
     guess = resample(prev, n)
     v = ctx.scenario.vehicle
     guess.U[:, 1] = np.clip(guess.U[:, 1], -v.max_steer, v.max_steer)
@@ -304,4 +349,4 @@ def phase6_refine(ctx: Context, prev: Trajectory, n: int, margin: float) -> tupl
     guess.X[:, 4:] = np.clip(guess.X[:, 4:], -lim, lim)
     ocp = _full_ocp(ctx, n, prev.T, margin, weights=Weights(du1=10.0, du2=10.0, length=1.0, ref=1.0),
                     ref_xy=guess.X[:, :2].copy())
-    return _run(ctx, 6, ocp, guess.X, guess.U, guess.T)
+    return _run(ctx, 6, ocp, guess.X, guess.U, guess.T, effort)

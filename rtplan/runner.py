@@ -2,8 +2,9 @@
 
     pre-checks -> Phase 1 (path) -> 2 -> 3 -> 4 -> 5 -> 6 (refinement rounds) -> dense check
 
-Each phase warm-starts the next.  Phase 6 runs once and then again with more nodes and a larger
-obstacle margin while the dense check rejects its result, as long as the budget lasts.
+Each phase warm-starts the next.  Phase 6 runs once and then again with more nodes, a larger
+obstacle margin and a higher SOLNP iteration cap while the dense check rejects its result, as
+long as the budget lasts.
 `status` is "ok" only for a plan that passed `verify.dense_check`; "infeasible" when the scenario
 admits no plan (blocked start, goal too small, no path); "failed" otherwise, with the phase and
 the cause in `message` and the best attempt kept.
@@ -158,7 +159,7 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
                 break
             margin = margins[min(r, len(margins) - 1)]
             try:
-                traj6, sol6 = run_phase(6, P.phase6_refine, ctx, traj, n, margin)
+                traj6, sol6 = run_phase(6, P.phase6_refine, ctx, traj, n, margin, r + 1)
             except _Stop:
                 if best is None:
                     raise

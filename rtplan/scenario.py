@@ -289,6 +289,11 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
     planner = doc.get("planner", {})
     if not isinstance(planner, dict):
         raise ScenarioError("planner", "must be a table")
+    from .phases import SettingsError, settings_from   # phases imports this module
+    try:
+        settings_from(planner)
+    except SettingsError as e:
+        raise ScenarioError(f"planner.{e.args[0]}", e.args[1]) from None
     return Scenario(name, motion, vehicle, start, goal, workspace, obstacles, planner, doc)
 
 

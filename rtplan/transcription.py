@@ -50,6 +50,8 @@ class Barrier:
     W2: float = 10.0
     q_inf: float = 100.0
     margin: float = 0.1
+    self_margin: float = 0.1     # clearance kept between the vehicle's own bodies [m]
+    art_fraction: float = 0.97   # articulation beyond this fraction of its bound is penalised
 
 
 @dataclass
@@ -213,14 +215,7 @@ class OCP:
     def _interval_collision(self, S: np.ndarray, ks: np.ndarray, q: np.ndarray) -> None:
         v, o, b = self.vehicle, self.obstacles, self.barrier
         K.interval_collision_cost(S, ks, v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.centres, o.radii,
-                                  b.margin, b.W1, b.W2, b.q_inf, q)
-
-    def collision(self, states: np.ndarray) -> float:
-        v, o, b = self.vehicle, self.obstacles, self.barrier
-        q = np.empty(states.shape[0])
-        K.collision_cost(states, v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.centres, o.radii,
-                         b.margin, b.W1, b.W2, b.q_inf, q)
-        return float(np.sum(q))
+                                  b.margin, b.W1, b.W2, b.q_inf, b.art_fraction * v.max_articulation, b.self_margin, q)
 
     def problem(self, X0: np.ndarray, U0: np.ndarray, T0: float) -> Problem:
         lb, ub = self.bounds()

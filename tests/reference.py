@@ -99,14 +99,16 @@ def signed_distance(A, B):
     return -best
 
 
-def collision_cost(state, a, d, back, front, width, obstacles, margin, W1, W2, q_inf):
+def collision_cost(state, a, d, back, front, width, obstacles, margin, W1, W2, q_inf, art_lim, self_margin):
     rects = footprints(state, a, d, back, front, width)
     q = 0.0
-    for r in rects:
+    for b, r in enumerate(rects):
         for o in obstacles:
             q += barrier(signed_distance(r, o) - margin, W1, W2, q_inf)
-    for i in range(len(rects)):
-        for j in range(i + 1, len(rects)):
-            if shapely.Polygon(rects[i]).intersection(shapely.Polygon(rects[j])).area > 1e-12:
-                q += q_inf * -signed_distance(rects[i], rects[j])
+        for c in range(b + 1, len(rects)):
+            sd = signed_distance(rects[b], rects[c])
+            if sd < self_margin:
+                q += q_inf * (self_margin - sd)
+        if b > 0:
+            q += q_inf * max(0.0, abs(state[3 + b]) - art_lim)
     return q

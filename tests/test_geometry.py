@@ -100,8 +100,9 @@ def test_collision_cost_matches_twin(x, y, th, p1, p2, margin):
     back, front, width = np.full(3, -0.5), np.array([2.6, 1.8, 1.6]), np.full(3, 1.6)
     s = np.array([x, y, 0.0, th, p1 * 2.5, p2 * 2.5])
     out = np.empty(1)
-    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.centres, o.radii, margin, 0.001, 10.0, 100.0, out)
-    expect = ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0)
+    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.centres, o.radii, margin, 0.001, 10.0, 100.0,
+                     0.9, 0.1, out)
+    expect = ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0, 0.9, 0.1)
     np.testing.assert_allclose(out[0], expect, rtol=1e-9, atol=1e-9)
 
 

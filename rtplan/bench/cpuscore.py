@@ -76,7 +76,7 @@ def _workloads():
     return {
         "rk4_defects": lambda: K.defects(X, U, 1.0, 4, 2.0, 0.5, a, d, D, S),
         "collision": lambda: K.collision_cost(states, a, d, back, front, width, V, offs, cen, rad, 0.15, 0.001, 10.0,
-                                              100.0, q),
+                                              100.0, 1.0, 0.1, q),
         "dense_lu": lambda: lu_solve(A, b),
     }
 

@@ -22,8 +22,12 @@ import shapely.geometry
 
 def _vehicle(rng: np.random.Generator, n_trailers: int) -> dict:
     f = lambda x: float(round(x * rng.uniform(0.85, 1.15), 3))
-    trailers = [{"length": f(2.6), "hitch_offset": 0.0, "front_overhang": f(1.7), "rear_overhang": 0.5, "width": 1.6}
-                for _ in range(n_trailers)]
+    trailers = []
+    for _ in range(n_trailers):
+        length = f(2.6)
+        # the body ahead ends 0.5 m behind this trailer's hitch: keep a gap of at least 0.4 m
+        trailers.append({"length": length, "hitch_offset": 0.0, "front_overhang": min(f(1.7), length - 0.9),
+                         "rear_overhang": 0.5, "width": 1.6})
     return {"steer_time_constant": float(round(rng.uniform(0.2, 0.6), 3)), "max_steer": 1.0471975511965976,
             "max_speed": 3.0, "max_articulation": 1.0471975511965976,
             "truck": {"wheelbase": f(2.0), "hitch_offset": f(0.3), "front_overhang": 0.6, "rear_overhang": 0.5,
