@@ -156,18 +156,32 @@ def point_segment_distance(px, py, ax, ay, bx, by):
 
 
 @njit(cache=True)
-def boundary_distance(A, na, B, nb):
-    """Smallest distance between the boundaries of polygons A and B (vertex-to-edge both ways)."""
+def _vertices_to_edges2(A, na, B, nb):
+    """Smallest squared distance from a vertex of A to an edge of B."""
     best = np.inf
     for i in range(na):
         for j in range(nb):
             j2 = (j + 1) % nb
             best = min(best, point_segment_distance2(A[i, 0], A[i, 1], B[j, 0], B[j, 1], B[j2, 0], B[j2, 1]))
-    for j in range(nb):
-        for i in range(na):
-            i2 = (i + 1) % na
-            best = min(best, point_segment_distance2(B[j, 0], B[j, 1], A[i, 0], A[i, 1], A[i2, 0], A[i2, 1]))
-    return math.sqrt(best)
+    return best
+
+
+@njit(cache=True)
+def boundary_distance(A, na, B, nb):
+    """Smallest distance between the boundaries of polygons A and B (vertex-to-edge both ways)."""
+    return math.sqrt(min(_vertices_to_edges2(A, na, B, nb), _vertices_to_edges2(B, nb, A, na)))
+
+
+@njit(cache=True)
+def _projection(P, n, nx, ny):
+    """(min, max) of the vertices of P[:n] projected on the axis (nx, ny)."""
+    lo = np.inf
+    hi = -np.inf
+    for k in range(n):
+        v = P[k, 0] * nx + P[k, 1] * ny
+        lo = min(lo, v)
+        hi = max(hi, v)
+    return lo, hi
 
 
 @njit(cache=True)
@@ -190,18 +204,8 @@ def penetration_depth(A, na, B, nb):
                 continue
             nx = ey / ln
             ny = -ex / ln
-            amin = np.inf
-            amax = -np.inf
-            for k in range(na):
-                v = A[k, 0] * nx + A[k, 1] * ny
-                amin = min(amin, v)
-                amax = max(amax, v)
-            bmin = np.inf
-            bmax = -np.inf
-            for k in range(nb):
-                v = B[k, 0] * nx + B[k, 1] * ny
-                bmin = min(bmin, v)
-                bmax = max(bmax, v)
+            amin, amax = _projection(A, na, nx, ny)
+            bmin, bmax = _projection(B, nb, nx, ny)
             ov = min(amax, bmax) - max(amin, bmin)
             if ov <= 0.0:
                 return 0.0
