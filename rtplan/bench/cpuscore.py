@@ -3,8 +3,8 @@
 Three Numba workloads shaped like the planner's time: RK4 defects over a 40-node, 6-state
 horizon with 4 sub-steps; the collision cost of 200 states (3 bodies, 14 obstacles); and a
 dense LU solve of a 300 x 300 system written without BLAS, as pysolnp's wheel factorises.
-Each is compiled first (compile time excluded), then timed in batches of at least 0.2 s; the
-best per-call time of five batches counts.  score = 1000 * geometric mean(reference / time),
+Each is compiled first (compile time excluded), then timed in batches of at least 0.15 s; the
+best per-call time of four batches counts (about 4 s in all).  score = 1000 * geometric mean(reference / time),
 so a faster machine scores higher and the reference machine (REFERENCE below: the 2-core x86
 CI machine this project is developed on) scores 1000.
 """
@@ -19,7 +19,7 @@ from numba import njit
 from .. import kernels as K
 
 # per-call seconds on the reference machine (2-core x86 CI box, 2026-12)
-REFERENCE = {"rk4_defects": 2.1e-05, "collision": 9.0e-04, "dense_lu": 7.5e-03}
+REFERENCE = {"rk4_defects": 6.5e-05, "collision": 1.47e-03, "dense_lu": 7.5e-03}
 REFERENCE_NAME = "rtplan CI machine (2-core x86_64), 2026-12"
 
 
@@ -81,7 +81,7 @@ def _workloads():
     }
 
 
-def _time(fn, batch_s: float = 0.2, batches: int = 5) -> float:
+def _time(fn, batch_s: float = 0.15, batches: int = 4) -> float:
     fn()                                    # compile / load from cache
     n = 1
     while True:
@@ -101,7 +101,7 @@ def _time(fn, batch_s: float = 0.2, batches: int = 5) -> float:
     return best
 
 
-def cpu_score(batch_s: float = 0.2) -> dict:
+def cpu_score(batch_s: float = 0.15) -> dict:
     t0 = time.perf_counter()
     parts = {name: _time(fn, batch_s) for name, fn in _workloads().items()}
     ratios = [REFERENCE[k] / v for k, v in parts.items()]

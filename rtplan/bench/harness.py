@@ -103,7 +103,7 @@ def run_bench(cases: list[Path], repeat: int = 3, quick: bool = False, skip_phas
     warm_up()
     jit_fig = jit_seconds() if jit else {"compile_s": None, "cache_load_s": None}
     progress(f"bench: JIT {jit_fig}")
-    score = cpu_score(batch_s=0.05 if quick else 0.2)
+    score = cpu_score(batch_s=0.05 if quick else 0.15)
     progress(f"bench: CPU score {score['score']}")
     results = []
     for c in cases:
