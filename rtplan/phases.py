@@ -22,7 +22,7 @@ from scipy.interpolate import CubicSpline, PchipInterpolator
 
 from . import kernels as K
 from .path import Path, motion_sign
-from .scenario import ObstacleArrays, Scenario, Vehicle, pack_obstacles, workspace_walls
+from .scenario import ObstacleArrays, Scenario, pack_obstacles, workspace_walls
 from .solver import Solution, solve
 from .transcription import OCP, Barrier, Weights, substeps
 
@@ -128,16 +128,6 @@ class Trajectory:
     @property
     def t(self) -> np.ndarray:
         return np.linspace(0.0, self.T, len(self.X))
-
-
-@dataclass
-class PhaseResult:
-    name: str
-    trajectory: Trajectory
-    solution: Solution | None
-    nodes: int
-    seconds: float
-    info: dict = field(default_factory=dict)
 
 
 @dataclass

@@ -67,12 +67,6 @@ def precheck(scenario: Scenario) -> str | None:
         for j in range(i + 1, len(polys)):
             if polys[i].intersection(polys[j]).area > 1e-6:
                 return f"start footprint: the {names[i]} and the {names[j]} overlap"
-    rear, front = v.straight_extent()
-    g = scenario.goal
-    if rear + front >= g.length:
-        return f"goal.length {g.length:g} m cannot hold the straightened vehicle ({rear + front:.2f} m long)"
-    if float(np.max(v.width)) >= g.width:
-        return f"goal.width {g.width:g} m cannot hold the vehicle ({float(np.max(v.width)):g} m wide)"
     return None
 
 
@@ -171,7 +165,11 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         if best is None:
             v = dense_check(scenario, res.trajectory.t, res.trajectory.X, res.trajectory.U[:, 0], res.trajectory.U[:, 1])
             res.verdict = v
-            raise _Stop("failed", "dense verification rejected every attempt: " + "; ".join(v.problems[:3]))
+            last = res.phases[-1]
+            why = "" if last.get("converged", True) else (
+                f"phase {last['phase']} ({last['name']}) did not converge ({last['solver_message']}; "
+                f"violation {max(last['eq_residual'], last['ineq_violation']):.1e}) and ")
+            raise _Stop("failed", why + "dense verification rejected every attempt: " + "; ".join(v.problems[:3]))
         res.trajectory, res.cost, res.verdict = best
         res.status, res.message = "ok", ""
     except _Stop as s:

@@ -274,6 +274,15 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
             lim += [float(r[0]), float(r[1])]
         workspace = tuple(lim)
 
+    rear, front_ext = vehicle.straight_extent()
+    if rear + front_ext >= goal.length:
+        raise ScenarioError("goal.length", f"{goal.length:g} m cannot hold the straightened vehicle "
+                                           f"({rear + front_ext:.2f} m long)")
+    if float(np.max(vehicle.width)) >= goal.width:
+        raise ScenarioError("goal.width", f"{goal.width:g} m cannot hold the vehicle ({float(np.max(vehicle.width)):g} m wide)")
+    if workspace is not None and not (workspace[0] < start[0] < workspace[1] and workspace[2] < start[1] < workspace[3]):
+        raise ScenarioError("start", f"R0 at ({start[0]:g}, {start[1]:g}) lies outside the workspace")
+
     obstacles = []
     obs = doc.get("obstacles", [])
     if not isinstance(obs, list):

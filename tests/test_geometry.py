@@ -110,3 +110,31 @@ def test_goal_coordinates_rotate_into_goal_frame():
     rects_ = np.array([rect(5, 6, 0.4, 4, 2)])
     g = K.goal_coordinates(rects_, 5.0, 6.0, 0.4)
     np.testing.assert_allclose(np.abs(g), [[2, 1]] * 4, atol=1e-12)
+
+
+def test_extreme_states_stay_finite_and_agree():
+    """Articulation at its bound, heading wrapped by 2 pi many times, coordinates near 1e4."""
+    a, d = np.array([0.3, 0.0, 0.0, 0.0]), np.array([2.6, 2.6, 2.6])
+    back, front, width = np.full(4, -0.5), np.array([2.6, 1.8, 1.6, 1.6]), np.full(4, 1.6)
+    lim = 1.0471975511965976
+    for s in (np.array([1e4, -1e4, lim, 2 * math.pi * 80 + 0.3, lim, -lim, lim]),
+              np.array([-9999.5, 9999.5, -lim, -2 * math.pi * 200, -lim, lim, -lim])):
+        fp = K.footprints(s, a, d, back, front, width)
+        assert np.all(np.isfinite(fp))
+        np.testing.assert_allclose(fp, ref.footprints(s, a, d, back, front, width), atol=1e-8)
+        wrapped = s.copy()
+        wrapped[3] = math.remainder(s[3], 2 * math.pi)
+        np.testing.assert_allclose(fp, K.footprints(wrapped, a, d, back, front, width), atol=1e-8)
+        obst = [rect(s[0] + 3, s[1] + 4, 0.2, 2, 2)]
+        o = pack_obstacles(obst)
+        out = np.empty(1)
+        K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.centres, o.radii, 0.1, 0.001, 10.0, 100.0,
+                         0.97 * lim, 0.1, out)
+        assert np.isfinite(out[0])
+        np.testing.assert_allclose(out[0], ref.collision_cost(s, a, d, back, front, width, obst, 0.1, 0.001, 10.0, 100.0,
+                                                              0.97 * lim, 0.1), rtol=1e-7, atol=1e-7)
+        U = np.array([[3.0, lim], [3.0, -lim]])
+        X = np.stack([s, s])
+        Dk, S = np.empty((1, 7)), np.empty((1, 4, 7))
+        K.defects(X, U, 1.0, 4, 2.0, 0.5, a, d, Dk, S)
+        assert np.all(np.isfinite(Dk))

@@ -1,5 +1,4 @@
 """Phase 1: the grid path is collision-free at its clearance and fails cleanly when blocked."""
-import copy
 import tomllib
 
 import numpy as np

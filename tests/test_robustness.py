@@ -6,7 +6,6 @@ import math
 import tomllib
 import warnings
 
-import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 

@@ -27,8 +27,6 @@ def _nlp_count(res):
 @pytest.mark.parametrize("mutate,needle", [
     (lambda d: d["start"].update(x=15.0, y=5.0), "start footprint: the truck hits obstacles[0]"),
     (lambda d: d["start"].update(x=4.5), "start footprint: the trailer 2 leaves the workspace"),
-    (lambda d: d["goal"].update(length=8.0), "goal.length 8 m cannot hold the straightened vehicle (8.60 m long)"),
-    (lambda d: d["goal"].update(width=1.5), "goal.width 1.5 m cannot hold the vehicle (1.6 m wide)"),
     (lambda d: d["obstacles"].append({"vertices": [[34.0, 29.5], [36.0, 29.5], [36.0, 35.0], [34.0, 35.0]]}),
      "phase 1 (path): the goal area is not reachable"),
 ])
@@ -42,7 +40,7 @@ def test_infeasible_before_any_nlp(doc, mutate, needle):
 
 
 def test_infeasible_exit_code(tmp_path, capsys, doc):
-    doc["goal"]["length"] = 8.0
+    doc["start"].update(x=15.0, y=5.0)
     p = tmp_path / "s.json"
     p.write_text(json.dumps(doc))
     assert main(["plan", str(p), "-o", str(tmp_path / "o.json")]) == 1
@@ -77,6 +75,16 @@ def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
     assert [p["phase"] for p in res.phases].count(6) == 2         # every refinement round was tried
     doc = runner.plan_document(res)
     assert doc["status"] == "failed" and "trajectory" in doc      # the best attempt is kept
+
+
+def test_unconverged_last_phase_is_named(paper_like, monkeypatch):
+    from rtplan.phases import SolverSettings
+    from rtplan.verify import Verdict
+    monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
+    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14,), solver=SolverSettings(1, 1, 1e-5, 1e-12)))
+    assert res.status == "failed"
+    assert res.message.startswith("phase 6 (refinement) did not converge (iteration limit reached")
+    assert res.message.endswith("dense verification rejected every attempt: rejected for the test")
 
 
 def test_builtin_scenario_is_the_paper_like_example():

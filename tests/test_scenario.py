@@ -1,5 +1,4 @@
 """Scenario validation: every bad input exits 2 with one line naming the key."""
-import copy
 import json
 import math
 import tomllib
@@ -8,7 +7,7 @@ import pytest
 
 from conftest import EXAMPLES
 from rtplan.cli import main
-from rtplan.scenario import ScenarioError, parse_scenario
+from rtplan.scenario import parse_scenario
 
 
 @pytest.fixture
@@ -43,6 +42,11 @@ CASES = [
     (lambda d: d["workspace"].__setitem__("x", [50.0, -1.0]), "workspace.x: min must be below max, got [50.0, -1.0]"),
     (lambda d: d.__setitem__("schema", "rtplan.scenario/9"), "schema: must be 'rtplan.scenario/1', got 'rtplan.scenario/9'"),
     (lambda d: d.__setitem__("motion", "sideways"), "motion: must be one of forward, reverse, any, got 'sideways'"),
+    (lambda d: d["goal"].update(length=8.0), "goal.length: 8 m cannot hold the straightened vehicle (8.60 m long)"),
+    (lambda d: d["goal"].update(width=1.5), "goal.width: 1.5 m cannot hold the vehicle (1.6 m wide)"),
+    (lambda d: d["start"].update(x=-3.0), "start: R0 at (-3, 5) lies outside the workspace"),
+    (lambda d: d["vehicle"]["trailers"][0].__setitem__("length", math.inf), "vehicle.trailers[0].length: must be finite, got inf"),
+    (lambda d: d["start"].__setitem__("articulation", [0.0, "a"]), "start.articulation[1]: must be a number, got str"),
 ]
 
 

@@ -5,7 +5,7 @@ from hypothesis import given, settings, strategies as st
 
 from rtplan import phases as P
 from rtplan.path import shortest_path
-from rtplan.transcription import OCP, smoothness
+from rtplan.transcription import smoothness
 
 
 @pytest.fixture(scope="module")

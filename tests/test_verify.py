@@ -1,14 +1,12 @@
 """Dense verification agrees with the shared independent checker and rejects what it should."""
 import json
-import math
 import subprocess
 import sys
-import tomllib
 
 import numpy as np
 import pytest
 
-from conftest import EXAMPLES, VERIFIER
+from conftest import VERIFIER
 from rtplan import kernels as K
 from rtplan.scenario import parse_scenario
 from rtplan.verify import dense_check
