@@ -279,17 +279,22 @@ class Service:
 
 
 def serve(socket_path: str | None = None, queue_size: int = 4) -> int:
+    """Listen first (clients connecting now wait in the backlog), warm up, then tell systemd READY=1."""
     log = lambda m: print(f"rtplan serve: {m}", file=sys.stderr, flush=True)
-    sd_notify("STATUS=compiling the planner (first start on a Raspberry Pi 4 takes minutes)")
-    log("warming up")
-    secs = warm_up()
-    log(f"warm-up done in {secs:.1f} s")
-    sock, where = listen_socket(socket_path)
+    try:
+        sock, where = listen_socket(socket_path)
+    except OSError as e:
+        log(f"error: cannot listen on {socket_path or DEFAULT_SOCKET}: {e.strerror or e}")
+        return 1
     svc = Service(sock, queue_size, log)
     signal.signal(signal.SIGTERM, svc.stop)
     signal.signal(signal.SIGINT, svc.stop)
-    log(f"listening on {where}")
-    sd_notify("READY=1\nSTATUS=ready")
+    sd_notify("STATUS=compiling the planner (first start on a Raspberry Pi 4 takes minutes)")
+    log(f"listening on {where}; warming up")
+    secs = warm_up()
+    log(f"warm-up done in {secs:.1f} s")
+    if not svc.stopping.is_set():         # a SIGTERM during warm-up: shut down without READY
+        sd_notify("READY=1\nSTATUS=ready")
     return svc.serve_forever()
 
 

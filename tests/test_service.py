@@ -175,7 +175,7 @@ def test_socket_activation():
         assert "READY=1" in svc.notify.wait_for("READY=1")
         ans, _ = answer(f, 1)
         assert ans["plan"]["status"] == "ok"
-        log = "".join(svc.proc.stderr.readline() for _ in range(6))   # the activator logs 3 lines first
+        log = "".join(svc.proc.stderr.readline() for _ in range(5))   # the activator logs 3 lines first
         assert "listening on systemd socket (fd 3)" in log
     finally:
         svc.close()
@@ -197,6 +197,15 @@ def test_units_verify_and_are_hardened(tmp_path):
     assert float(line.split(":")[1].split()[0]) <= 2.0, line
     assert "MemoryDenyWriteExecute=yes" not in svc and "Type=notify" in svc and "DynamicUser=yes" in svc
     assert "NUMBA_CACHE_DIR=/var/cache/rtplan" in svc
+
+
+def test_unusable_socket_path_is_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    r = subprocess.run([sys.executable, "-m", "rtplan", "serve", "--socket", str(blocker / "s.sock")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1
+    assert r.stderr.strip().splitlines() == [f"rtplan serve: error: cannot listen on {blocker / 's.sock'}: File exists"]
 
 
 def test_install_script_is_valid_sh():
