@@ -15,6 +15,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -176,6 +177,15 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         res.status, res.message = s.status, s.message
     res.seconds = time.monotonic() - t_start
     return res
+
+
+def warm_up() -> float:
+    """Plan the tiny built-in case once, which compiles (or loads from the Numba cache) every
+    kernel the planner uses.  Returns the seconds it took."""
+    from .scenario import load_scenario
+    t0 = time.perf_counter()
+    plan(load_scenario(Path(__file__).with_name("data") / "tiny.toml"), P.Settings(nodes=6, refine_nodes=(8,), kg=2))
+    return time.perf_counter() - t0
 
 
 def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float):

@@ -102,16 +102,6 @@ class Request:
     cancel: threading.Event = field(default_factory=threading.Event)
 
 
-def warm_up() -> float:
-    """Plan the tiny built-in case once: compiles or loads every kernel. Returns seconds."""
-    from .phases import Settings
-    from .runner import plan
-    from .scenario import load_scenario
-    t0 = time.perf_counter()
-    plan(load_scenario(Path(__file__).with_name("data") / "tiny.toml"), Settings(nodes=6, refine_nodes=(8,), kg=2))
-    return time.perf_counter() - t0
-
-
 class Service:
     def __init__(self, sock: socket.socket, queue_size: int = 4, log=None):
         self.sock = sock
@@ -291,6 +281,7 @@ def serve(socket_path: str | None = None, queue_size: int = 4) -> int:
     signal.signal(signal.SIGINT, svc.stop)
     sd_notify("STATUS=compiling the planner (first start on a Raspberry Pi 4 takes minutes)")
     log(f"listening on {where}; warming up")
+    from .runner import warm_up
     secs = warm_up()
     log(f"warm-up done in {secs:.1f} s")
     if not svc.stopping.is_set():         # a SIGTERM during warm-up: shut down without READY

@@ -49,3 +49,24 @@ def test_non_finite_evaluation_is_reported():
         return f, np.array([x[0] + x[1] - 1]), np.array([x[1]])
     sol = solve(_problem(evaluate=bad), max_major_iter=20, max_minor_iter=20, delta=1e-5, tolerance=1e-8)
     assert sol.status == 2 and "NaN" in sol.message
+
+
+def test_a_diverged_solve_returns_the_warm_start(monkeypatch):
+    """SOLNP can leave a good start; the adapter keeps the start when the result is far less feasible."""
+    import pysolnp
+
+    class Bad:
+        optimum, converged = [4.0, 4.0], False      # violates x + y = 1 by 7
+    real = pysolnp.solve
+
+    def fake(obj, **kw):
+        obj(kw["par_start_value"])
+        return Bad()
+    monkeypatch.setattr(pysolnp, "solve", fake)
+    p = _problem()
+    p.x0 = np.array([0.1, 0.9])                     # feasible start
+    sol = solve(p)
+    assert sol.status == 4 and "warm start is kept" in sol.message
+    np.testing.assert_allclose(sol.x, [0.1, 0.9], atol=1e-5)
+    assert sol.eq_residual < 1e-5
+    monkeypatch.setattr(pysolnp, "solve", real)

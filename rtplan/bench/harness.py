@@ -27,12 +27,9 @@ _WARM = "import time; t=time.perf_counter(); from rtplan.bench.harness import wa
 
 def warm_up() -> None:
     """Compile (or load from cache) every kernel the planner and the CPU score use."""
-    from rtplan import runner
-    from rtplan.phases import Settings
-    from rtplan.scenario import load_scenario
+    from rtplan.runner import warm_up as warm_planner
     from . import cpuscore
-    sc = load_scenario(Path(__file__).resolve().parent.parent / "data" / "tiny.toml")
-    runner.plan(sc, Settings(nodes=6, refine_nodes=(8,), kg=2))
+    warm_planner()
     for fn in cpuscore._workloads().values():
         fn()
 

@@ -47,7 +47,7 @@ class Solution:
     x: np.ndarray
     fun: float
     success: bool
-    status: int              # 0 converged, 1 iteration limit / not converged, 2 non-finite, 3 budget
+    status: int              # 0 converged, 1 iteration limit, 2 non-finite, 3 stopped (budget/cancel), 4 diverged: start kept
     message: str
     nit: int                 # gradient sweeps (one per major and per minor iteration)
     nfev: int                # point evaluations

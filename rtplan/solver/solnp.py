@@ -10,6 +10,10 @@
   minor iteration).
 * An exception raised in a callback propagates out of `pysolnp.solve`: that is how a deadline
   or a non-finite kernel result stops a solve; the last iterate seen is returned then.
+* SOLNP keeps no Hessian between solves and can walk away from a good warm start (seen: a
+  converged Phase-4 point, violation 2e-5, became violation 17 in Phase 5).  A result whose
+  constraint violation exceeds both 1e-2 and ten times the start's is rejected and the start is
+  returned (status 4): the next phase then starts from the better point.
 """
 from __future__ import annotations
 
@@ -94,5 +98,11 @@ def solve_solnp(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: i
     seconds = time.perf_counter() - t0
     nfev, nit = state["nfev"], state["nit"]
     r = problem.residuals(x)
+    if status in (0, 1):
+        r0 = problem.residuals(x0)
+        v0, v1 = max(r0["eq"], r0["ineq"]), max(r["eq"], r["ineq"])
+        if v1 > max(1e-2, 10.0 * v0):
+            x, r, status = x0, r0, 4
+            message = f"solve diverged (violation {v1:.1e}, start {v0:.1e}); the warm start is kept"
     return Solution(x=x, fun=r["fun"], success=status == 0, status=status, message=message, nit=nit,
                     nfev=nfev, seconds=seconds, eq_residual=r["eq"], ineq_violation=max(r["ineq"], r["bounds"]))
