@@ -6,7 +6,7 @@ Each phase warm-starts the next.  Phase 6 runs once and then again with more nod
 obstacle margin and a higher SOLNP iteration cap while the dense check rejects its result, as
 long as the budget lasts.
 `status` is "ok" only for a plan that passed `verify.dense_check`; "infeasible" when the scenario
-admits no plan (blocked start, goal too small, no path); "failed" otherwise, with the phase and
+admits no plan (blocked start footprint, no path; a goal too small is a ScenarioError); "failed" otherwise, with the phase and
 the cause in `message` and the best attempt kept.
 """
 from __future__ import annotations
@@ -100,8 +100,11 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         res.phases.append(rec)
         emit(rec)
 
+    def cancelled() -> bool:
+        return cancel is not None and cancel.is_set()
+
     def check_budget(after: str) -> None:
-        if cancel is not None and cancel.is_set():
+        if cancelled():
             raise _Stop("failed", f"cancelled after {after}")
         if time.monotonic() > deadline:
             raise _Stop("failed", f"time budget of {budget:g} s exhausted after {after}")
@@ -115,7 +118,7 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         if sol.status == 2:
             raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): {sol.message}")
         if sol.status == 3:
-            if cancel is not None and cancel.is_set():
+            if cancelled():
                 raise _Stop("failed", f"cancelled in phase {phase} ({PHASE_NAMES[phase]})")
             raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): {sol.message} ({budget:g} s)")
         if not np.all(np.isfinite(traj.X)) or not np.all(np.isfinite(traj.U)):
@@ -135,8 +138,8 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, len(path.points), None,
                              length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes))
         check_budget("phase 1")
-        ctx = P.make_context(scenario, settings, path, deadline,
-                             (lambda: "cancelled" if cancel.is_set() else None) if cancel is not None else None)
+        stop = (lambda: "cancelled" if cancel.is_set() else None) if cancel is not None else None
+        ctx = P.make_context(scenario, settings, path, deadline, stop)
 
         traj, _ = run_phase(2, P.phase2_total_time, ctx)
         check_budget("phase 2")
@@ -150,7 +153,7 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         # Phase 6 runs once; further rounds (more nodes, larger margin) only while nothing has passed
         margins = settings.margins[1:] or settings.margins
         for r, n in enumerate(settings.refine_nodes):
-            if (r > 0 and best is not None) or time.monotonic() > deadline or (cancel is not None and cancel.is_set()):
+            if (r > 0 and best is not None) or time.monotonic() > deadline or cancelled():
                 break
             margin = margins[min(r, len(margins) - 1)]
             try:

@@ -55,7 +55,9 @@ def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float) -
 
 def robustness(count: int = 50, seed: int = 0, jobs: int = 1, verifier: str | None = None, budget_s: float = 180.0,
                progress=lambda s: print(s, file=sys.stderr, flush=True)) -> dict:
-    verifier = verifier or (str(default_verifier()) if default_verifier() else None)
+    if verifier is None:
+        found = default_verifier()
+        verifier = str(found) if found else None
     tasks = [(seed * 100_000 + i, i % 4) for i in range(count)]
     rows = []
     with ProcessPoolExecutor(max_workers=jobs) as ex:
