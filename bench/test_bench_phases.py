@@ -19,7 +19,7 @@ STORE = HERE / "data" / "paper_like_warm.npz"
 @pytest.fixture(scope="module")
 def ctx():
     sc = load_scenario(HERE.parent / "examples" / "paper_like.toml")
-    st = P.settings_from(sc.planner)
+    st = sc.settings
     return P.make_context(sc, st, shortest_path(sc, st.kg, st.path_margin), None)
 
 

@@ -29,9 +29,9 @@ def _load(path: str | None):
     return sc
 
 
-def _settings(sc):
-    from .phases import settings_from
-    return settings_from(sc.planner)      # validated when the scenario loaded
+def _settings(sc, backend: str | None = None):
+    """The scenario's planner settings (parsed when it loaded), on `backend` if one is named."""
+    return sc.settings if backend is None else sc.settings.with_backend(backend)
 
 
 def format_progress(rec: dict) -> str:
@@ -52,7 +52,7 @@ def format_progress(rec: dict) -> str:
 def cmd_plan(args) -> int:
     from .runner import plan, plan_document
     sc = _load(args.scenario)
-    settings = _settings(sc)
+    settings = _settings(sc, args.solver)
     res = plan(sc, settings, budget_s=args.budget_s, progress=lambda r: _say(format_progress(r)),
                skip_phases=tuple(args.skip_phase or ()))
     doc = plan_document(res)
@@ -124,6 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="PNG", help="also draw the plan")
     p.add_argument("--budget-s", type=float, default=None, help="wall-clock budget of the whole run [s]")
     p.add_argument("--skip-phase", type=int, action="append", choices=[4], help="leave out a phase (ablation)")
+    p.add_argument("--solver", choices=["solnp", "pysolnp"], default=None,
+                   help="SOLNP backend of every phase: rtplan's own or the pysolnp reference (default: the "
+                        "scenario's [planner] solver, else solnp)")
     p.set_defaults(func=cmd_plan)
     v = sub.add_parser("verify", help="dense check of a plan against its scenario")
     v.add_argument("scenario")

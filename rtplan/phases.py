@@ -14,8 +14,8 @@ phase's OCP (`transcription.OCP`), warm-starts it from the previous result and r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
-from typing import Any, Callable
+from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
@@ -23,98 +23,9 @@ from scipy.interpolate import CubicSpline, PchipInterpolator
 from . import kernels as K
 from .path import Path, motion_sign
 from .scenario import ObstacleArrays, Scenario, pack_obstacles, workspace_walls
+from .settings import Settings
 from .solver import Solution, solve
 from .transcription import OCP, Barrier, Weights, substeps
-
-
-@dataclass(frozen=True)
-class SolverSettings:
-    max_major_iter: int = 10
-    max_minor_iter: int = 10
-    delta: float = 1e-5
-    tolerance: float = 1e-4
-
-
-@dataclass(frozen=True)
-class Settings:
-    """Planner settings; every field can be set in the scenario's optional [planner] table."""
-
-    kg: float = 5.0                  # Phase 1 grid nodes per metre
-    path_margin: float = 0.3         # Phase 1 clearance beyond the half width [m]
-    nodes: int = 26                  # nodes of Phases 2-5
-    refine_nodes: tuple[int, ...] = (40, 52)   # Phase 6 node counts, tried in turn
-    margins: tuple[float, ...] = (0.15, 0.25)  # obstacle margin of Phase 5 and each Phase 6 round [m]
-    truck_margin: float = 0.4         # extra Phase-4 margin of the truck, room for the trailers [m]
-    goal_margin: float = 0.05        # containment margin inside the goal rectangle [m]
-    W1: float = 0.001                # Algorithm 3 weights
-    W2: float = 10.0
-    q_inf: float = 100.0
-    budget_s: float = 300.0          # wall-clock budget of the whole run
-    solver: SolverSettings = SolverSettings()
-    phase_solver: dict[int, SolverSettings] = field(default_factory=dict)
-
-    def solver_for(self, phase: int) -> SolverSettings:
-        return self.phase_solver.get(phase, self.solver)
-
-
-_RANGES = {  # key: (lowest, highest) accepted value
-    "kg": (0.5, 20.0), "path_margin": (0.0, 5.0), "nodes": (4, 200), "truck_margin": (0.0, 3.0),
-    "goal_margin": (0.0, 1.0), "W1": (0.0, 1e3), "W2": (1e-3, 1e3), "q_inf": (1e-3, 1e9), "budget_s": (1e-3, 1e6),
-    "max_major_iter": (1, 10_000), "max_minor_iter": (1, 10_000), "delta": (1e-12, 1.0), "tolerance": (1e-14, 1.0),
-}
-
-
-class SettingsError(ValueError):
-    """A [planner] entry that is unknown or out of range; args = (key, rule)."""
-
-
-def _coerce(key: str, value, like):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise SettingsError(key, f"must be a number, got {type(value).__name__}")
-    if isinstance(like, int) and value != int(value):
-        raise SettingsError(key, f"must be a whole number, got {value}")
-    v = type(like)(value)
-    lo, hi = _RANGES.get(key.rpartition(".")[2], (-float("inf"), float("inf")))
-    if not (lo <= v <= hi) or v != v:
-        raise SettingsError(key, f"must lie in [{lo:g}, {hi:g}], got {value}")
-    return v
-
-
-def _solver(table, base: SolverSettings, path: str) -> SolverSettings:
-    if not isinstance(table, dict):
-        raise SettingsError(path, "must be a table")
-    kw = {}
-    for k, v in table.items():
-        if k not in SolverSettings.__dataclass_fields__:
-            raise SettingsError(f"{path}.{k}", "unknown planner setting")
-        kw[k] = _coerce(f"{path}.{k}", v, getattr(base, k))
-    return replace(base, **kw)
-
-
-def settings_from(table: dict[str, Any], base: Settings = Settings()) -> Settings:
-    """Settings with the scenario's [planner] table applied; SettingsError names a bad key."""
-    kw: dict[str, Any] = {}
-    for k, v in table.items():
-        if k == "solver":
-            kw["solver"] = _solver(v, base.solver, "solver")
-        elif k.startswith("phase") and k[5:].isdigit() and 2 <= int(k[5:]) <= 6:
-            kw.setdefault("phase_solver", dict(base.phase_solver))[int(k[5:])] = _solver(v, base.solver, k)
-        elif k in ("refine_nodes", "margins"):
-            if not isinstance(v, list) or not v:
-                raise SettingsError(k, "must be a non-empty list of numbers")
-            like, lo, hi = (int(), 4, 400) if k == "refine_nodes" else (float(), 0.0, 3.0)
-            vals = []
-            for i, x in enumerate(v):
-                x = _coerce(f"{k}[{i}]", x, like)
-                if not lo <= x <= hi:
-                    raise SettingsError(f"{k}[{i}]", f"must lie in [{lo:g}, {hi:g}], got {x}")
-                vals.append(x)
-            kw[k] = tuple(vals)
-        elif k in Settings.__dataclass_fields__ and k not in ("solver", "phase_solver"):
-            kw[k] = _coerce(k, v, getattr(base, k))
-        else:
-            raise SettingsError(k, "unknown planner setting")
-    return replace(base, **kw)
 
 
 @dataclass
@@ -214,7 +125,7 @@ def _run(ctx: Context, phase: int, ocp: OCP, X0, U0, T0, effort: int = 1) -> tup
     """Solve one phase's NLP from (X0, U0, T0); `effort` multiplies the major-iteration cap."""
     s = ctx.settings.solver_for(phase)
     s = replace(s, max_major_iter=s.max_major_iter * effort)
-    sol = solve(ocp.problem(X0, U0, T0), "solnp", max_major_iter=s.max_major_iter, max_minor_iter=s.max_minor_iter,
+    sol = solve(ocp.problem(X0, U0, T0), s.backend, max_major_iter=s.max_major_iter, max_minor_iter=s.max_minor_iter,
                 delta=s.delta, tolerance=s.tolerance, deadline=ctx.deadline, should_stop=ctx.should_stop)
     X, U, T = ocp.unpack(sol.x)
     return Trajectory(X.copy(), U.copy(), T), sol

@@ -24,6 +24,7 @@ import shapely
 from . import phases as P
 from .path import NoPath, shortest_path
 from .scenario import Scenario
+from .settings import Settings
 from .solver import Solution
 from .verify import Verdict, body_polygons, dense_check
 
@@ -81,7 +82,7 @@ def _phase_record(phase: int, name: str, seconds: float, nodes: int, sol: Soluti
     return rec
 
 
-def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: float | None = None,
+def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: float | None = None,
          progress: Progress | None = None, skip_phases: tuple[int, ...] = (),
          cancel: threading.Event | None = None) -> PlanResult:
     """Plan a parking manoeuvre for `scenario`; never raises for a scenario that loaded.
@@ -89,7 +90,7 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
     `budget_s` bounds the whole run (between phases and, through the solver, within them);
     setting `cancel` stops it at the next evaluation with status "failed" and message "cancelled".
     """
-    settings = settings or P.settings_from(scenario.planner)
+    settings = settings or scenario.settings
     budget = settings.budget_s if budget_s is None else budget_s
     t_start = time.monotonic()
     deadline = t_start + budget
@@ -187,7 +188,7 @@ def warm_up() -> float:
     kernel the planner uses.  Returns the seconds it took."""
     from .scenario import load_scenario
     t0 = time.perf_counter()
-    plan(load_scenario(Path(__file__).with_name("data") / "tiny.toml"), P.Settings(nodes=6, refine_nodes=(8,), kg=2))
+    plan(load_scenario(Path(__file__).with_name("data") / "tiny.toml"), Settings(nodes=6, refine_nodes=(8,), kg=2))
     return time.perf_counter() - t0
 
 

@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import shapely
 
+from .settings import Settings, SettingsError, parse_settings
+
 SCHEMA = "rtplan.scenario/1"
 MOTIONS = ("forward", "reverse", "any")
 
@@ -102,6 +104,7 @@ class Scenario:
     obstacles: list[np.ndarray]  # convex, counter-clockwise (k, 2)
     planner: dict[str, Any] = field(default_factory=dict)
     source: dict[str, Any] = field(default_factory=dict)  # the raw document, for plan files
+    settings: Settings = Settings()                        # the [planner] table, parsed
 
 
 # ---------------------------------------------------------------------------------------------
@@ -298,12 +301,11 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
     planner = doc.get("planner", {})
     if not isinstance(planner, dict):
         raise ScenarioError("planner", "must be a table")
-    from .phases import SettingsError, settings_from   # phases imports this module
     try:
-        settings_from(planner)
+        settings = parse_settings(planner)
     except SettingsError as e:
         raise ScenarioError(f"planner.{e.args[0]}", e.args[1]) from None
-    return Scenario(name, motion, vehicle, start, goal, workspace, obstacles, planner, doc)
+    return Scenario(name, motion, vehicle, start, goal, workspace, obstacles, planner, doc, settings)
 
 
 def read_document(path: str | Path) -> dict[str, Any]:

@@ -166,7 +166,6 @@ class Service:
 
     # ---- planner thread --------------------------------------------------------------------
     def _work(self) -> None:
-        from .phases import settings_from
         from .runner import plan, plan_document
         while True:
             req = self.queue.get()
@@ -178,7 +177,7 @@ class Service:
             self.running = req
             sd_notify(f"STATUS=planning request {req.id!r}")
             try:
-                settings = settings_from(req.scenario.planner)
+                settings = req.scenario.settings
                 res = plan(req.scenario, settings, budget_s=req.budget_s, cancel=req.cancel,
                            progress=lambda rec, r=req: r.client.send({"id": r.id, "phase": rec["phase"],
                                                                        "seconds": rec.get("seconds")})

@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from . import kernels as K
 from .scenario import ObstacleArrays, Vehicle
@@ -104,6 +105,7 @@ class OCP:
         # intervals each coordinate of z enters: a node's state or input moves intervals k-1 and k
         node = np.concatenate([np.repeat(np.arange(1, n), ns), np.arange(n), self.u1_nodes,
                                np.array([-1] * (1 if self.free_time else 0), int)])
+        self._node = node                      # the node each variable belongs to (-1: T)
         self._k_lo = np.maximum(node - 1, 0)
         self._k_hi = np.minimum(node, n - 2)
         self._all = np.arange(n - 1)
@@ -166,13 +168,9 @@ class OCP:
         ks = [k for c in changed for k in range(self._k_lo[c], self._k_hi[c] + 1)]
         return np.unique(np.array(ks, np.int64))
 
-    def evaluate(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """Objective, defects (Eq. 10) and containment inequalities at z.
-
-        Incremental but exact: a point that differs from the reference point in a few coordinates
-        (a forward-difference probe) recomputes only the intervals they enter; every total is summed
-        from the same per-interval arrays, so the result is bit-identical to a full evaluation.
-        """
+    def _intervals_at(self, z: np.ndarray):
+        """(X, U, T, D, q) at z: defects and collision cost per interval, recomputed only where z
+        differs from the reference point (see `evaluate`)."""
         X, U, T = self.unpack(z)
         v = self.vehicle
         h = T / (self.nodes - 1)
@@ -191,26 +189,73 @@ class OCP:
                 if self.obstacles is not None:
                     self._interval_collision(self._S_work, ks, q)
             self.partial_evaluations += 1
-        w = self.weights
-        f = 0.0
-        if w.track:
-            f += w.track * float(np.sum(np.hypot(X[:, 0] - self.track[:, 0], X[:, 1] - self.track[:, 1])))
-        if w.time:
-            f += w.time * abs(self.fixed_speed or 1.0) * T
-        if w.du1:
-            f += w.du1 * smoothness(U[:, 0])
-        if w.du2:
-            f += w.du2 * smoothness(U[:, 1])
-        if w.length:
-            f += w.length * float(np.sum(np.hypot(np.diff(X[:, 0]), np.diff(X[:, 1]))))
-        if w.ref:
-            f += w.ref * float(np.mean((X[:, 0] - self.ref_xy[:, 0]) ** 2 + (X[:, 1] - self.ref_xy[:, 1]) ** 2))
+        return X, U, T, D, q
+
+    def evaluate(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Objective, defects (Eq. 10) and containment inequalities at z.
+
+        Incremental but exact: a point that differs from the reference point in a few coordinates
+        (a forward-difference probe) recomputes only the intervals they enter; every total is summed
+        from the same per-interval arrays, so the result is bit-identical to a full evaluation.
+        """
+        e, D, ineq = self.elements(z)
+        return float(np.sum(e)), D, ineq
+
+    def elements(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The objective as n elements (one per interval k, then the time term), the defects and
+        the containment inequalities.
+
+        Element k holds every term that depends on nodes k and k+1 only: the collision cost of
+        interval k, its smoothness and length terms and the node terms (tracking, Eq. 32's
+        reference) of node k+1; node 0 is fixed.  That is the partial separability a grouped
+        finite difference needs (`pattern`).
+        """
+        X, U, T, D, q = self._intervals_at(z)
+        w, n = self.weights, self.nodes
+        e = np.zeros(n)
         if self.obstacles is not None:
-            f += float(np.sum(q))
+            e[:-1] += q
+        if w.track:
+            e[:-1] += w.track * np.hypot(X[1:, 0] - self.track[1:, 0], X[1:, 1] - self.track[1:, 1])
+            e[-1] += w.track * math.hypot(X[0, 0] - self.track[0, 0], X[0, 1] - self.track[0, 1])
+        if w.time:
+            e[-1] += w.time * abs(self.fixed_speed or 1.0) * T
+        if w.du1:
+            e[:-1] += w.du1 * smoothness_terms(U[:, 0])
+        if w.du2:
+            e[:-1] += w.du2 * smoothness_terms(U[:, 1])
+        if w.length:
+            e[:-1] += w.length * np.hypot(np.diff(X[:, 0]), np.diff(X[:, 1]))
+        if w.ref:
+            r2 = (X[:, 0] - self.ref_xy[:, 0]) ** 2 + (X[:, 1] - self.ref_xy[:, 1]) ** 2
+            e[:-1] += w.ref * r2[1:] / n
+            e[-1] += w.ref * r2[0] / n
         ineq = self.final_points(X[-1]).ravel()
         if self.heading_window is not None:
             ineq = np.append(ineq, X[-1, 3])
-        return f, D.ravel().copy(), ineq
+        return e, D.ravel().copy(), ineq
+
+    def pattern(self) -> sp.csr_matrix:
+        """Which variables each row of `elements` depends on: element and defect k on nodes k and
+        k+1 (and T when it is free), the time element on T, the inequalities on the last state."""
+        n, ns = self.nodes, self.ns
+        node = self._node
+        n_in = len(self.ineq_bounds()[0])
+        rows, cols = [], []
+        for k in range(n - 1):
+            c = np.flatnonzero((node == k) | (node == k + 1) | (node == -1))
+            for r in [k] + [n + k * ns + i for i in range(ns)]:
+                rows.append(np.full(c.size, r))
+                cols.append(c)
+        if self.free_time:
+            rows.append(np.array([n - 1]))
+            cols.append(np.array([self.i_T]))
+        last = np.arange((n - 2) * ns, (n - 1) * ns)
+        for i in range(n_in):
+            rows.append(np.full(ns, n + (n - 1) * ns + i))
+            cols.append(last)
+        r, c = np.concatenate(rows), np.concatenate(cols)
+        return sp.csr_matrix((np.ones(r.size, bool), (r, c)), shape=(n + (n - 1) * ns + n_in, self.size))
 
     def _interval_collision(self, S: np.ndarray, ks: np.ndarray, q: np.ndarray) -> None:
         v, o, b = self.vehicle, self.obstacles, self.barrier
@@ -220,7 +265,8 @@ class OCP:
     def problem(self, X0: np.ndarray, U0: np.ndarray, T0: float) -> Problem:
         lb, ub = self.bounds()
         ilo, ihi = self.ineq_bounds()
-        return Problem(self.evaluate, self.pack(X0, U0, T0), lb, ub, ilo, ihi, (self.nodes - 1) * self.ns)
+        return Problem(self.evaluate, self.pack(X0, U0, T0), lb, ub, ilo, ihi, (self.nodes - 1) * self.ns,
+                       elements=self.elements, pattern=self.pattern())
 
     def ineq_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         box = self.goal_box
@@ -232,10 +278,17 @@ class OCP:
         return lo, hi
 
 
+def smoothness_terms(u: np.ndarray) -> np.ndarray:
+    """The per-interval terms of `smoothness`: (u_k - u_{k+1})^2 / N, halved on the first and last."""
+    t = np.diff(u) ** 2 / len(u)
+    t[0] *= 0.5
+    t[-1] *= 0.5
+    return t
+
+
 def smoothness(u: np.ndarray) -> float:
     """(1/N)(1/2 (u_1-u_2)^2 + sum_{n=2}^{N-2} (u_n-u_{n+1})^2 + 1/2 (u_{N-1}-u_N)^2): Eqs. (21), (25), (32)."""
-    du2 = np.diff(u) ** 2
-    return float((np.sum(du2) - 0.5 * (du2[0] + du2[-1])) / len(u))
+    return float(np.sum(smoothness_terms(u)))
 
 
 def substeps(h: float, tau: float) -> int:

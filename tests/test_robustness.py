@@ -1,6 +1,7 @@
 """Issue 3: fuzzed scenario input never escapes as anything but ScenarioError; planner settings
 are validated; plans are bit-for-bit deterministic; random yards are well formed."""
 import copy
+from dataclasses import replace
 import json
 import math
 import tomllib
@@ -11,7 +12,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from conftest import EXAMPLES
 from rtplan import runner
-from rtplan.phases import Settings, settings_from
+from rtplan.settings import Settings, parse_settings
 from rtplan.scenario import ScenarioError, parse_scenario, read_document
 from rtplan.scenarios.random import random_scenario
 
@@ -85,7 +86,13 @@ def test_corrupted_toml_text_loads_or_raises(tmp_path_factory, which, pos, junk)
     ({"margins": [0.1, -1]}, "planner.margins[1]: must lie in [0, 3], got -1.0"),
     ({"solver": {"max_major_iter": 0}}, "planner.solver.max_major_iter: must lie in [1, 10000], got 0"),
     ({"phase5": {"tolerence": 1e-4}}, "planner.phase5.tolerence: unknown planner setting"),
-    ({"budget_s": math.nan}, "planner.budget_s: must lie in [0.001, 1e+06], got nan"),
+    ({"budget_s": math.nan}, "planner.budget_s: must be finite, got nan"),
+    ({"nodes": math.nan}, "planner.nodes: must be finite, got nan"),
+    ({"refine_nodes": [40, math.inf]}, "planner.refine_nodes[1]: must be finite, got inf"),
+    ({"phase4": {"max_minor_iter": -math.inf}}, "planner.phase4.max_minor_iter: must be finite, got -inf"),
+    ({"solver": "ipopt"}, "planner.solver: must be one of solnp, pysolnp, got 'ipopt'"),
+    ({"solver": {"backend": 3}}, "planner.solver.backend: must be one of solnp, pysolnp, got 3"),
+    ({"solver": 1.5}, "planner.solver: must be a table or a backend name"),
 ])
 def test_planner_settings_are_validated(table, message):
     doc = copy.deepcopy(DOCS[0])
@@ -96,9 +103,23 @@ def test_planner_settings_are_validated(table, message):
 
 
 def test_planner_settings_apply():
-    s = settings_from({"nodes": 20, "refine_nodes": [30, 44], "phase5": {"max_major_iter": 30}})
+    s = parse_settings({"nodes": 20, "refine_nodes": [30, 44], "phase5": {"max_major_iter": 30}})
     assert s.nodes == 20 and s.refine_nodes == (30, 44)
     assert s.solver_for(5).max_major_iter == 30 and s.solver_for(4).max_major_iter == Settings().solver.max_major_iter
+
+
+def test_phase_tables_start_from_the_solver_table_whatever_the_key_order():
+    s = parse_settings({"phase3": {"delta": 1e-6}, "solver": {"backend": "pysolnp", "tolerance": 1e-5}})
+    assert s.solver_for(3) == replace(s.solver, delta=1e-6)
+    assert s.solver_for(3).backend == "pysolnp" and s.solver_for(3).tolerance == 1e-5
+    assert parse_settings({"solver": "pysolnp"}).solver_for(6).backend == "pysolnp"
+
+
+def test_the_scenario_carries_its_parsed_settings():
+    doc = copy.deepcopy(DOCS[0])
+    doc["planner"] = {"nodes": 14, "solver": "pysolnp"}
+    sc = parse_scenario(doc)
+    assert sc.settings == parse_settings(doc["planner"]) and sc.settings.nodes == 14
 
 
 def test_same_scenario_same_plan_bit_for_bit():

@@ -9,7 +9,7 @@ import pytest
 from conftest import EXAMPLES, REPO
 from rtplan import runner, transcription
 from rtplan.cli import main
-from rtplan.phases import Settings
+from rtplan.settings import Settings
 from rtplan.scenario import builtin_scenario_path, parse_scenario
 
 FAST = Settings(nodes=12, refine_nodes=(16,))
@@ -54,14 +54,15 @@ def test_budget_exhausted_names_the_phase(paper_like):
     assert res.trajectory is not None or _nlp_count(res) == 0
 
 
-def test_nan_in_a_kernel_fails_that_phase(paper_like, monkeypatch):
-    real = transcription.OCP.evaluate
+@pytest.mark.parametrize("backend", ["solnp", "pysolnp"])
+def test_nan_in_a_kernel_fails_that_phase(paper_like, monkeypatch, backend):
+    real = transcription.OCP.elements
 
-    def poisoned(self, z):
-        f, eq, ineq = real(self, z)
-        return (np.nan if self.zero_end_speed and self.obstacles is None else f), eq, ineq   # Phase 3 only
-    monkeypatch.setattr(transcription.OCP, "evaluate", poisoned)
-    res = runner.plan(paper_like, FAST)
+    def poisoned(self, z):          # OCP.evaluate sums these elements, so both backends see the NaN
+        e, eq, ineq = real(self, z)
+        return (e * np.nan if self.zero_end_speed and self.obstacles is None else e), eq, ineq   # Phase 3 only
+    monkeypatch.setattr(transcription.OCP, "elements", poisoned)
+    res = runner.plan(paper_like, FAST.with_backend(backend))
     assert res.status == "failed"
     assert res.message == "phase 3 (velocity profile): a kernel returned NaN or inf"
     assert [p["phase"] for p in res.phases] == [1, 2, 3]
@@ -78,10 +79,10 @@ def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
 
 
 def test_unconverged_last_phase_is_named(paper_like, monkeypatch):
-    from rtplan.phases import SolverSettings
+    from rtplan.settings import SolverSettings
     from rtplan.verify import Verdict
     monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
-    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14,), solver=SolverSettings(1, 1, 1e-5, 1e-12)))
+    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14,), solver=SolverSettings(max_major_iter=1, max_minor_iter=1, delta=1e-5, tolerance=1e-12)))
     assert res.status == "failed"
     assert res.message.startswith("phase 6 (refinement) did not converge (iteration limit reached")
     assert res.message.endswith("dense verification rejected every attempt: rejected for the test")

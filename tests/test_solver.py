@@ -1,10 +1,18 @@
-"""The SOLNP adapter on NLPs with known solutions."""
+"""Both SOLNP backends on NLPs with known optima (Hock-Schittkowski 71, Ye's benchmark problems), our
+port against pysolnp, the grouped Jacobian against plain forward differences, and honest status."""
+import math
 import time
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings, strategies as st
 
 from rtplan.solver import Problem, solve
+from rtplan.solver.fd import colour_columns, jacobian
+
+BACKENDS = ["solnp", "pysolnp"]
+TIGHT = dict(max_major_iter=50, max_minor_iter=50, delta=1e-7, tolerance=1e-9)
 
 
 def _problem(ineq_hi=5.0, evaluate=None):
@@ -14,17 +22,124 @@ def _problem(ineq_hi=5.0, evaluate=None):
                    np.array([-5.0]), np.array([ineq_hi]), n_eq=1)
 
 
-def test_equality_constrained_minimum():
-    sol = solve(_problem(), max_major_iter=50, max_minor_iter=50, delta=1e-7, tolerance=1e-9)
+def hs071():
+    """Hock & Schittkowski no. 71: f* = 17.0140173 at (1, 4.7429994, 3.8211503, 1.3794082)."""
+    def ev(x):
+        return x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2], np.array([x @ x - 40.0]), np.array([np.prod(x)])
+    return Problem(ev, np.array([1.0, 5.0, 5.0, 1.0]), np.ones(4), np.full(4, 5.0), np.array([25.0]),
+                   np.array([1e3]), 1), 17.0140173, np.array([1.0, 4.7429994, 3.8211503, 1.3794082])
+
+
+def powell():
+    """Ye's SOLNP guide, POWELL: f* = 0.0539498 at (-1.717143, 1.595709, 1.827247, -0.7636413, -0.7636450)."""
+    def ev(x):
+        return (math.exp(np.prod(x)),
+                np.array([x @ x - 10.0, x[1] * x[2] - 5 * x[3] * x[4], x[0] ** 3 + x[1] ** 3 + 1.0]), np.zeros(0))
+    return (Problem(ev, np.array([-2.0, 2.0, 2.0, -1.0, -1.0]), np.full(5, -10.0), np.full(5, 10.0),
+                    np.zeros(0), np.zeros(0), 3), 0.0539498,
+            np.array([-1.717143, 1.595709, 1.827247, -0.7636413, -0.7636450]))
+
+
+def wright4():
+    """Ye's SOLNP guide, WRIGHT4 (exponents 2, 2, 3, 4, 4 as in Rsolnp's example):
+    f* = 0.0293108 at (1.116635, 1.220441, 1.537785, 1.972769, 1.791096)."""
+    r2 = math.sqrt(2.0)
+
+    def ev(x):
+        f = (x[0] - 1) ** 2 + (x[0] - x[1]) ** 2 + (x[1] - x[2]) ** 3 + (x[2] - x[3]) ** 4 + (x[3] - x[4]) ** 4
+        return f, np.array([x[0] + x[1] ** 2 + x[2] ** 3 - 2 - 3 * r2, x[1] - x[2] ** 2 + x[3] + 2 - 2 * r2,
+                            x[0] * x[4] - 2]), np.zeros(0)
+    return (Problem(ev, np.ones(5), np.full(5, -10.0), np.full(5, 10.0), np.zeros(0), np.zeros(0), 3), 0.0293108,
+            np.array([1.116635, 1.220441, 1.537785, 1.972769, 1.791096]))
+
+
+def rosen_suzuki():
+    """Rosen-Suzuki, Hock & Schittkowski no. 43 (inequalities only), from HS's start 0: f* = -44 at (0, 1, 2, -1)."""
+    def ev(x):
+        a, b, c, d = x
+        f = a * a + b * b + 2 * c * c + d * d - 5 * a - 5 * b - 21 * c + 7 * d
+        g = [8 - a * a - b * b - c * c - d * d - a + b - c + d, 10 - a * a - 2 * b * b - c * c - 2 * d * d + a + d,
+             5 - 2 * a * a - b * b - c * c - 2 * a + b + d]
+        return f, np.zeros(0), np.array(g)
+    return (Problem(ev, np.zeros(4), np.full(4, -10.0), np.full(4, 10.0), np.zeros(3), np.full(3, 1e3), 0),
+            -44.0, np.array([0.0, 1.0, 2.0, -1.0]))
+
+
+KNOWN = {"hs071": hs071, "powell": powell, "wright4": wright4, "rosen_suzuki": rosen_suzuki}
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("name", KNOWN)
+def test_known_optima(name, backend):
+    problem, f_star, x_star = KNOWN[name]()
+    sol = solve(problem, backend, max_major_iter=100, max_minor_iter=100, delta=1e-7, tolerance=1e-8)
+    assert sol.fun == pytest.approx(f_star, abs=2e-4, rel=2e-5)
+    np.testing.assert_allclose(sol.x, x_star, atol=2e-3)
+    assert sol.eq_residual < 1e-6 and sol.ineq_violation < 1e-6
+
+
+@pytest.mark.parametrize("name", KNOWN)
+def test_our_port_matches_pysolnp(name):
+    """Same or better objective at equal or lower violation than the reference backend."""
+    problem, _, _ = KNOWN[name]()
+    ours, ref = (solve(problem, b, max_major_iter=30, max_minor_iter=30, delta=1e-7, tolerance=1e-7) for b in BACKENDS)
+    assert ours.fun <= ref.fun + 1e-6 * max(1.0, abs(ref.fun))
+    assert max(ours.eq_residual, ours.ineq_violation) <= max(ref.eq_residual, ref.ineq_violation, 1e-7)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_equality_constrained_minimum(backend):
+    sol = solve(_problem(), backend, **TIGHT)
     assert sol.success and sol.status == 0
     np.testing.assert_allclose(sol.x, [0.0, 1.0], atol=1e-4)      # analytic: (0, 1)
     assert sol.eq_residual < 1e-6 and sol.nfev > 0 and sol.nit > 0
 
 
-def test_active_inequality():
-    sol = solve(_problem(ineq_hi=0.8), max_major_iter=50, max_minor_iter=50, delta=1e-7, tolerance=1e-9)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_active_inequality(backend):
+    sol = solve(_problem(ineq_hi=0.8), backend, **TIGHT)
     np.testing.assert_allclose(sol.x, [0.2, 0.8], atol=1e-4)      # analytic: y capped at 0.8 on x + y = 1
     assert sol.ineq_violation < 1e-6
+
+
+def test_bounds_are_never_left():
+    """The minimum of (x - 3)^2 + (y + 3)^2 lies outside the box [-1, 1]^2: every evaluated point,
+    probes included, stays inside it, and the solution sits at the corner."""
+    seen = []
+
+    def ev(x):
+        seen.append(x.copy())
+        return (x[0] - 3) ** 2 + (x[1] + 3) ** 2, np.zeros(0), np.zeros(0)
+    p = Problem(ev, np.array([0.0, 0.0]), np.full(2, -1.0), np.full(2, 1.0), np.zeros(0), np.zeros(0), 0)
+    sol = solve(p, "solnp", **TIGHT)
+    pts = np.array(seen)
+    assert np.all(pts >= -1.0) and np.all(pts <= 1.0)
+    np.testing.assert_allclose(sol.x, [1.0, -1.0], atol=1e-3)
+
+
+def test_an_infeasible_nlp_reports_an_infeasible_status():
+    """x + y = 5 cannot hold in [-1, 1]^2: never `converged`, and the residual says why."""
+    def ev(x):
+        return x @ x, np.array([x[0] + x[1] - 5.0]), np.zeros(0)
+    p = Problem(ev, np.zeros(2), np.full(2, -1.0), np.full(2, 1.0), np.zeros(0), np.zeros(0), 1)
+    sol = solve(p, "solnp", max_major_iter=20, max_minor_iter=20, delta=1e-7, tolerance=1e-6)
+    assert not sol.success and sol.status != 0
+    assert sol.eq_residual > 2.9
+
+
+def test_same_problem_same_result_bit_for_bit():
+    problem, _, _ = hs071()
+    a, b = (solve(problem, "solnp", **TIGHT) for _ in range(2))
+    assert np.array_equal(a.x, b.x) and a.nfev == b.nfev and a.fun == b.fun
+
+
+def test_warm_start_from_a_solution_finishes_sooner():
+    problem, f_star, _ = powell()
+    first = solve(problem, "solnp", max_major_iter=100, max_minor_iter=100, delta=1e-7, tolerance=1e-8)
+    problem.x0 = first.x
+    again = solve(problem, "solnp", max_major_iter=100, max_minor_iter=100, delta=1e-7, tolerance=1e-8,
+                  warm=first.extra["warm"])
+    assert again.fun == pytest.approx(f_star, abs=2e-4) and again.nfev < first.nfev
 
 
 def test_residuals_report_violations():
@@ -33,22 +148,24 @@ def test_residuals_report_violations():
     assert r["eq"] == pytest.approx(1.0) and r["ineq"] == pytest.approx(0.2) and r["fun"] == pytest.approx(1.0)
 
 
-def test_deadline_stops_inside_the_solve():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_deadline_stops_inside_the_solve(backend):
     def slow(x):
         time.sleep(0.002)
         return (x[0] - 1) ** 2 + (x[1] - 2) ** 2, np.array([x[0] + x[1] - 1]), np.array([x[1]])
-    sol = solve(_problem(evaluate=slow), max_major_iter=400, max_minor_iter=800, delta=1e-7, tolerance=1e-12,
-                deadline=time.monotonic() + 0.05)
+    sol = solve(_problem(evaluate=slow), backend, max_major_iter=400, max_minor_iter=800, delta=1e-7,
+                tolerance=1e-12, deadline=time.monotonic() + 0.05)
     assert sol.status == 3 and not sol.success and "budget" in sol.message
     assert np.all(np.isfinite(sol.x))
 
 
-def test_non_finite_evaluation_is_reported():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_non_finite_evaluation_is_reported(backend):
     def bad(x):
         f = np.nan if x[0] > 0.6 else (x[0] - 1) ** 2
         return f, np.array([x[0] + x[1] - 1]), np.array([x[1]])
-    sol = solve(_problem(evaluate=bad), max_major_iter=20, max_minor_iter=20, delta=1e-5, tolerance=1e-8)
-    assert sol.status == 2 and "NaN" in sol.message
+    sol = solve(_problem(evaluate=bad), backend, max_major_iter=20, max_minor_iter=20, delta=1e-5, tolerance=1e-8)
+    assert sol.status == 2 and "NaN" in sol.message and np.all(np.isfinite(sol.x))
 
 
 def test_a_diverged_solve_returns_the_warm_start(monkeypatch):
@@ -57,7 +174,6 @@ def test_a_diverged_solve_returns_the_warm_start(monkeypatch):
 
     class Bad:
         optimum, converged = [4.0, 4.0], False      # violates x + y = 1 by 7
-    real = pysolnp.solve
 
     def fake(obj, **kw):
         obj(kw["par_start_value"])
@@ -65,8 +181,59 @@ def test_a_diverged_solve_returns_the_warm_start(monkeypatch):
     monkeypatch.setattr(pysolnp, "solve", fake)
     p = _problem()
     p.x0 = np.array([0.1, 0.9])                     # feasible start
-    sol = solve(p)
+    sol = solve(p, "pysolnp")
     assert sol.status == 4 and "warm start is kept" in sol.message
     np.testing.assert_allclose(sol.x, [0.1, 0.9], atol=1e-5)
     assert sol.eq_residual < 1e-5
-    monkeypatch.setattr(pysolnp, "solve", real)
+
+
+# ---- grouped finite differences ------------------------------------------------------------------
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 12), st.integers(1, 10), st.integers(0, 2**31 - 1))
+def test_grouped_jacobian_equals_plain_forward_differences(m, n, seed):
+    """On a random sparsity pattern, with rows that depend nonlinearly on exactly their columns,
+    the grouped Jacobian equals the one-column-at-a-time forward-difference Jacobian."""
+    rng = np.random.default_rng(seed)
+    P = rng.random((m, n)) < 0.35
+    W = rng.normal(size=(m, n)) * P
+    x = rng.uniform(-1, 1, n)
+    lb, ub = np.full(n, -2.0), np.full(n, 2.0)
+
+    def rows(z):
+        return np.sin(W @ z) + (W ** 2) @ (z ** 3)
+    groups = colour_columns(sp.csr_matrix(P))
+    for cols, r, c in zip(groups.columns, groups.rows, groups.cols):
+        assert np.all(np.bincount(r, minlength=m) <= 1)            # each row sees one column of a group
+    F0 = rows(x)
+    J = jacobian(rows, x, F0, groups, 1e-7, lb, ub)
+    plain = np.zeros((m, n))
+    for j in range(n):
+        xp = x.copy()
+        xp[j] += 1e-7
+        plain[:, j] = (rows(xp) - F0) / 1e-7
+    np.testing.assert_allclose(J, plain, atol=1e-9, rtol=0)
+    assert groups.count <= n and np.all(J[~P] == 0.0)
+
+
+def test_transcription_pattern_needs_2q_plus_1_groups(paper_like):
+    """Defect k depends on nodes k and k+1 only: 2 (states + inputs) groups, +1 for a free T."""
+    from rtplan import phases as P
+    from rtplan.path import shortest_path
+    from rtplan.settings import Settings
+    ctx = P.make_context(paper_like, Settings(), shortest_path(paper_like), None)
+    ocp = P._truck_ocp(ctx, 12, 30.0, free_time=True, fixed_speed=1.0, track=ctx.path.resample(12),
+                       weights=P.Weights(track=50.0, time=1.0), goal_mode="r0_box", goal_box=ctx.r0_box())
+    groups = colour_columns(ocp.pattern())
+    assert groups.count == 2 * (4 + 1) + 1           # 4 states + u2 per node (u1 fixed), then T
+    z = ocp.pack(*[np.asarray(a) for a in (P.phase2_initial_guess(ctx, 12).X, P.phase2_initial_guess(ctx, 12).U)],
+                 30.0)
+    rows = lambda v: np.concatenate(ocp.elements(v))
+    lb, ub = ocp.bounds()
+    J = jacobian(rows, z, rows(z), groups, 1e-6, lb, ub)
+    plain = np.zeros_like(J)
+    F0 = rows(z)
+    for j in range(z.size):
+        zp = z.copy()
+        zp[j] += 1e-6
+        plain[:, j] = (rows(zp) - F0) / 1e-6
+    np.testing.assert_allclose(J, plain, atol=1e-6)

@@ -5,12 +5,13 @@ from hypothesis import given, settings, strategies as st
 
 from rtplan import phases as P
 from rtplan.path import shortest_path
+from rtplan.settings import Settings
 from rtplan.transcription import smoothness
 
 
 @pytest.fixture(scope="module")
 def ctx(paper_like):
-    return P.make_context(paper_like, P.Settings(), shortest_path(paper_like), None)
+    return P.make_context(paper_like, Settings(), shortest_path(paper_like), None)
 
 
 def _full_ocp(ctx, n=12, **kw):

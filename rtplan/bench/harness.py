@@ -51,11 +51,11 @@ def _stats(xs: list[float]) -> dict:
 
 def bench_case(path: Path, repeat: int, quick: bool, skip: tuple[int, ...], progress) -> dict:
     from rtplan import runner
-    from rtplan.phases import settings_from
+    from rtplan.settings import parse_settings
     from rtplan.scenario import load_scenario
     sc = load_scenario(path)
     table = dict(sc.planner, **QUICK) if quick else sc.planner
-    settings = settings_from(table)
+    settings = parse_settings(table)
     runs = []
     for k in range(repeat + 1):
         t0 = time.perf_counter()

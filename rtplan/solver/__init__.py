@@ -4,6 +4,13 @@
 
 A `Problem` carries one callback that evaluates objective, equalities and inequalities at a point
 together (the planner computes them from the same simulation); backends call it once per point.
+A problem may also describe its structure: `elements(x)` returns the objective as a vector of
+elements that sum to f, with the equalities and inequalities, and `pattern` says which variables
+each of those rows depends on.  rtplan's SOLNP then differences whole groups of variables at once
+(`fd`); pysolnp ignores the structure.
+
+Backends, one module each:  "solnp" (`solnp.py`, ours)  and  "pysolnp" (`pysolnp_backend.py`, the
+reference).
 """
 from __future__ import annotations
 
@@ -11,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+import scipy.sparse as sp
 
 Evaluate = Callable[[np.ndarray], tuple[float, np.ndarray, np.ndarray]]
 
@@ -28,6 +36,8 @@ class Problem:
     ineq_lb: np.ndarray
     ineq_ub: np.ndarray
     n_eq: int
+    elements: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+    pattern: sp.spmatrix | None = None   # rows [objective elements; eq; ineq] x variables
 
     def residuals(self, x: np.ndarray) -> dict[str, float]:
         """Objective and the worst violation of each constraint kind at x."""
@@ -57,9 +67,35 @@ class Solution:
     extra: dict = field(default_factory=dict)
 
 
+def keep_start_if_diverged(problem: Problem, sol: Solution, x0: np.ndarray) -> Solution:
+    """Return the start instead of a result far less feasible than it (status 4).
+
+    SOLNP can walk away from a good warm start (seen with pysolnp: a converged Phase-4 point,
+    violation 2e-5, became violation 17 in Phase 5).  A result whose violation exceeds both 1e-2
+    and ten times the start's is rejected, so the next phase starts from the better point.
+    """
+    if sol.status not in (0, 1):
+        return sol
+    r0 = problem.residuals(x0)
+    v0, v1 = max(r0["eq"], r0["ineq"]), max(sol.eq_residual, sol.ineq_violation)
+    if v1 <= max(1e-2, 10.0 * v0):
+        return sol
+    return Solution(x=x0, fun=r0["fun"], success=False, status=4,
+                    message=f"solve diverged (violation {v1:.1e}, start {v0:.1e}); the warm start is kept",
+                    nit=sol.nit, nfev=sol.nfev, seconds=sol.seconds, eq_residual=r0["eq"],
+                    ineq_violation=max(r0["ineq"], r0["bounds"]), extra=sol.extra)
+
+
+BACKENDS = ("solnp", "pysolnp")
+
+
 def solve(problem: Problem, solver: str = "solnp", **options) -> Solution:
-    """Solve `problem` with the named backend (only "solnp" so far)."""
+    """Solve `problem` with the named backend: "solnp" (rtplan's own) or "pysolnp" (the reference)."""
     if solver == "solnp":
         from .solnp import solve_solnp
         return solve_solnp(problem, **options)
+    if solver == "pysolnp":
+        from .pysolnp_backend import solve_pysolnp
+        options.pop("warm", None)
+        return solve_pysolnp(problem, **options)
     raise ValueError(f"unknown solver {solver!r}")

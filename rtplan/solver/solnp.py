@@ -1,108 +1,409 @@
-"""SOLNP backend (the `pysolnp` package), with the quirks of ../shared/notes-pysolnp.md handled here.
+"""rtplan's own SOLNP: Ye's augmented-Lagrangian method (1989) for the structure of our NLPs.
 
-* pysolnp calls obj, eq and ineq in that order at every point, each with a fresh list: we
-  evaluate the problem once in obj and serve eq and ineq from that result.
-* The start must be a Python list strictly inside the bounds; we nudge it inwards.
-* Every option is passed explicitly (the documented defaults are not the binding's).
-* pysolnp reports no iteration count; we count gradient sweeps from the evaluation pattern
-  (each forward-difference sweep probes coordinates 0, 1, 2, ... in turn; a point that differs
-  from the previous one in exactly coordinates 0 and 1 marks one sweep, one per major and per
-  minor iteration).
-* An exception raised in a callback propagates out of `pysolnp.solve`: that is how a deadline
-  or a non-finite kernel result stops a solve; the last iterate seen is returned then.
-* SOLNP keeps no Hessian between solves and can walk away from a good warm start (seen: a
-  converged Phase-4 point, violation 2e-5, became violation 17 in Phase 5).  A result whose
-  constraint violation exceeds both 1e-2 and ten times the start's is rejected and the start is
-  returned (status 4): the next phase then starts from the better point.
+    minimise f(x)  s.t.  eq(x) = 0,  ineq_lb <= ineq(x) <= ineq_ub,  lb <= x <= ub
+
+The algorithm is that of Ye's SOLNP user's guide as the R package Rsolnp writes it (solnp.R,
+subnp.R): inequalities get slacks s, p = [s; x], c(p) = [eq(x); ineq(x) - s].
+
+Major iteration (`solve_solnp`): when there are equalities, scale f by |f| and all of them by
+one max|eq|; solve the linearly constrained subproblem; adapt the penalty rho from the change of
+||c|| (t3 < 10 tol: rho = 0; t3 < 5 t2: rho / 5; t3 > 10 t2: rho = 5 max(rho, sqrt tol)); reset
+y and H to their diagonal when nothing improved; stop when ||(relative change of f, ||c||)|| <= tol.
+
+Subproblem (`_subproblem`, Robinson's linearly constrained Lagrangian):
+    min  f(p) - y'r(p) + rho ||r(p)||^2   s.t.  A p = b,  bounds,     r = c(p) - A p + b
+  a. A = dc/dp and grad f by finite differences at the major iterate;
+  b. phase 1: when the linearisation is infeasible, an affine-scaling step on an artificial
+     variable moves p towards A p = b inside the bounds (at most 10 steps);
+  c. minor iterations: grad of the augmented Lagrangian, BFGS update of H (skipped unless the
+     curvature is positive), the interior step u = -M^-1 (g - A'y) with M = H + mu diag(1/gap^2)
+     and A u = 0, mu / 10 then * 3 until p + u is strictly inside the bounds, and the
+     three-point line search on the merit function.
+
+What we changed against Rsolnp and pysolnp (the numbers are on the paper-like phases):
+  * Derivatives come from grouped forward differences (`fd.jacobian`): the Jacobian of the
+    objective's elements and of every constraint from 2q + 1 probes instead of n, and the
+    gradient of the augmented Lagrangian follows from it analytically,
+        grad L = [0; grad f - (J - A)'(y - 2 rho r)],
+    where SOLNP differences L itself one variable at a time.
+  * Dense algebra through LAPACK (Cholesky, triangular solves, a symmetric rank-k product);
+    never an explicit inverse, and the phase-1 system is solved by Cholesky of A D^2 A'
+    (least squares as the fallback for a rank-deficient A).
+  * Warm starts: the `Solution` carries multipliers, Hessian, mu, rho and slacks
+    (`extra["warm"]`); a solve of the same shape can start from them.
+  * Honest status: "converged" needs the tolerance met; the residuals, a stationarity measure
+    and the counts are reported; a NaN from the callback is status 2, not a crash; a deadline or
+    cancellation is status 3 with the last accepted iterate.
 """
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-import pysolnp
+import scipy.linalg as la
+from threadpoolctl import threadpool_limits
 
-from . import BudgetExceeded, Problem, Solution
+from . import BudgetExceeded, Problem, Solution, keep_start_if_diverged
+from .fd import Groups, colour_columns, dense_groups, jacobian
+
+_EPS = np.finfo(float).eps
 
 
 class _NonFinite(Exception):
     pass
 
 
-def solve_solnp(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 10,
-                delta: float = 1e-5, tolerance: float = 1e-4, rho: float = 1.0,
-                deadline: float | None = None, should_stop: Callable[[], str | None] | None = None) -> Solution:
-    """Run pysolnp on `problem`.
+class _Singular(Exception):
+    pass
 
-    `deadline` is a time.monotonic() value after which the solve stops; `should_stop` is asked
-    at every evaluation and stops the solve when it returns a reason (e.g. a cancelled request).
-    """
-    lb = np.asarray(problem.lb, float)
-    ub = np.asarray(problem.ub, float)
-    span = ub - lb
-    x0 = np.clip(np.asarray(problem.x0, float), lb + 1e-6 * span, ub - 1e-6 * span)
 
-    state = {"x": None, "eq": None, "ineq": None, "nfev": 0, "nit": 0, "iterate": x0.copy()}
+@dataclass
+class WarmStart:
+    """What a solve of the same shape can start from (unscaled multipliers and Hessian)."""
 
-    def obj(p):
-        if deadline is not None and time.monotonic() > deadline:
+    y: np.ndarray
+    H: np.ndarray
+    mu: float
+    rho: float
+    s: np.ndarray
+
+
+class _Rows:
+    """The problem's functions as one row vector F = [objective elements; eq; ineq], counted,
+    checked for NaN and for the deadline at every evaluation."""
+
+    def __init__(self, problem: Problem, deadline: float | None, should_stop: Callable[[], str | None] | None):
+        self.problem = problem
+        self.deadline, self.should_stop = deadline, should_stop
+        self.nfev = 0
+        if problem.elements is not None:
+            self._rows = lambda x: np.concatenate(problem.elements(x))
+            self.n_el = int(problem.pattern.shape[0] - problem.n_eq - len(problem.ineq_lb))
+        else:
+            self._rows = lambda x: _concat(problem.evaluate(x))
+            self.n_el = 1
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        if self.deadline is not None and time.monotonic() > self.deadline:
             raise BudgetExceeded("time budget exhausted inside the solve")
-        if should_stop is not None:
-            why = should_stop()
+        if self.should_stop is not None:
+            why = self.should_stop()
             if why:
                 raise BudgetExceeded(why)
-        x = np.fromiter(p, float, len(p))
-        prev = state["x"]
-        if prev is not None:
-            diff = np.flatnonzero(x != prev)
-            if diff.size == 2 and diff[0] == 0 and diff[1] == 1:
-                state["nit"] += 1          # the probe of coordinate 1 follows that of coordinate 0
-            elif diff.size > 2:
-                state["iterate"] = x       # not a finite-difference probe: a trial or new iterate
-        f, eq, ineq = problem.evaluate(x)
-        state["nfev"] += 1
-        if not (math.isfinite(f) and np.all(np.isfinite(eq)) and np.all(np.isfinite(ineq))):
+        F = self._rows(x)
+        self.nfev += 1
+        if not np.all(np.isfinite(F)):
             raise _NonFinite()
-        state["x"], state["eq"], state["ineq"] = x, eq, ineq
-        return float(f)
+        return F
 
-    def eq_func(p):
-        return state["eq"].tolist()
+    def groups(self) -> Groups:
+        p = self.problem
+        if p.pattern is not None:
+            return colour_columns(p.pattern)
+        return dense_groups(1 + p.n_eq + len(p.ineq_lb), len(p.x0))
 
-    def ineq_func(p):
-        return state["ineq"].tolist()
 
-    t0 = time.perf_counter()
-    kwargs = dict(par_start_value=x0.tolist(), par_lower_limit=lb.tolist(), par_upper_limit=ub.tolist(),
-                  rho=rho, max_major_iter=max_major_iter, max_minor_iter=max_minor_iter, delta=delta,
-                  tolerance=tolerance, debug=False)
-    if problem.n_eq:
-        kwargs.update(eq_func=eq_func, eq_values=[0.0] * problem.n_eq)
-    if len(problem.ineq_lb):
-        kwargs.update(ineq_func=ineq_func, ineq_lower_bounds=list(map(float, problem.ineq_lb)),
-                      ineq_upper_bounds=list(map(float, problem.ineq_ub)))
-    status, message = 0, "converged"
+def _concat(res) -> np.ndarray:
+    f, eq, ineq = res
+    return np.concatenate([[float(f)], np.asarray(eq, float), np.asarray(ineq, float)])
+
+
+@dataclass
+class _State:
+    """The subproblem's fixed data: scales, linearisation A p = b, multipliers y, penalty rho."""
+
+    sf: float
+    sc: np.ndarray      # scale of each constraint row (the equalities' one factor, 1 for inequalities)
+    A: np.ndarray       # (m, N) dc/dp at the major iterate, scaled
+    b: np.ndarray
+    y: np.ndarray       # entry multipliers, scaled
+    rho: float
+
+
+class _SOLNP:
+    """One solve: the problem's dimensions and the helpers shared by major and minor iterations."""
+
+    def __init__(self, problem: Problem, rows: _Rows, delta: float, tol: float):
+        self.p, self.rows, self.delta, self.tol = problem, rows, delta, tol
+        self.n = len(problem.x0)
+        self.m_eq = problem.n_eq
+        self.m_in = len(problem.ineq_lb)
+        self.m = self.m_eq + self.m_in
+        self.N = self.m_in + self.n
+        self.lo = np.concatenate([problem.ineq_lb, problem.lb]).astype(float)
+        self.hi = np.concatenate([problem.ineq_ub, problem.ub]).astype(float)
+        self.groups = rows.groups()
+        self.n_el = rows.n_el
+        self.nit = 0                     # minor iterations (one Jacobian each)
+        self.njac = 0
+        self.x_last = np.asarray(problem.x0, float)   # the last accepted iterate
+
+    # ---- functions of p = [s; x] ------------------------------------------------------------
+    def split(self, F: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        e = self.n_el
+        return float(np.sum(F[:e])), F[e:e + self.m_eq], F[e + self.m_eq:]
+
+    def constraint(self, F: np.ndarray, p: np.ndarray, sc: np.ndarray) -> np.ndarray:
+        """c(p) = [eq(x); ineq(x) - s], divided by the row scales."""
+        _, eq, ineq = self.split(F)
+        return np.concatenate([eq, ineq - p[:self.m_in]]) / sc
+
+    def merit(self, F: np.ndarray, p: np.ndarray, st: _State) -> float:
+        """f - y'r + rho ||r||^2 with r the departure from linearity (scaled)."""
+        f = self.split(F)[0] / st.sf
+        if not self.m:
+            return f
+        r = self.constraint(F, p, st.sc) - st.A @ p + st.b
+        return f - st.y @ r + st.rho * (r @ r)
+
+    def derivatives(self, p: np.ndarray, F: np.ndarray, sf: float, sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(grad f, dc/dp), both over p = [s; x] and scaled, from one grouped Jacobian at p."""
+        x = p[self.m_in:]
+        JF = jacobian(self.rows, x, F, self.groups, self.delta, self.p.lb, self.p.ub)
+        self.njac += 1
+        e, mi = self.n_el, self.m_in
+        g = np.zeros(self.N)
+        g[mi:] = JF[:e].sum(axis=0) / sf
+        A = np.zeros((self.m, self.N))
+        A[:, mi:] = JF[e:] / sc[:, None]
+        A[self.m_eq:, :mi] -= np.eye(mi)
+        return g, A
+
+    def gap(self, p: np.ndarray) -> np.ndarray:
+        return np.minimum(p - self.lo, self.hi - p)
+
+    # ---- the subproblem -----------------------------------------------------------------------
+    def phase1(self, p: np.ndarray, A: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Affine-scaling steps towards A p = A p0 - c inside the bounds (Rsolnp's phase 1).
+
+        The artificial variable t scales the remaining infeasibility: [A, -c] [p; t] = A p0 - c
+        holds with t = 1 at p0; each step reduces t with the bounds' gaps as the scaling.
+        """
+        N = self.N
+        pa = np.append(p, 1.0)
+        Aa = np.hstack([A, -c[:, None]])
+        for _ in range(10):
+            d = np.append(self.gap(pa[:N]), pa[N])
+            AD = Aa * d
+            y = _least_squares(AD @ AD.T, -c * d[N] ** 2, AD)
+            v = d * (d * (np.eye(1, N + 1, N)[0] - Aa.T @ y))
+            if v[N] <= 0:
+                break
+            z0 = pa[N] / v[N]
+            z = z0
+            neg, pos = v[:N] < 0, v[:N] > 0
+            if neg.any():
+                z = min(z, float(np.min(-(self.hi[neg] - pa[:N][neg]) / v[:N][neg])))
+            if pos.any():
+                z = min(z, float(np.min((pa[:N][pos] - self.lo[pos]) / v[:N][pos])))
+            pa = pa - (z if z >= z0 else 0.9 * z) * v
+            if pa[N] < self.tol:
+                break
+        return pa[:N]
+
+    def step(self, p: np.ndarray, g: np.ndarray, H: np.ndarray, A: np.ndarray, mu: float):
+        """The interior step: min g'u + u'(H + mu D^2)u/2 s.t. A u = 0, mu raised until p + u is
+        strictly inside the bounds.  Returns (p + u, y, mu)."""
+        d2 = 1.0 / (self.gap(p) + math.sqrt(_EPS)) ** 2
+        mu = mu / 10.0
+        for _ in range(60):
+            try:
+                L = la.cholesky(H + np.diag(mu * d2), lower=True, check_finite=False)
+            except la.LinAlgError:
+                raise _Singular("the Hessian approximation is not positive definite") from None
+            w = la.solve_triangular(L, g, lower=True, check_finite=False)
+            if self.m:
+                W = la.solve_triangular(L, A.T, lower=True, check_finite=False)
+                y = _least_squares(W.T @ W, W.T @ w, W.T)
+                w = w - W @ y
+            else:
+                y = np.zeros(0)
+            u = -la.solve_triangular(L.T, w, lower=False, check_finite=False)
+            pn = p + u
+            if np.min(self.gap(pn)) > 0:
+                return pn, y, mu
+            mu *= 3.0
+        raise _Singular("no interior step found")
+
+    def line_search(self, p, pn, j, st: _State, F_p):
+        """Rsolnp's three-point search on the merit between p (alpha 0) and pn (alpha 1)."""
+        tol = self.tol
+        alp = [0.0, 0.0, 1.0]
+        pts = [p, p, pn]
+        Fs = [F_p, F_p, self.rows(pn[self.m_in:])]
+        sob = [j, j, self.merit(Fs[2], pn, st)]
+        go = 1.0
+        while go > tol:
+            alp[1] = 0.5 * (alp[0] + alp[2])
+            pts[1] = (1 - alp[1]) * p + alp[1] * pn
+            Fs[1] = self.rows(pts[1][self.m_in:])
+            sob[1] = self.merit(Fs[1], pts[1], st)
+            obm = max(sob)
+            if obm < j:
+                go = tol * (obm - min(sob)) / (j - obm)
+            if sob[1] >= sob[0] or (sob[0] <= sob[2] and sob[1] < sob[0]):
+                sob[2], Fs[2], alp[2], pts[2] = sob[1], Fs[1], alp[1], pts[1]
+            elif sob[1] < sob[0] and sob[0] > sob[2]:
+                sob[0], Fs[0], alp[0], pts[0] = sob[1], Fs[1], alp[1], pts[1]
+            if go >= tol:
+                go = alp[2] - alp[0]
+        if sob[0] < sob[1]:
+            k = 0
+        elif sob[2] < sob[1] and sob[0] >= sob[1]:
+            k = 2
+        else:
+            k = 1
+        return pts[k], Fs[k], sob[k], min(sob)
+
+    def subproblem(self, p, F, y, H, mu, rho, max_minor):
+        """One major iteration's linearly constrained subproblem from p (F = rows at p).
+
+        y and H come in unscaled and go out unscaled.  Returns (p, F, y, H, mu, accepted)."""
+        f, eq, _ = self.split(F)
+        tol = self.tol
+        # Ye's scaling: f by |f| and the equalities by one max|eq|, only when there are equalities
+        sf = float(min(max(abs(f), tol), 1 / tol)) if self.m_eq else 1.0
+        s_eq = float(min(max(np.max(np.abs(eq)), tol), 1 / tol)) if self.m_eq else 1.0
+        sc = np.concatenate([np.full(self.m_eq, s_eq), np.ones(self.m_in)])
+        ys = sc * y / sf
+        Hs = H / sf
+        c = self.constraint(F, p, sc)
+        g, A = self.derivatives(p, F, sf, sc)
+        self.nit += 1
+        b = A @ p - c
+        need_grad = False
+        if self.m and np.max(np.abs(c)) >= tol:
+            p = self.phase1(p, A, c)
+            b = A @ p
+            F = self.rows(p[self.m_in:])
+            need_grad = True
+        st = _State(sf, sc, A, b, ys, rho)
+        j = self.merit(F, p, st)
+        y_new = ys
+        sx = yg = None
+        for minit in range(max_minor):
+            if need_grad:
+                gf, J = self.derivatives(p, F, sf, sc)
+                self.nit += 1
+                g = gf
+                if self.m:
+                    r = self.constraint(F, p, sc) - A @ p + b
+                    g = gf - (J - A).T @ (ys - 2.0 * rho * r)
+                g[:self.m_in] = 0.0
+            if sx is not None:
+                ds, dg = p - sx, g - yg
+                sHs, sy = ds @ Hs @ ds, ds @ dg
+                if sHs * sy > 0:
+                    Hd = Hs @ ds
+                    Hs = Hs - np.outer(Hd, Hd) / sHs + np.outer(dg, dg) / sy
+            pn, y_new, mu = self.step(p, g, Hs, A, mu)
+            sx, yg = p, g
+            p, F, jn, obn = self.line_search(p, pn, j, st, F)
+            self.x_last = p[self.m_in:].copy()
+            need_grad = True
+            stop = j <= obn or (j - obn) / (1 + abs(j)) < tol
+            j = jn
+            if stop:
+                break
+        y_out = sf * y_new / sc if self.m else y_new
+        return p, F, y_out, sf * Hs, mu
+
+
+def _least_squares(G: np.ndarray, rhs: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Solve G y = rhs with G = B B' by Cholesky, or by least squares on B' when G is singular."""
     try:
-        res = pysolnp.solve(obj, **kwargs)
-        x = np.asarray(res.optimum, float)
-        if not np.all(np.isfinite(x)):
-            x, status, message = state["iterate"], 2, "solver returned a non-finite optimum"
-        elif not res.converged:
-            status, message = 1, "iteration limit reached before the tolerance was met"
+        cf = la.cho_factor(G, lower=True, check_finite=False)
+        y = la.cho_solve(cf, rhs, check_finite=False)
+        if np.all(np.isfinite(y)):
+            return y
+    except la.LinAlgError:
+        pass
+    y, *_ = la.lstsq(G, rhs, cond=1e-14, check_finite=False)
+    return y
+
+
+def solve_solnp(problem: Problem, **options) -> Solution:
+    """Solve `problem` with rtplan's SOLNP; the options are Ye's RHO, MAJIT, MINIT, DELTA, TOL.
+
+    BLAS runs on one thread: at our sizes (N of a few hundred) threads only add overhead, and on a
+    loaded machine OpenBLAS's spinning threads made one Cholesky 20 times slower (measured).
+    """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _solve(problem, **options)
+
+
+def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 10, delta: float = 1e-5,
+           tolerance: float = 1e-4, rho: float = 1.0, deadline: float | None = None,
+           should_stop: Callable[[], str | None] | None = None, warm: WarmStart | None = None) -> Solution:
+    t0 = time.perf_counter()
+    lb, ub = np.asarray(problem.lb, float), np.asarray(problem.ub, float)
+    span = ub - lb
+    x0 = np.clip(np.asarray(problem.x0, float), lb + 1e-6 * span, ub - 1e-6 * span)
+    rows = _Rows(problem, deadline, should_stop)
+    S = _SOLNP(problem, rows, delta, tolerance)
+    tol = tolerance
+    status, message = 1, "iteration limit reached before the tolerance was met"
+    S.x_last = x0
+    it = 0
+    p = None
+    tt = [0.0, 0.0, 0.0]
+    y = np.zeros(S.m)
+    try:
+        F = rows(x0)
+        f, eq, ineq = S.split(F)
+        ilo, ihi = S.lo[:S.m_in], S.hi[:S.m_in]
+        s = 0.5 * (ilo + ihi)
+        if S.m_in and np.all(np.minimum(ineq - ilo, ihi - ineq) > 0):
+            s = ineq.copy()
+        if warm is not None and warm.s.shape == s.shape and np.all(np.minimum(warm.s - ilo, ihi - warm.s) > 0):
+            s = warm.s.copy()
+        p = np.concatenate([s, x0])
+        tt[1] = float(np.linalg.norm(np.concatenate([eq, ineq - s])))
+        if max(tt[1] - 10 * tol, S.m_in) <= 0:
+            rho = 0.0
+        H, mu = np.eye(S.N), float(S.n)
+        if warm is not None and warm.H.shape == H.shape and warm.y.shape == y.shape:
+            y, H, mu, rho = warm.y.copy(), warm.H.copy(), max(10.0 * warm.mu, 1e-3), warm.rho
+        j = f
+        while it < max_major_iter:
+            it += 1
+            p, F, y, H, mu = S.subproblem(p, F, y, H, mu, rho, max_minor_iter)
+            f, eq, ineq = S.split(F)
+            tt[0] = (j - f) / max(abs(f), 1.0)
+            j = f
+            if S.m:
+                if S.m_in and np.all(np.minimum(ineq - ilo, ihi - ineq) > 0):
+                    p[:S.m_in] = ineq
+                tt[2] = float(np.linalg.norm(np.concatenate([eq, ineq - p[:S.m_in]])))
+                if tt[2] < 10 * tol:
+                    rho, mu = 0.0, min(mu, tol)
+                if tt[2] < 5 * tt[1]:
+                    rho /= 5.0
+                if tt[2] > 10 * tt[1]:
+                    rho = 5.0 * max(rho, math.sqrt(tol))
+                if max(tol + tt[0], tt[1] - tt[2]) <= 0:
+                    y, H = np.zeros_like(y), np.diag(np.diag(H))
+                tt[1] = tt[2]
+            if math.hypot(tt[0], tt[1]) <= tol:
+                status, message = 0, "converged"
+                break
     except BudgetExceeded as e:
-        x, status, message = state["iterate"], 3, str(e)
+        status, message = 3, str(e)
     except _NonFinite:
-        x, status, message = state["iterate"], 2, "a kernel returned NaN or inf"
+        status, message = 2, "a kernel returned NaN or inf"
+    except _Singular as e:
+        status, message = 1, f"stopped: {e}"
     seconds = time.perf_counter() - t0
-    nfev, nit = state["nfev"], state["nit"]
+    x = S.x_last
     r = problem.residuals(x)
-    if status in (0, 1):
-        r0 = problem.residuals(x0)
-        v0, v1 = max(r0["eq"], r0["ineq"]), max(r["eq"], r["ineq"])
-        if v1 > max(1e-2, 10.0 * v0):
-            x, r, status = x0, r0, 4
-            message = f"solve diverged (violation {v1:.1e}, start {v0:.1e}); the warm start is kept"
-    return Solution(x=x, fun=r["fun"], success=status == 0, status=status, message=message, nit=nit,
-                    nfev=nfev, seconds=seconds, eq_residual=r["eq"], ineq_violation=max(r["ineq"], r["bounds"]))
+    if status == 0 and max(r["eq"], r["ineq"], r["bounds"]) > 10 * tol:
+        status, message = 1, "stopped at the tolerance on the objective change while infeasible"
+    sol = Solution(x=x, fun=r["fun"], success=status == 0, status=status, message=message, nit=S.nit,
+                   nfev=rows.nfev, seconds=seconds, eq_residual=r["eq"], ineq_violation=max(r["ineq"], r["bounds"]),
+                   extra={"major_iterations": it, "jacobians": S.njac, "groups": S.groups.count,
+                          "warm": WarmStart(y.copy(), H.copy(), mu, rho, p[:S.m_in].copy())
+                          if status in (0, 1) and p is not None else None})
+    return keep_start_if_diverged(problem, sol, x0)

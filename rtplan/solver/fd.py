@@ -1,0 +1,88 @@
+"""Structured forward differences: a whole Jacobian from a few grouped probes (Curtis, Powell & Reid 1974).
+
+A `Problem` may describe its functions as rows F(x) = [objective elements; equalities;
+inequalities] (the objective is the sum of its elements) with a sparsity `pattern`: which
+columns of x each row depends on.  Columns that share no row may be perturbed together - one
+probe then gives every one of their partial derivatives, each row seeing exactly one perturbed
+column.  `colour_columns` finds such groups greedily; for a direct transcription (defect k
+depends on nodes k and k+1) it finds 2q + 1 groups (q variables per node, one for a free time)
+where plain forward differences need one probe per variable.
+
+A problem without a pattern is dense: one group per column, which is exactly forward
+differences.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass(frozen=True)
+class Groups:
+    """Column groups of a sparsity pattern and, per group, the (row, column) entries it yields."""
+
+    columns: list[np.ndarray]       # columns perturbed together
+    rows: list[np.ndarray]          # rows of the entries a probe of that group determines
+    cols: list[np.ndarray]          # and their columns (the one perturbed column of each row)
+    shape: tuple[int, int]
+
+    @property
+    def count(self) -> int:
+        return len(self.columns)
+
+
+def colour_columns(pattern: sp.spmatrix) -> Groups:
+    """Greedy column colouring of `pattern` (rows x columns, nonzero = depends on) in column order.
+
+    Two columns get different colours when some row depends on both; the result is a partition of
+    the columns whose every group touches each row at most once.
+    """
+    P = sp.csc_matrix(pattern, dtype=bool)
+    P.eliminate_zeros()
+    m, n = P.shape
+    colour = np.full(n, -1, np.int64)
+    row_colours: list[set[int]] = [set() for _ in range(m)]
+    for j in range(n):
+        rows = P.indices[P.indptr[j]:P.indptr[j + 1]]
+        used = set().union(*(row_colours[r] for r in rows)) if rows.size else set()
+        c = 0
+        while c in used:
+            c += 1
+        colour[j] = c
+        for r in rows:
+            row_colours[r].add(c)
+    k = int(colour.max()) + 1 if n else 0
+    columns, rows_g, cols_g = [], [], []
+    coo = P.tocoo()
+    entry_colour = colour[coo.col]
+    for c in range(k):
+        columns.append(np.flatnonzero(colour == c))
+        sel = entry_colour == c
+        rows_g.append(coo.row[sel].astype(np.int64))
+        cols_g.append(coo.col[sel].astype(np.int64))
+    return Groups(columns, rows_g, cols_g, (m, n))
+
+
+def dense_groups(m: int, n: int) -> Groups:
+    """Plain forward differences: every row depends on every column."""
+    return colour_columns(sp.csc_matrix(np.ones((m, n), bool)))
+
+
+def jacobian(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: float,
+             lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    """Dense Jacobian dF/dx at x by one probe per group (`rows_at(x)` returns the row vector F).
+
+    Each column steps by +delta, or by -delta where +delta would leave its upper bound.
+    """
+    m, n = groups.shape
+    J = np.zeros((m, n))
+    step = np.where(x + delta <= ub, delta, -delta)
+    step = np.where((step < 0) & (x - delta < lb), delta, step)
+    for cols, r, c in zip(groups.columns, groups.rows, groups.cols):
+        xp = x.copy()
+        xp[cols] += step[cols]
+        F = rows_at(xp)
+        J[r, c] = (F[r] - F0[r]) / step[c]
+    return J
