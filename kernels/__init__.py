@@ -6,11 +6,11 @@ from .geometry import (barrier, boundary_distance, collision_cost, convex_overla
                        footprints_into, goal_coordinates, interval_collision_cost, penetration_depth, point_in_convex,
                        point_segment_distance, segments_cross, signed_distance, vertex_in_quad)
 from .model import rhs, rhs_into, steady_articulation
-from .rk4 import defects, defects_at, rk4_interval, simulate
+from .rk4 import defects, defects_at, ends_at, rk4_interval, simulate
 
 __all__ = [
     "barrier", "boundary_distance", "collision_cost", "convex_overlap", "footprints", "footprints_into",
     "goal_coordinates", "interval_collision_cost", "penetration_depth", "point_in_convex", "point_segment_distance",
     "segments_cross", "signed_distance", "vertex_in_quad", "rhs", "rhs_into", "steady_articulation",
-    "defects", "defects_at", "rk4_interval", "simulate",
+    "defects", "defects_at", "ends_at", "rk4_interval", "simulate",
 ]

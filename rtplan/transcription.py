@@ -96,18 +96,22 @@ class OCP:
         self._U = np.zeros((n, 2))
         if self.fixed_speed is not None:
             self._U[:, 0] = self.fixed_speed
-        # per-interval results at the reference point z_ref (the last fully evaluated point)
-        self._D = np.empty((n - 1, ns))
+        # Per-interval results (RK4 end states E, collision cost q) of the last few fully
+        # evaluated points; a point near one of them (a finite-difference probe) recomputes only
+        # the intervals whose start state or inputs differ.
+        self._refs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._S = np.empty((n - 1, self.nsub, ns))
-        self._q = np.zeros(n - 1)
-        self._S_work = np.empty_like(self._S)
-        self._z_ref: np.ndarray | None = None
-        # intervals each coordinate of z enters: a node's state or input moves intervals k-1 and k
+        # the node each variable belongs to (-1: T), and the intervals it moves: a node's state
+        # starts interval k = node (the defect of k - 1 sees it only as X[k] - E[k-1]); its inputs
+        # enter intervals node - 1 and node; T enters all
         node = np.concatenate([np.repeat(np.arange(1, n), ns), np.arange(n), self.u1_nodes,
                                np.array([-1] * (1 if self.free_time else 0), int)])
-        self._node = node                      # the node each variable belongs to (-1: T)
-        self._k_lo = np.maximum(node - 1, 0)
+        self._node = node
+        is_state = np.arange(self.size) < self.nx
+        self._k_lo = np.where(is_state, node, np.maximum(node - 1, 0))
         self._k_hi = np.minimum(node, n - 2)
+        self._k_lo = np.where(is_state & (node > n - 2), n - 1, self._k_lo)     # the last node starts none
+        self._k_hi = np.where(is_state & (node > n - 2), n - 1, self._k_hi)
         self._all = np.arange(n - 1)
         self.full_evaluations = 0
         self.partial_evaluations = 0
@@ -158,45 +162,54 @@ class OCP:
         rects = K.footprints(xN, v.a, v.d, v.back, v.front, v.width)
         return K.goal_coordinates(rects, cx, cy, hd)
 
-    def _intervals(self, z: np.ndarray) -> np.ndarray | None:
-        """Intervals whose defects and samples differ from those at z_ref; None: evaluate all."""
-        if self._z_ref is None:
-            return None
-        changed = np.flatnonzero(z != self._z_ref)
-        if changed.size > 4 or (self.free_time and changed.size and changed[-1] == self.i_T):
-            return None
-        ks = [k for c in changed for k in range(self._k_lo[c], self._k_hi[c] + 1)]
-        return np.unique(np.array(ks, np.int64))
+    _MAX_REFS = 8
+
+    def _moved(self, z: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """Intervals whose start state, inputs or step differ between z and ref."""
+        changed = np.flatnonzero(z != ref)
+        moved = np.zeros(self.nodes, bool)                 # one spare slot for "no interval"
+        if self.free_time and changed.size and changed[-1] == self.i_T:
+            moved[:] = True
+        else:
+            moved[self._k_lo[changed]] = True
+            moved[self._k_hi[changed]] = True
+        return np.flatnonzero(moved[:-1])
 
     def _intervals_at(self, z: np.ndarray):
-        """(X, U, T, D, q) at z: defects and collision cost per interval, recomputed only where z
-        differs from the reference point (see `evaluate`)."""
+        """(X, U, T, D, q) at z: defects and collision cost per interval, integrated only where z
+        differs from the nearest cached point in an interval's start state or inputs (exact: an
+        interval's end state and cost are those a full evaluation computes)."""
         X, U, T = self.unpack(z)
         v = self.vehicle
         h = T / (self.nodes - 1)
-        ks = self._intervals(z)
-        if ks is None:
-            K.defects(X, U, h, self.nsub, v.d0, v.tau, v.a, v.d, self._D, self._S)
-            if self.obstacles is not None:
-                self._interval_collision(self._S, self._all, self._q)
-            self._z_ref = z.copy()
-            D, q = self._D, self._q
+        best, ks = None, self._all
+        for ref in self._refs:
+            moved = self._moved(z, ref[0])
+            if moved.size < ks.size:
+                best, ks = ref, moved
+        if best is None:
+            E, q = np.empty((self.nodes - 1, self.ns)), np.zeros(self.nodes - 1)
             self.full_evaluations += 1
         else:
-            D, q = self._D.copy(), self._q.copy()
-            if ks.size:
-                K.defects_at(X, U, h, self.nsub, v.d0, v.tau, v.a, v.d, ks, D, self._S_work)
-                if self.obstacles is not None:
-                    self._interval_collision(self._S_work, ks, q)
+            E, q = best[1].copy(), best[2].copy()
             self.partial_evaluations += 1
-        return X, U, T, D, q
+        if ks.size:
+            K.ends_at(X, U, h, self.nsub, v.d0, v.tau, v.a, v.d, ks, E, self._S)
+            if self.obstacles is not None:
+                self._interval_collision(self._S, ks, q)
+        if best is None:
+            self._refs.append((z.copy(), E, q))
+            if len(self._refs) > self._MAX_REFS:
+                self._refs.pop(0)
+        return X, U, T, X[1:] - E, q
 
     def evaluate(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """Objective, defects (Eq. 10) and containment inequalities at z.
 
-        Incremental but exact: a point that differs from the reference point in a few coordinates
-        (a forward-difference probe) recomputes only the intervals they enter; every total is summed
-        from the same per-interval arrays, so the result is bit-identical to a full evaluation.
+        Incremental but exact: a point that differs from a recently evaluated one in a few nodes (a
+        forward-difference probe, single or grouped) re-integrates only the intervals those nodes
+        start or drive; every total is summed from the same per-interval arrays, so the result is
+        bit-identical to a full evaluation.
         """
         e, D, ineq = self.elements(z)
         return float(np.sum(e)), D, ineq
@@ -233,7 +246,7 @@ class OCP:
         ineq = self.final_points(X[-1]).ravel()
         if self.heading_window is not None:
             ineq = np.append(ineq, X[-1, 3])
-        return e, D.ravel().copy(), ineq
+        return e, D.ravel(), ineq
 
     def pattern(self) -> sp.csr_matrix:
         """Which variables each row of `elements` depends on: element and defect k on nodes k and

@@ -43,8 +43,11 @@ def test_pack_unpack_round_trip(ctx):
 
 
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 10_000), j=st.integers(0, 10_000), dz=st.floats(-0.3, 0.3), free_time=st.booleans())
-def test_incremental_evaluation_is_bit_identical(ctx, seed, j, dz, free_time):
+@given(seed=st.integers(0, 10_000), j=st.integers(0, 10_000), dz=st.floats(-0.3, 0.3), free_time=st.booleans(),
+       group=st.integers(1, 12))
+def test_incremental_evaluation_is_bit_identical(ctx, seed, j, dz, free_time, group):
+    """A probe that moves one coordinate, or a group of them (as the grouped finite differences
+    do), evaluates exactly as a fresh OCP evaluates the same point."""
     rng = np.random.default_rng(seed)
     if free_time:
         ocp = P._truck_ocp(ctx, 10, 50.0, free_time=True, fixed_speed=1.0, track=ctx.path.resample(10),
@@ -56,8 +59,9 @@ def test_incremental_evaluation_is_bit_identical(ctx, seed, j, dz, free_time):
         make = lambda: _full_ocp(ctx)
     z0 = _random_z(ocp, rng)
     ocp.evaluate(z0)                       # becomes the reference point
+    ocp.evaluate(_random_z(ocp, rng))      # a second cached point, farther from z1
     z1 = z0.copy()
-    z1[j % len(z1)] += dz
+    z1[rng.choice(len(z1), size=min(group, len(z1)), replace=False) if group > 1 else j % len(z1)] += dz
     f_inc, eq_inc, in_inc = ocp.evaluate(z1)
     f_full, eq_full, in_full = make().evaluate(z1)
     assert f_inc == f_full
@@ -74,3 +78,20 @@ def test_probe_recomputes_only_its_intervals(ctx):
         z1[j] += 1e-6
         ocp.evaluate(z1)
     assert ocp.full_evaluations == 1 and ocp.partial_evaluations == len(z)
+
+
+def test_a_state_probe_re_integrates_only_the_interval_it_starts(ctx, monkeypatch):
+    """The defect of interval k - 1 sees node k's state only as X[k] - E[k-1]: moving every
+    other node's x re-integrates only the intervals those nodes start."""
+    from rtplan import kernels as K
+    ocp = _full_ocp(ctx)
+    z = _random_z(ocp, np.random.default_rng(2))
+    ocp.evaluate(z)
+    seen = []
+    real = K.ends_at
+    monkeypatch.setattr(K, "ends_at", lambda X, U, h, nsub, d0, tau, a, d, ks, E, S:
+                        (seen.append(ks.copy()), real(X, U, h, nsub, d0, tau, a, d, ks, E, S)))
+    z1 = z.copy()
+    z1[[(k - 1) * ocp.ns for k in (1, 3, 5)]] += 1e-6              # x of nodes 1, 3, 5
+    ocp.evaluate(z1)
+    assert [list(k) for k in seen] == [[1, 3, 5]]

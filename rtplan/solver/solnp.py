@@ -26,9 +26,10 @@ What we changed against Rsolnp and pysolnp (the numbers are on the paper-like ph
     gradient of the augmented Lagrangian follows from it analytically,
         grad L = [0; grad f - (J - A)'(y - 2 rho r)],
     where SOLNP differences L itself one variable at a time.
-  * Dense algebra through LAPACK (Cholesky, triangular solves, a symmetric rank-k product);
-    never an explicit inverse, and the phase-1 system is solved by Cholesky of A D^2 A'
-    (least squares as the fallback for a rank-deficient A).
+  * Dense algebra through LAPACK, never an explicit inverse: the interior step is solved in the
+    null space of A (one pivoted QR of A' per subproblem, then per Levenberg trial only a
+    Cholesky of the (N - m)-square reduced matrix), and the phase-1 system by Cholesky of
+    A D^2 A' (least squares as the fallback for a rank-deficient A).
   * Warm starts: the `Solution` carries multipliers, Hessian, mu, rho and slacks
     (`extra["warm"]`); a solve of the same shape can start from them.
   * Honest status: "converged" needs the tolerance met; the residuals, a stationarity measure
@@ -204,29 +205,48 @@ class _SOLNP:
                 break
         return pa[:N]
 
-    def step(self, p: np.ndarray, g: np.ndarray, H: np.ndarray, A: np.ndarray, mu: float):
-        """The interior step: min g'u + u'(H + mu D^2)u/2 s.t. A u = 0, mu raised until p + u is
-        strictly inside the bounds.  Returns (p + u, y, mu)."""
+    def null_space(self, A: np.ndarray):
+        """(Z, Q1, R1, piv): an orthonormal basis Z of {u : A u = 0} and the pivoted QR of A' that
+        gives least-squares multipliers, A'[:, piv] = Q1 R1 (rank-revealing for a singular A)."""
+        if not self.m:
+            return np.eye(self.N), None, None, None
+        Q, R, piv = la.qr(A.T, pivoting=True, check_finite=False)
+        d = np.abs(np.diag(R))
+        r = int(np.sum(d > 1e-12 * max(d[0], 1e-300))) if d.size else 0
+        return Q[:, r:], Q[:, :r], R[:r, :r], piv[:r]
+
+    def step(self, p: np.ndarray, g: np.ndarray, H: np.ndarray, basis, mu: float):
+        """The interior step: min g'u + u'(H + mu D^2)u/2 s.t. A u = 0, with D = diag(1/gap), and
+        mu raised (after a tenfold cut) until p + u is strictly inside the bounds.
+
+        Solved in the null space of A (u = Z w): the reduced matrices Z'HZ and Z'D^2Z are formed
+        once per call, each mu trial factors only their (N - m)-square sum; Rsolnp factors the
+        full N-square matrix and solves with all m constraints in every trial.  The multipliers
+        are the least-squares solution of A'y = g + (H + mu D^2) u.  Returns (p + u, y, mu).
+        """
+        Z, Q1, R1, piv = basis
         d2 = 1.0 / (self.gap(p) + math.sqrt(_EPS)) ** 2
+        ZH = Z.T @ H @ Z
+        ZD = (Z.T * d2) @ Z
+        gz = Z.T @ g
         mu = mu / 10.0
         for _ in range(60):
             try:
-                L = la.cholesky(H + np.diag(mu * d2), lower=True, check_finite=False)
+                cf = la.cho_factor(ZH + mu * ZD, lower=True, check_finite=False)
             except la.LinAlgError:
-                raise _Singular("the Hessian approximation is not positive definite") from None
-            w = la.solve_triangular(L, g, lower=True, check_finite=False)
-            if self.m:
-                W = la.solve_triangular(L, A.T, lower=True, check_finite=False)
-                y = _least_squares(W.T @ W, W.T @ w, W.T)
-                w = w - W @ y
-            else:
-                y = np.zeros(0)
-            u = -la.solve_triangular(L.T, w, lower=False, check_finite=False)
+                raise _Singular("the reduced Hessian approximation is not positive definite") from None
+            u = -Z @ la.cho_solve(cf, gz, check_finite=False)
             pn = p + u
             if np.min(self.gap(pn)) > 0:
-                return pn, y, mu
+                break
             mu *= 3.0
-        raise _Singular("no interior step found")
+        else:
+            raise _Singular("no interior step found")
+        y = np.zeros(self.m)
+        if Q1 is not None and Q1.shape[1]:
+            v = g + H @ u + mu * d2 * u
+            y[piv] = la.solve_triangular(R1, Q1.T @ v, lower=False, check_finite=False)
+        return pn, y, mu
 
     def line_search(self, p, pn, j, st: _State, F_p):
         """Rsolnp's three-point search on the merit between p (alpha 0) and pn (alpha 1)."""
@@ -281,6 +301,7 @@ class _SOLNP:
             F = self.rows(p[self.m_in:])
             need_grad = True
         st = _State(sf, sc, A, b, ys, rho)
+        basis = self.null_space(A)
         j = self.merit(F, p, st)
         y_new = ys
         sx = yg = None
@@ -299,7 +320,7 @@ class _SOLNP:
                 if sHs * sy > 0:
                     Hd = Hs @ ds
                     Hs = Hs - np.outer(Hd, Hd) / sHs + np.outer(dg, dg) / sy
-            pn, y_new, mu = self.step(p, g, Hs, A, mu)
+            pn, y_new, mu = self.step(p, g, Hs, basis, mu)
             sx, yg = p, g
             p, F, jn, obn = self.line_search(p, pn, j, st, F)
             self.x_last = p[self.m_in:].copy()
