@@ -6,8 +6,10 @@ counter-clockwise, offs (n_obstacles + 1) start indices, with bounding circles (
 
 What we changed against the paper:
 * Eq. (22) ("a vertex of one quadrilateral lies inside the other") misses two rectangles that
-  cross like a plus sign with no vertex inside the other; `convex_overlap` adds a proper
-  edge-crossing test, so the cost sees those too.
+  cross like a plus sign with no vertex inside the other, and with strict inequalities also
+  identical or edge-aligned polygons; overlap is decided by the separating-axis theorem instead
+  (`convex_overlap`, `penetration_depth`), which is exact for convex polygons.  `vertex_in_quad`
+  keeps Eq. (22) itself.
 * Algorithm 3's printed form is lost from our copy of the paper; we keep its parts - a log barrier
   W1 * -log(d / W2) on the distance d between a body and an obstacle, and a finite q_inf for a
   collision - but make the collision branch continuous and growing with the penetration depth
@@ -113,22 +115,13 @@ def segments_cross(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
 def convex_overlap(A, na, B, nb):
     """Do convex polygons A[:na] and B[:nb] (counter-clockwise) share interior points?
 
-    Eq. (22) both ways (a vertex of either strictly inside the other) plus the edge-crossing test.
-    Polygons that only touch along an edge or at a vertex do not overlap.
+    Exact by the separating-axis theorem: they are disjoint or only touch exactly when some edge
+    normal of either separates their projections (overlap <= 0).  This replaces Eq. (22)'s
+    vertex-in test plus edge crossings, which missed identical polygons, overlapping boxes with
+    collinear edges and a diamond inscribed in a square (no vertex strictly inside, no proper
+    crossing).  Polygons that only touch along an edge or at a vertex do not overlap.
     """
-    for i in range(na):
-        if point_in_convex(A[i, 0], A[i, 1], B, nb):
-            return True
-    for i in range(nb):
-        if point_in_convex(B[i, 0], B[i, 1], A, na):
-            return True
-    for i in range(na):
-        i2 = (i + 1) % na
-        for j in range(nb):
-            j2 = (j + 1) % nb
-            if segments_cross(A[i, 0], A[i, 1], A[i2, 0], A[i2, 1], B[j, 0], B[j, 1], B[j2, 0], B[j2, 1]):
-                return True
-    return False
+    return penetration_depth(A, na, B, nb) > 0.0
 
 
 @njit(cache=True)
@@ -185,41 +178,71 @@ def _projection(P, n, nx, ny):
 
 
 @njit(cache=True)
-def penetration_depth(A, na, B, nb):
-    """Separating-axis depth of two overlapping convex polygons (0 if some edge normal separates them).
+def _axis_overlap(A, na, B, nb, P, n, i, best):
+    """min(best, overlap of A and B projected on the unit normal of P's edge i); <= 0: separated."""
+    i2 = (i + 1) % n
+    ex = P[i2, 0] - P[i, 0]
+    ey = P[i2, 1] - P[i, 1]
+    ln = math.sqrt(ex * ex + ey * ey)
+    if ln == 0.0:
+        return best
+    nx = ey / ln
+    ny = -ex / ln
+    amin, amax = _projection(A, na, nx, ny)
+    bmin, bmax = _projection(B, nb, nx, ny)
+    return min(best, min(amax, bmax) - max(amin, bmin))
 
-    The smallest overlap of the projections over all edge normals of A and B: the length of the
-    shortest translation along an edge normal that pulls them apart.
-    """
+
+@njit(cache=True)
+def penetration_depth(A, na, B, nb):
+    """Separating-axis depth of two convex polygons: the smallest overlap of their projections on
+    the edge normals of A and B, the length of the shortest translation along an edge normal that
+    pulls them apart; 0 if some normal separates them (or they only touch)."""
     best = np.inf
-    for pass_ in range(2):
-        P = A if pass_ == 0 else B
-        n = na if pass_ == 0 else nb
-        for i in range(n):
-            i2 = (i + 1) % n
-            ex = P[i2, 0] - P[i, 0]
-            ey = P[i2, 1] - P[i, 1]
-            ln = math.sqrt(ex * ex + ey * ey)
-            if ln == 0.0:
-                continue
-            nx = ey / ln
-            ny = -ex / ln
-            amin, amax = _projection(A, na, nx, ny)
-            bmin, bmax = _projection(B, nb, nx, ny)
-            ov = min(amax, bmax) - max(amin, bmin)
-            if ov <= 0.0:
-                return 0.0
-            if ov < best:
-                best = ov
+    for i in range(na):
+        best = _axis_overlap(A, na, B, nb, A, na, i, best)
+        if best <= 0.0:
+            return 0.0
+    for i in range(nb):
+        best = _axis_overlap(A, na, B, nb, B, nb, i, best)
+        if best <= 0.0:
+            return 0.0
+    return best
+
+
+@njit(cache=True)
+def rect_penetration_depth(R, B, nb):
+    """`penetration_depth` for a rectangle R (4, 2) against a convex polygon: a rectangle's four
+    edge normals are two axes, so two of its four tests are skipped."""
+    best = np.inf
+    for i in range(2):
+        best = _axis_overlap(R, 4, B, nb, R, 4, i, best)
+        if best <= 0.0:
+            return 0.0
+    for i in range(nb):
+        best = _axis_overlap(R, 4, B, nb, B, nb, i, best)
+        if best <= 0.0:
+            return 0.0
     return best
 
 
 @njit(cache=True)
 def signed_distance(A, na, B, nb):
-    """Distance between convex polygons when apart, minus the penetration depth when they overlap."""
-    if convex_overlap(A, na, B, nb):
-        return -penetration_depth(A, na, B, nb)
+    """Distance between convex polygons when apart, minus the penetration depth when they overlap
+    (one separating-axis pass decides which, and gives the depth)."""
+    depth = penetration_depth(A, na, B, nb)
+    if depth > 0.0:
+        return -depth
     return boundary_distance(A, na, B, nb)
+
+
+@njit(cache=True)
+def rect_signed_distance(R, B, nb):
+    """`signed_distance` of a body rectangle R (4, 2) and a convex polygon."""
+    depth = rect_penetration_depth(R, B, nb)
+    if depth > 0.0:
+        return -depth
+    return boundary_distance(R, 4, B, nb)
 
 
 @njit(cache=True)
@@ -238,15 +261,108 @@ def barrier(sd, W1, W2, q_inf, eps=1e-3):
 
 
 @njit(cache=True)
-def collision_cost(states, a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf, art_lim,
+def obstacle_edges(V, offs):
+    """Per obstacle edge (one row per vertex, the edge from it to the next): unit direction
+    (tx, ty), length, and the obstacle's projection [lo, hi] on the edge's outward unit normal
+    (ty, -tx).  Computed once per scenario for `rect_obstacle_distance`."""
+    E = np.zeros((V.shape[0], 5))
+    for o in range(offs.shape[0] - 1):
+        i0 = offs[o]
+        n = offs[o + 1] - i0
+        for i in range(n):
+            j = i0 + (i + 1) % n
+            ex = V[j, 0] - V[i0 + i, 0]
+            ey = V[j, 1] - V[i0 + i, 1]
+            ln = math.sqrt(ex * ex + ey * ey)
+            tx = ex / ln if ln > 0.0 else 1.0
+            ty = ey / ln if ln > 0.0 else 0.0
+            lo = np.inf
+            hi = -np.inf
+            for k in range(i0, i0 + n):
+                pr = V[k, 0] * ty - V[k, 1] * tx
+                lo = min(lo, pr)
+                hi = max(hi, pr)
+            E[i0 + i, 0] = tx
+            E[i0 + i, 1] = ty
+            E[i0 + i, 2] = ln
+            E[i0 + i, 3] = lo
+            E[i0 + i, 4] = hi
+    return E
+
+
+@njit(cache=True)
+def rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n):
+    """`signed_distance` of a rectangle (centre, unit axis e, half-length hl, half-width hw) and
+    the convex obstacle V[i0:i0+n] with its precomputed edge table E (`obstacle_edges`).
+
+    The same separating-axis depth and vertex-to-edge distance as `signed_distance`, computed in
+    the rectangle's frame: its two axes test the obstacle's vertices against [-hl, hl] x
+    [-hw, hw], its projection on an obstacle normal is c.n +- (hl |e.n| + hw |e_perp.n|), an
+    obstacle vertex's distance to it is that to a box, and the edges' directions and lengths are
+    not recomputed per call.  Exact up to rounding.
+    """
+    umin = np.inf
+    umax = -np.inf
+    vmin = np.inf
+    vmax = -np.inf
+    for k in range(i0, i0 + n):
+        px = V[k, 0] - cx
+        py = V[k, 1] - cy
+        u = px * ex + py * ey
+        v = -px * ey + py * ex
+        umin = min(umin, u)
+        umax = max(umax, u)
+        vmin = min(vmin, v)
+        vmax = max(vmax, v)
+    best = min(min(umax, hl) - max(umin, -hl), min(vmax, hw) - max(vmin, -hw))
+    if best > 0.0:
+        for k in range(i0, i0 + n):
+            nx = E[k, 1]
+            ny = -E[k, 0]
+            c = cx * nx + cy * ny
+            r = hl * abs(ex * nx + ey * ny) + hw * abs(-ey * nx + ex * ny)
+            best = min(best, min(c + r, E[k, 4]) - max(c - r, E[k, 3]))
+            if best <= 0.0:
+                break
+    if best > 0.0:
+        return -best
+    # apart (or touching): the nearest vertex-to-edge pair, both ways
+    d2 = np.inf
+    for k in range(i0, i0 + n):
+        px = V[k, 0] - cx
+        py = V[k, 1] - cy
+        du = max(abs(px * ex + py * ey) - hl, 0.0)
+        dv = max(abs(-px * ey + py * ex) - hw, 0.0)
+        d2 = min(d2, du * du + dv * dv)
+    for sa in (-1.0, 1.0):
+        for sb in (-1.0, 1.0):
+            qx = cx + sa * hl * ex - sb * hw * ey
+            qy = cy + sa * hl * ey + sb * hw * ex
+            for k in range(i0, i0 + n):
+                wx = qx - V[k, 0]
+                wy = qy - V[k, 1]
+                t = wx * E[k, 0] + wy * E[k, 1]
+                if t < 0.0:
+                    t = 0.0
+                elif t > E[k, 2]:
+                    t = E[k, 2]
+                dx = wx - t * E[k, 0]
+                dy = wy - t * E[k, 1]
+                d2 = min(d2, dx * dx + dy * dy)
+    return math.sqrt(d2)
+
+
+@njit(cache=True)
+def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
                    self_margin, out):
     """Proximity cost q of every sampled state (out[m]): all bodies against all obstacles and each other.
 
-    Body-obstacle pairs use `barrier(signed_distance - margin)`; pairs whose bounding circles are
-    farther apart than margin + W2 contribute exactly 0 and are skipped.  Body-body pairs
-    (jack-knifing) cost q_inf * (self_margin - signed distance) while closer than self_margin, and
-    every articulation beyond art_lim costs q_inf per radian: both hold between the nodes too,
-    where the node bounds do not reach.
+    Body-obstacle pairs use `barrier(signed_distance - margin)` (`rect_obstacle_distance` with the
+    edge table `edges` of `obstacle_edges`); pairs whose bounding circles are farther apart than
+    margin + W2 contribute exactly 0 and are skipped.  Body-body pairs (jack-knifing) cost
+    q_inf * (self_margin - signed distance) while closer than self_margin, and every articulation
+    beyond art_lim costs q_inf per radian: both hold between the nodes too, where the node bounds
+    do not reach.
     """
     nb = back.shape[0]
     nobs = offs.shape[0] - 1
@@ -257,16 +373,19 @@ def collision_cost(states, a, d, back, front, width, V, offs, centres, radii, ma
         for b in range(nb):
             cx = 0.25 * (rect[b, 0, 0] + rect[b, 1, 0] + rect[b, 2, 0] + rect[b, 3, 0])
             cy = 0.25 * (rect[b, 0, 1] + rect[b, 1, 1] + rect[b, 2, 1] + rect[b, 3, 1])
-            rb = 0.5 * math.sqrt((front[b] - back[b]) ** 2 + width[b] ** 2)
+            hl = 0.5 * (front[b] - back[b])
+            hw = 0.5 * width[b]
+            ex = (rect[b, 1, 0] - rect[b, 0, 0]) / (2.0 * hl)
+            ey = (rect[b, 1, 1] - rect[b, 0, 1]) / (2.0 * hl)
+            rb = math.sqrt(hl * hl + hw * hw)
             for o in range(nobs):
                 gap = math.hypot(cx - centres[o, 0], cy - centres[o, 1]) - rb - radii[o]
                 if gap >= margin + W2:
                     continue
-                P = V[offs[o]:offs[o + 1]]
-                sd = signed_distance(rect[b], 4, P, P.shape[0])
+                sd = rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o])
                 q += barrier(sd - margin, W1, W2, q_inf)
             for c in range(b + 1, nb):
-                sd = signed_distance(rect[b], 4, rect[c], 4)
+                sd = rect_signed_distance(rect[b], rect[c], 4)
                 if sd < self_margin:
                     q += q_inf * (self_margin - sd)
             if b > 0:
@@ -277,12 +396,12 @@ def collision_cost(states, a, d, back, front, width, V, offs, centres, radii, ma
 
 
 @njit(cache=True)
-def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf,
+def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf,
                             art_lim, self_margin, q):
     """q[k] = summed `collision_cost` of the sub-step states S[k] of each interval k in `ks`."""
     buf = np.empty(S.shape[1])
     for k in ks:
-        collision_cost(S[k], a, d, back, front, width, V, offs, centres, radii, margin, W1, W2, q_inf, art_lim,
+        collision_cost(S[k], a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
                        self_margin, buf)
         q[k] = np.sum(buf)
 

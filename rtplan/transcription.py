@@ -100,6 +100,7 @@ class OCP:
         # evaluated points; a point near one of them (a finite-difference probe) recomputes only
         # the intervals whose start state or inputs differ.
         self._refs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._ref_z = np.empty((self._MAX_REFS, self.size))
         self._S = np.empty((n - 1, self.nsub, ns))
         # the node each variable belongs to (-1: T), and the intervals it moves: a node's state
         # starts interval k = node (the defect of k - 1 sees it only as X[k] - E[k-1]); its inputs
@@ -183,10 +184,13 @@ class OCP:
         v = self.vehicle
         h = T / (self.nodes - 1)
         best, ks = None, self._all
-        for ref in self._refs:
-            moved = self._moved(z, ref[0])
+        if self._refs:
+            # the cached point differing in the fewest coordinates is (almost always) the one
+            # that needs the fewest intervals; one vectorised comparison finds it
+            i = int(np.argmin(np.count_nonzero(self._ref_z[:len(self._refs)] != z, axis=1)))
+            moved = self._moved(z, self._refs[i][0])
             if moved.size < ks.size:
-                best, ks = ref, moved
+                best, ks = self._refs[i], moved
         if best is None:
             E, q = np.empty((self.nodes - 1, self.ns)), np.zeros(self.nodes - 1)
             self.full_evaluations += 1
@@ -198,9 +202,11 @@ class OCP:
             if self.obstacles is not None:
                 self._interval_collision(self._S, ks, q)
         if best is None:
-            self._refs.append((z.copy(), E, q))
-            if len(self._refs) > self._MAX_REFS:
+            if len(self._refs) == self._MAX_REFS:
                 self._refs.pop(0)
+                self._ref_z[:-1] = self._ref_z[1:]
+            self._ref_z[len(self._refs)] = z
+            self._refs.append((z.copy(), E, q))
         return X, U, T, X[1:] - E, q
 
     def evaluate(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -272,7 +278,7 @@ class OCP:
 
     def _interval_collision(self, S: np.ndarray, ks: np.ndarray, q: np.ndarray) -> None:
         v, o, b = self.vehicle, self.obstacles, self.barrier
-        K.interval_collision_cost(S, ks, v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.centres, o.radii,
+        K.interval_collision_cost(S, ks, v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.edges, o.centres, o.radii,
                                   b.margin, b.W1, b.W2, b.q_inf, b.art_fraction * v.max_articulation, b.self_margin, q)
 
     def problem(self, X0: np.ndarray, U0: np.ndarray, T0: float) -> Problem:

@@ -100,7 +100,7 @@ def test_collision_cost_matches_twin(x, y, th, p1, p2, margin):
     back, front, width = np.full(3, -0.5), np.array([2.6, 1.8, 1.6]), np.full(3, 1.6)
     s = np.array([x, y, 0.0, th, p1 * 2.5, p2 * 2.5])
     out = np.empty(1)
-    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.centres, o.radii, margin, 0.001, 10.0, 100.0,
+    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001, 10.0, 100.0,
                      0.9, 0.1, out)
     expect = ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0, 0.9, 0.1)
     np.testing.assert_allclose(out[0], expect, rtol=1e-9, atol=1e-9)
@@ -128,7 +128,7 @@ def test_extreme_states_stay_finite_and_agree():
         obst = [rect(s[0] + 3, s[1] + 4, 0.2, 2, 2)]
         o = pack_obstacles(obst)
         out = np.empty(1)
-        K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.centres, o.radii, 0.1, 0.001, 10.0, 100.0,
+        K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, 0.1, 0.001, 10.0, 100.0,
                          0.97 * lim, 0.1, out)
         assert np.isfinite(out[0])
         np.testing.assert_allclose(out[0], ref.collision_cost(s, a, d, back, front, width, obst, 0.1, 0.001, 10.0, 100.0,
@@ -138,3 +138,42 @@ def test_extreme_states_stay_finite_and_agree():
         Dk, S = np.empty((1, 7)), np.empty((1, 4, 7))
         K.defects(X, U, 1.0, 4, 2.0, 0.5, a, d, Dk, S)
         assert np.all(np.isfinite(Dk))
+
+
+@settings(max_examples=300, deadline=None)
+@given(A=rects, B=convex_polygons())
+def test_rect_obstacle_distance_matches_shapely(A, B):
+    """The planner's fast rectangle-obstacle kernel (precomputed edges, rectangle frame) against
+    the shapely twin, overlapping or apart."""
+    o = pack_obstacles([B])
+    c = A.mean(axis=0)
+    L, W = np.hypot(*(A[1] - A[0])), np.hypot(*(A[3] - A[0]))
+    e = (A[1] - A[0]) / L
+    sd = K.rect_obstacle_distance(c[0], c[1], e[0], e[1], L / 2, W / 2, o.V, o.edges, 0, len(B))
+    np.testing.assert_allclose(sd, ref.signed_distance(A, B), atol=1e-9)
+
+
+@pytest.mark.parametrize("A,B", [
+    (rect(0, 0, 0.3, 4, 2), rect(0, 0, 0.3, 4, 2)),                                      # identical
+    (rect(0, 0, 0, 4, 2), rect(1, 0, 0, 4, 2)),                                          # collinear edges
+    (rect(0, 0, 0, 2, 2), np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])),  # diamond in a square
+    (rect(0, 0, 0, 4, 2), rect(0, 0, 0, 2, 1)),                                          # one inside the other
+])
+def test_degenerate_overlaps_are_overlaps(A, B):
+    """Cases the vertex-in test plus proper crossings missed: no vertex strictly inside, no crossing."""
+    area = shapely.Polygon(A).intersection(shapely.Polygon(B)).area
+    assert area > 0.5
+    assert K.convex_overlap(A, 4, B, len(B)) and K.convex_overlap(B, len(B), A, 4)
+    sd = K.signed_distance(A, 4, B, len(B))
+    assert sd < 0 and sd == pytest.approx(ref.signed_distance(A, B), abs=1e-12)
+    o = pack_obstacles([B])
+    c, L, W = A.mean(axis=0), np.hypot(*(A[1] - A[0])), np.hypot(*(A[3] - A[0]))
+    e = (A[1] - A[0]) / L
+    assert K.rect_obstacle_distance(c[0], c[1], e[0], e[1], L / 2, W / 2, o.V, o.edges, 0, len(B)) == \
+        pytest.approx(ref.signed_distance(A, B), abs=1e-12)
+
+
+def test_touching_polygons_do_not_overlap():
+    A, B = rect(0, 0, 0, 2, 2), rect(2, 0, 0, 2, 2)          # share the edge x = 1
+    assert not K.convex_overlap(A, 4, B, 4)
+    assert K.signed_distance(A, 4, B, 4) == pytest.approx(0.0, abs=1e-12)
