@@ -124,8 +124,8 @@ def _turning(path: Path, scenario: Scenario) -> float:
 def _run(ctx: Context, phase: int, ocp: OCP, X0, U0, T0, effort: int = 1) -> tuple[Trajectory, Solution]:
     """Solve one phase's NLP from (X0, U0, T0); `effort` multiplies the major-iteration cap."""
     s = ctx.settings.solver_for(phase)
-    s = replace(s, max_major_iter=s.max_major_iter * effort)
-    sol = solve(ocp.problem(X0, U0, T0), s.backend, max_major_iter=s.max_major_iter, max_minor_iter=s.max_minor_iter,
+    major, minor = s.caps()
+    sol = solve(ocp.problem(X0, U0, T0), s.backend, max_major_iter=major * effort, max_minor_iter=minor,
                 delta=s.delta, tolerance=s.tolerance, deadline=ctx.deadline, should_stop=ctx.should_stop)
     X, U, T = ocp.unpack(sol.x)
     return Trajectory(X.copy(), U.copy(), T), sol

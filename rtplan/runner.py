@@ -3,14 +3,15 @@
     pre-checks -> Phase 1 (path) -> 2 -> 3 -> 4 -> 5 -> 6 (refinement rounds) -> dense check
 
 Each phase warm-starts the next.  Phase 6 runs once and then again with more nodes, a larger
-obstacle margin and a higher SOLNP iteration cap while the dense check rejects its result, as
-long as the budget lasts.
+obstacle margin and a higher SOLNP iteration cap while the dense check rejects its result (and
+Phase 5's own plan, checked only then, does not pass either), as long as the budget lasts.
 `status` is "ok" only for a plan that passed `verify.dense_check`; "infeasible" when the scenario
 admits no plan (blocked start footprint, no path; a goal too small is a ScenarioError); "failed" otherwise, with the phase and
 the cause in `message` and the best attempt kept.
 """
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -150,23 +151,34 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
             traj, _ = run_phase(4, P.phase4_truck, ctx, traj)
             check_budget("phase 4")
         traj, _ = run_phase(5, P.phase5_vehicle, ctx, traj)
-        best = _candidate(scenario, traj, res.cost)
+        traj5, cost5 = traj, res.cost
+        # Phase 5's own plan is the fallback of a rejected first refinement; it is dense-checked
+        # only when that is needed
+        fallback = functools.cache(lambda: _candidate(scenario, traj5, cost5))
+        best = None
         # Phase 6 runs once; further rounds (more nodes, larger margin) only while nothing has passed
         margins = settings.margins[1:] or settings.margins
         for r, n in enumerate(settings.refine_nodes):
-            if (r > 0 and best is not None) or time.monotonic() > deadline or cancelled():
+            if r > 0 and fallback() is not None:
+                best = fallback()
+                break
+            if time.monotonic() > deadline or cancelled():
                 break
             margin = margins[min(r, len(margins) - 1)]
             try:
                 traj6, sol6 = run_phase(6, P.phase6_refine, ctx, traj, n, margin, r + 1)
             except _Stop:
-                if best is None:
+                if fallback() is None:
                     raise
                 break
             cand = _candidate(scenario, traj6, float(sol6.fun))
             res.phases[-1].update(margin_m=margin, dense_check="passed" if cand else "rejected")
             emit({"phase": 6, "name": "dense check", "passed": cand is not None})
-            best, traj = (cand, traj6) if cand is not None else (best, traj6)
+            if cand is not None:
+                best = cand
+                break
+            traj = traj6
+        best = best or fallback()
         if best is None:
             v = dense_check(scenario, res.trajectory.t, res.trajectory.X, res.trajectory.U[:, 0], res.trajectory.U[:, 1])
             res.verdict = v

@@ -24,15 +24,28 @@ from typing import Any
 BACKENDS = ("solnp", "pysolnp")
 
 
+# Iteration caps (major, minor) of each backend when a scenario sets none.  rtplan's SOLNP costs
+# about a tenth of pysolnp per iteration, so its caps let every phase of the examples converge
+# (30 x 10); pysolnp keeps the 10 x 10 that made it affordable.
+DEFAULT_CAPS = {"solnp": (30, 10), "pysolnp": (10, 10)}
+
+
 @dataclass(frozen=True)
 class SolverSettings:
-    """One phase's SOLNP settings (the names of Ye's SOLNP: MAJIT, MINIT, DELTA, TOL)."""
+    """One phase's SOLNP settings (the names of Ye's SOLNP: MAJIT, MINIT, DELTA, TOL); an unset
+    iteration cap is the backend's (`DEFAULT_CAPS`)."""
 
     backend: str = "solnp"
-    max_major_iter: int = 10
-    max_minor_iter: int = 10
+    max_major_iter: int | None = None
+    max_minor_iter: int | None = None
     delta: float = 1e-5
     tolerance: float = 1e-4
+
+    def caps(self) -> tuple[int, int]:
+        """(max_major_iter, max_minor_iter) with the backend's defaults filled in."""
+        major, minor = DEFAULT_CAPS[self.backend]
+        return (major if self.max_major_iter is None else self.max_major_iter,
+                minor if self.max_minor_iter is None else self.max_minor_iter)
 
 
 @dataclass(frozen=True)
@@ -107,7 +120,7 @@ def _solver(table: Any, base: SolverSettings, path: str) -> SolverSettings:
         if k == "backend":
             kw[k] = _backend(f"{path}.{k}", v)
         elif k in SolverSettings.__dataclass_fields__:
-            kw[k] = _number(f"{path}.{k}", v, getattr(base, k))
+            kw[k] = _number(f"{path}.{k}", v, 0 if k.startswith("max_") else 0.0)
         else:
             raise SettingsError(f"{path}.{k}", "unknown planner setting")
     return replace(base, **kw)

@@ -105,7 +105,8 @@ def test_planner_settings_are_validated(table, message):
 def test_planner_settings_apply():
     s = parse_settings({"nodes": 20, "refine_nodes": [30, 44], "phase5": {"max_major_iter": 30}})
     assert s.nodes == 20 and s.refine_nodes == (30, 44)
-    assert s.solver_for(5).max_major_iter == 30 and s.solver_for(4).max_major_iter == Settings().solver.max_major_iter
+    assert s.solver_for(5).max_major_iter == 30 and s.solver_for(4).caps() == Settings().solver.caps() == (30, 10)
+    assert parse_settings({"solver": "pysolnp"}).solver_for(4).caps() == (10, 10)
 
 
 def test_phase_tables_start_from_the_solver_table_whatever_the_key_order():
