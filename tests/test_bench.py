@@ -102,3 +102,39 @@ def test_quick_bench_writes_a_valid_report(tmp_path):
     c = doc["cases"][0]
     assert c["name"] == "zero_trailers" and [p["phase"] for p in c["phases"]][:5] == [1, 2, 3, 4, 5]
     assert doc["cpu_score"]["score"] > 0 and doc["machine"]["cpu"]["cores"]
+
+
+def test_compare_flags_reports_from_different_commits_or_scenarios(tmp_path, capsys):
+    a = _sample("a", 1000.0, [(1, 0.2)], 10.0)
+    b = copy.deepcopy(a)
+    b["label"] = "b"
+    a["machine"]["rtplan"] = {"commit": "1111111111aaaa"}
+    b["machine"]["rtplan"] = {"commit": "2222222222bbbb"}
+    a["cases"][0]["scenario_sha256"], b["cases"][0]["scenario_sha256"] = "0" * 64, "f" * 64
+    pa, pb = tmp_path / "a.json", tmp_path / "b.json"
+    pa.write_text(json.dumps(a))
+    pb.write_text(json.dumps(b))
+    assert bench_main(["compare", str(pa), str(pb)]) == 0
+    err = capsys.readouterr().err
+    assert "different commits: 1111111111, 2222222222" in err and "scenario of paper_like differs" in err
+    assert report.mismatches([a, a]) == []
+
+
+def test_quick_bench_runs_both_backends_side_by_side(tmp_path):
+    """`--solver solnp pysolnp`: one case per backend, with what a cross-platform comparison needs."""
+    from conftest import EXAMPLES
+    out = tmp_path / "r.json"
+    assert bench_main(["--quick", "--cases", str(EXAMPLES / "zero_trailers.toml"), "--out", str(out),
+                       "--solver", "solnp", "pysolnp"]) == 0
+    doc = report.load(out)
+    by = {c["variant"]: c for c in doc["cases"]}
+    assert set(by) == {"full", "full-pysolnp"}
+    assert by["full"]["solver"] == "solnp" and by["full-pysolnp"]["solver"] == "pysolnp"
+    import hashlib
+    sha = hashlib.sha256((EXAMPLES / "zero_trailers.toml").read_bytes()).hexdigest()
+    assert by["full"]["scenario_sha256"] == sha == by["full-pysolnp"]["scenario_sha256"]
+    assert by["full-pysolnp"]["planner_settings"]["solver"]["backend"] == "pysolnp"
+    p2 = next(p for p in by["full"]["phases"] if p["phase"] == 2)
+    assert p2["evaluations"] > 0 and p2["objective"] is not None and p2["violation"] is not None
+    m = doc["machine"]
+    assert len(m["load_average"]) == 3 and "throttled" in m and m["cpu_flags"]

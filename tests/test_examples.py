@@ -28,7 +28,8 @@ def test_example_plans_ok_and_verifies(tmp_path, capsys, name):
         assert m[key] is not None
     assert (tmp_path / "plan.png").stat().st_size > 10_000
     assert main(["verify", str(scenario), str(out)]) == 0
-    if VERIFIER.exists():
-        r = subprocess.run([sys.executable, str(VERIFIER), str(scenario), str(out)], capture_output=True, text=True)
-        rep = json.loads(r.stdout)
-        assert r.returncode == 0 and rep["executable"], rep["problems"]
+    if not VERIFIER.exists():
+        pytest.skip(f"the independent verifier {VERIFIER} is absent: only rtplan's own dense check ran")
+    r = subprocess.run([sys.executable, str(VERIFIER), str(scenario), str(out)], capture_output=True, text=True)
+    rep = json.loads(r.stdout)
+    assert r.returncode == 0 and rep["executable"], rep["problems"]

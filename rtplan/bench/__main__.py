@@ -46,11 +46,15 @@ def main_bench(argv: list[str]) -> int:
     ap.add_argument("--count", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--solver", nargs="+", choices=["solnp", "pysolnp"],
+                    help="SOLNP backend(s) of every phase, benchmarked side by side (default: each scenario's "
+                         "[planner] solver, else solnp); --robustness takes one")
     a = ap.parse_args(argv)
     if a.robustness:
         from .robustness import robustness
-        rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs)
-        out = Path(a.out or f"bench/reports/robustness-seed{a.seed}-n{a.count}.json")
+        solver = a.solver[0] if a.solver else None
+        rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs, solver=solver)
+        out = Path(a.out or f"bench/reports/robustness-seed{a.seed}-n{a.count}{'-' + solver if solver else ''}.json")
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(rep, indent=1))
         s = {k: v for k, v in rep.items() if k != "runs"}
@@ -63,7 +67,7 @@ def main_bench(argv: list[str]) -> int:
     if a.geekbench_single or a.geekbench_multi:
         gb = {"single": a.geekbench_single, "multi": a.geekbench_multi}
     rep = run_bench(_cases(a.cases), repeat=1 if a.quick else a.repeat, quick=a.quick, skip_phase=a.skip_phase,
-                    label=a.label, geekbench=gb, jit=not (a.no_jit or a.quick))
+                    label=a.label, geekbench=gb, jit=not (a.no_jit or a.quick), solvers=a.solver)
     out = Path(a.out) if a.out else Path("bench/reports") / f"{rep['label']}-{rep['created'][:19].replace(':', '')}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(rep, indent=1))
@@ -72,7 +76,7 @@ def main_bench(argv: list[str]) -> int:
 
 
 def main_compare(argv: list[str]) -> int:
-    from .report import ReportError, compare_rows, load, render
+    from .report import ReportError, compare_rows, load, mismatches, render
     ap = argparse.ArgumentParser(prog="python -m rtplan.bench compare", description="Compare bench reports.")
     ap.add_argument("reports", nargs="+")
     ap.add_argument("--case", default="paper_like")
@@ -90,6 +94,8 @@ def main_compare(argv: list[str]) -> int:
         _say(f"rtplan.bench: error: {e}")
         return 2
     print(render(*compare_rows(reps, a.case, est), markdown=a.markdown))
+    for note in mismatches(reps, a.case):
+        _say(f"note: {note}")
     return 0
 
 

@@ -7,6 +7,8 @@ status and the dense verdict.  `--skip-phase 4` adds the ablation of the paper's
 """
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import os
 import statistics
 import subprocess
@@ -49,20 +51,24 @@ def _stats(xs: list[float]) -> dict:
     return {"min": round(min(xs), 4), "median": round(statistics.median(xs), 4), "max": round(max(xs), 4)}
 
 
-def bench_case(path: Path, repeat: int, quick: bool, skip: tuple[int, ...], progress) -> dict:
+def bench_case(path: Path, repeat: int, quick: bool, skip: tuple[int, ...], progress,
+               solver: str | None = None) -> dict:
     from rtplan import runner
     from rtplan.settings import parse_settings
     from rtplan.scenario import load_scenario
     sc = load_scenario(path)
     table = dict(sc.planner, **QUICK) if quick else sc.planner
     settings = parse_settings(table)
+    if solver:
+        settings = settings.with_backend(solver)
     runs = []
     for k in range(repeat + 1):
         t0 = time.perf_counter()
         res = runner.plan(sc, settings, skip_phases=skip)
         sec = time.perf_counter() - t0
         label = "warm-up" if k == 0 else f"run {k}/{repeat}"
-        progress(f"bench {path.stem}{' (skip phase 4)' if skip else ''} {label}: {res.status} in {sec:.2f} s")
+        progress(f"bench {path.stem}{' (skip phase 4)' if skip else ''} [{settings.solver.backend}] {label}: "
+                 f"{res.status} in {sec:.2f} s")
         if k > 0:
             runs.append((sec, res))
     phases: dict[tuple, list] = {}
@@ -74,10 +80,16 @@ def bench_case(path: Path, repeat: int, quick: bool, skip: tuple[int, ...], prog
         r0 = recs[0]
         out_phases.append({"phase": ph, "name": r0["name"], "seconds": _stats([r["seconds"] for r in recs]),
                            "evaluations": r0.get("evaluations"), "iterations": r0.get("iterations"),
-                           "nodes": r0.get("nodes"), "converged": r0.get("converged")})
+                           "nodes": r0.get("nodes"), "converged": r0.get("converged"),
+                           "objective": r0.get("objective"),
+                           "violation": max(r0["eq_residual"], r0["ineq_violation"]) if "eq_residual" in r0 else None})
     last = runs[-1][1]
+    backend = settings.solver.backend
+    variant = ("skip-phase-4" if 4 in skip else "full") + ("" if solver in (None, "solnp") else f"-{backend}")
     return {
-        "name": path.stem, "file": str(path), "variant": "skip-phase-4" if 4 in skip else "full",
+        "name": path.stem, "file": str(path), "variant": variant, "solver": backend,
+        "scenario_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "planner_settings": _jsonable(dataclasses.asdict(settings)),
         "status": last.status, "message": last.message,
         "verified": bool(last.verdict.passed) if last.verdict is not None else False,
         "total_seconds": _stats([s for s, _ in runs]), "phases": out_phases,
@@ -93,9 +105,18 @@ def default_cases() -> list[Path]:
     return [builtin_scenario_path()]
 
 
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
 def run_bench(cases: list[Path], repeat: int = 3, quick: bool = False, skip_phase: int | None = None,
               label: str | None = None, geekbench: dict | None = None, jit: bool = True,
-              progress=lambda s: print(s, file=sys.stderr, flush=True)) -> dict:
+              progress=lambda s: print(s, file=sys.stderr, flush=True), solvers: list[str] | None = None) -> dict:
+    """Plan every case with each backend in `solvers` (default: the scenarios' own) side by side."""
     progress("bench: warming up the JIT cache")
     warm_up()
     jit_fig = jit_seconds() if jit else {"compile_s": None, "cache_load_s": None}
@@ -104,9 +125,10 @@ def run_bench(cases: list[Path], repeat: int = 3, quick: bool = False, skip_phas
     progress(f"bench: CPU score {score['score']}")
     results = []
     for c in cases:
-        results.append(bench_case(c, repeat, quick, (), progress))
-        if skip_phase:
-            results.append(bench_case(c, repeat, quick, (skip_phase,), progress))
+        for solver in solvers or [None]:
+            results.append(bench_case(c, repeat, quick, (), progress, solver))
+            if skip_phase:
+                results.append(bench_case(c, repeat, quick, (skip_phase,), progress, solver))
     facts = machine_facts()
     return {
         "schema": SCHEMA,
@@ -116,7 +138,7 @@ def run_bench(cases: list[Path], repeat: int = 3, quick: bool = False, skip_phas
         "cpu_score": score,
         "geekbench6": geekbench,
         "jit": jit_fig,
-        "settings": {"repeat": repeat, "quick": quick, "skip_phase": skip_phase},
+        "settings": {"repeat": repeat, "quick": quick, "skip_phase": skip_phase, "solvers": solvers},
         "cases": results,
     }
 

@@ -127,6 +127,32 @@ def git_commit() -> str | None:
         return None
 
 
+def cpu_flags(root: str | Path = "/") -> list[str] | None:
+    """The first processor's feature flags (x86 `flags`, ARM `Features`), sorted."""
+    info = parse_cpuinfo(_read(Path(root), "/proc/cpuinfo") or "")
+    text = info.get("flags") or info.get("Features")
+    return sorted(text.split()) if text else None
+
+
+def load_average(root: str | Path = "/") -> list[float] | None:
+    """1, 5 and 15 minute load averages: a busy machine times slower than its score says."""
+    text = _read(Path(root), "/proc/loadavg")
+    try:
+        return [float(x) for x in text.split()[:3]] if text else None
+    except ValueError:
+        return None
+
+
+def throttled() -> str | None:
+    """A Raspberry Pi's `vcgencmd get_throttled` (e.g. "throttled=0x0"; non-zero bits mean
+    under-voltage or thermal throttling happened), or None where vcgencmd is absent."""
+    try:
+        r = subprocess.run(["vcgencmd", "get_throttled"], capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return r.stdout.strip() or None if r.returncode == 0 else None
+
+
 def machine_facts(root: str | Path = "/") -> dict:
     import rtplan
     return {
@@ -136,8 +162,11 @@ def machine_facts(root: str | Path = "/") -> dict:
         "os": os_name(root) or platform.platform(),
         "kernel": platform.release(),
         "python": sys.version.split()[0],
-        "versions": {m: _version(m) for m in ("numpy", "numba", "llvmlite", "pysolnp", "scipy", "shapely")},
+        "versions": {m: _version(m) for m in ("numpy", "numba", "llvmlite", "pysolnp", "scipy", "shapely", "threadpoolctl")},
         "blas": blas(),
         "threads": {k: os.environ.get(k) for k in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")},
         "rtplan": {"version": rtplan.__version__, "commit": git_commit()},
+        "cpu_flags": cpu_flags(root),
+        "load_average": load_average(root),
+        "throttled": throttled(),
     }

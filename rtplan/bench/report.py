@@ -67,6 +67,7 @@ def load(path: str | Path) -> dict:
 
 
 def _case(doc: dict, name: str, variant: str = "full") -> dict | None:
+    """The case `name` of a report; "full" is the default backend's run, "full-pysolnp" the reference's."""
     return next((c for c in doc["cases"] if c["name"] == name and c["variant"] == variant), None)
 
 
@@ -122,6 +123,19 @@ def compare_rows(reports: list[dict], case: str = "paper_like", estimates: dict[
     jit = [r["jit"].get("compile_s") for r in reports]
     rows.append(["JIT compile, cold cache [s]"] + [fmt(j) for j in jit] + ["-"] * len(estimates) + ["-"])
     return [f"{case}"] + cols, rows
+
+
+def mismatches(reports: list[dict], case: str = "paper_like") -> list[str]:
+    """Why the columns of a comparison may not be comparable: reports from different commits, or
+    whose case was a different scenario file (by its SHA-256)."""
+    notes = []
+    commits = {(r["machine"].get("rtplan") or {}).get("commit") for r in reports}
+    if len(commits) > 1:
+        notes.append("reports come from different commits: " + ", ".join(sorted(str(c)[:10] for c in commits)))
+    hashes = {c.get("scenario_sha256") for c in (_case(r, case) for r in reports) if c}
+    if len(hashes) > 1:
+        notes.append(f"the scenario of {case} differs between reports (or is not recorded in older ones)")
+    return notes
 
 
 def render(header: list[str], rows: list[list[str]], markdown: bool = False) -> str:

@@ -24,7 +24,7 @@ def default_verifier() -> Path | None:
     return None
 
 
-def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float) -> dict:
+def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, solver: str | None = None) -> dict:
     from rtplan.runner import plan, plan_document
     from rtplan.scenario import parse_scenario
     from rtplan.scenarios.random import random_scenario
@@ -32,7 +32,7 @@ def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float) -
     sc = parse_scenario(doc)
     t0 = time.perf_counter()
     try:
-        res = plan(sc, budget_s=budget_s)
+        res = plan(sc, sc.settings.with_backend(solver) if solver else None, budget_s=budget_s)
     except Exception as e:          # a bug, not a planning outcome: count it as a failure and say so
         return {"seed": seed, "trailers": n_trailers, "status": "error", "message": f"{type(e).__name__}: {e}",
                 "seconds": round(time.perf_counter() - t0, 3)}
@@ -54,14 +54,14 @@ def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float) -
 
 
 def robustness(count: int = 50, seed: int = 0, jobs: int = 1, verifier: str | None = None, budget_s: float = 180.0,
-               progress=lambda s: print(s, file=sys.stderr, flush=True)) -> dict:
+               progress=lambda s: print(s, file=sys.stderr, flush=True), solver: str | None = None) -> dict:
     if verifier is None:
         found = default_verifier()
         verifier = str(found) if found else None
     tasks = [(seed * 100_000 + i, i % 4) for i in range(count)]
     rows = []
     with ProcessPoolExecutor(max_workers=jobs) as ex:
-        futs = [ex.submit(run_one, s, n, verifier, budget_s) for s, n in tasks]
+        futs = [ex.submit(run_one, s, n, verifier, budget_s, solver) for s, n in tasks]
         for f in futs:
             r = f.result()
             rows.append(r)
@@ -71,7 +71,7 @@ def robustness(count: int = 50, seed: int = 0, jobs: int = 1, verifier: str | No
     ok = [r for r in rows if r["status"] == "ok"]
     secs = np.array([r["seconds"] for r in rows])
     summary = {
-        "schema": "rtplan.robustness/1", "count": count, "seed": seed, "jobs": jobs,
+        "schema": "rtplan.robustness/1", "count": count, "seed": seed, "jobs": jobs, "solver": solver or "default",
         "ok_share": len(ok) / count,
         "verified_share_of_ok": (sum(r.get("verified", False) for r in ok) / len(ok)) if ok else None,
         "verifier": verifier is not None,
