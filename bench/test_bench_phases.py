@@ -1,4 +1,6 @@
-"""pytest-benchmark: each phase's NLP from a stored warm start (`pytest bench --benchmark-only`).
+"""pytest-benchmark: each phase's NLP from a stored warm start (`pytest bench --benchmark-only`),
+on both SOLNP backends side by side (rtplan's own "solnp" and the reference "pysolnp"), with
+evaluations, iterations, objective and violation in extra_info.
 
 The warm starts (the trajectories that enter Phases 3-6 on the paper-like case) are stored in
 bench/data/paper_like_warm.npz; delete the file to regenerate it after a planner change.
@@ -16,10 +18,10 @@ HERE = Path(__file__).resolve().parent
 STORE = HERE / "data" / "paper_like_warm.npz"
 
 
-@pytest.fixture(scope="module")
-def ctx():
+@pytest.fixture(scope="module", params=["solnp", "pysolnp"])
+def ctx(request):
     sc = load_scenario(HERE.parent / "examples" / "paper_like.toml")
-    st = sc.settings
+    st = sc.settings.with_backend(request.param)
     return P.make_context(sc, st, shortest_path(sc, st.kg, st.path_margin), None)
 
 
@@ -39,12 +41,16 @@ def warm(ctx):
 
 def _bench(benchmark, fn, *args):
     traj, sol = benchmark.pedantic(fn, args=args, rounds=3, iterations=1, warmup_rounds=1)
-    benchmark.extra_info.update(evaluations=sol.nfev, iterations=sol.nit, converged=sol.success,
-                                objective=sol.fun, nodes=len(traj.X))
+    benchmark.group = fn.__name__
+    benchmark.extra_info.update(backend=args[0].settings.solver.backend, evaluations=sol.nfev, iterations=sol.nit,
+                                converged=sol.success, objective=sol.fun, nodes=len(traj.X),
+                                violation=max(sol.eq_residual, sol.ineq_violation))
     return traj
 
 
 def test_phase1_path(benchmark, ctx):
+    if ctx.settings.solver.backend != "solnp":
+        pytest.skip("Phase 1 uses no solver")
     benchmark(shortest_path, ctx.scenario, 5.0, 0.3)
 
 

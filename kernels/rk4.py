@@ -15,6 +15,8 @@ Arrays: X (n_nodes, ns) states, U (n_nodes, 2) inputs [u1, u2]; model parameters
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -111,3 +113,52 @@ def simulate(x0, U, h, nsub, d0, tau, a, d):
         rk4_interval(X[k], U[k], U[k + 1], h, nsub, d0, tau, a, d, end, subs)
         X[k + 1] = end
     return X
+
+
+@njit(cache=True)
+def simulate_at(x0, t_nodes, U, t_eval, h_max, d0, tau, a, d):
+    """States at the sorted times t_eval under first-order-hold inputs U at t_nodes, from x0.
+
+    Fixed-step RK4 with steps of at most h_max that end exactly on every node time and every
+    t_eval point, so the input is linear within each step (`rk4_interval` with one sub-step is
+    exact for that hold) and no step straddles a kink of the input.  For the dense check.
+    """
+    ns = x0.shape[0]
+    m = t_eval.shape[0]
+    out = np.empty((m, ns))
+    x = x0.copy()
+    end = np.empty(ns)
+    sub = np.empty((1, ns))
+    ua = np.empty(2)
+    ub = np.empty(2)
+    t = t_nodes[0]
+    j = 0
+    while j < m and t_eval[j] <= t:
+        out[j] = x
+        j += 1
+    for k in range(t_nodes.shape[0] - 1):
+        t0 = t_nodes[k]
+        t1 = t_nodes[k + 1]
+        span = t1 - t0
+        while t < t1:
+            target = t1 if j >= m else min(t1, t_eval[j])
+            n = max(1, int(math.ceil((target - t) / h_max - 1e-9)))
+            h = (target - t) / n
+            for i in range(n):
+                ta = t + i * h
+                tb = target if i == n - 1 else t + (i + 1) * h
+                sa = (ta - t0) / span
+                sb = (tb - t0) / span
+                for c in range(2):
+                    ua[c] = U[k, c] + sa * (U[k + 1, c] - U[k, c])
+                    ub[c] = U[k, c] + sb * (U[k + 1, c] - U[k, c])
+                rk4_interval(x, ua, ub, tb - ta, 1, d0, tau, a, d, end, sub)
+                x[:] = end
+            t = target
+            while j < m and t_eval[j] <= t + 1e-12:
+                out[j] = x
+                j += 1
+    while j < m:
+        out[j] = x
+        j += 1
+    return out

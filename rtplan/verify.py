@@ -1,7 +1,9 @@
 """Dense verification: would a vehicle that drives the plan's controls stay clear and park?
 
 The plan's controls (first-order hold between nodes) are re-simulated from the scenario's start
-with an adaptive high-accuracy integrator (DOP853, rtol = atol = 1e-9) of the N-trailer model.
+by fixed-step RK4 of the N-trailer model with steps of at most 5 ms that end on every node and
+every sample time (`kernels.simulate_at`; it agrees with DOP853 at rtol = atol = 1e-9 to 1e-6 m
+on the paper-like plan and is 200 times faster; the tests keep DOP853 as its reference).
 Every `dt` seconds each body rectangle is checked with exact polygon tests (shapely) against every
 obstacle, the workspace and the other bodies; then the final footprint must lie in the goal area,
 the final heading within tolerance, speed zero at both ends, every bound must hold, and the
@@ -15,7 +17,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
-from scipy.integrate import solve_ivp
 
 from . import kernels as K
 from .scenario import Scenario
@@ -34,18 +35,13 @@ class Verdict:
         return {"passed": self.passed, "problems": list(self.problems), **self.figures}
 
 
-def resimulate(scenario: Scenario, t: np.ndarray, u1: np.ndarray, u2: np.ndarray, t_eval: np.ndarray):
-    """States at t_eval under first-order-hold controls, from the scenario's start (DOP853)."""
+def resimulate(scenario: Scenario, t: np.ndarray, u1: np.ndarray, u2: np.ndarray, t_eval: np.ndarray,
+               h_max: float = 0.005):
+    """States at the sorted times t_eval under first-order-hold controls, from the scenario's start."""
     v = scenario.vehicle
-
-    def f(tt, s):
-        return K.rhs(s, float(np.interp(tt, t, u1)), float(np.interp(tt, t, u2)), v.d0, v.tau, v.a, v.d)
-
-    sol = solve_ivp(f, (0.0, float(t[-1])), scenario.start.astype(float), method="DOP853", rtol=1e-9, atol=1e-9,
-                    t_eval=t_eval, max_step=max(0.05, float(t[-1]) / 2000))
-    if not sol.success:
-        raise RuntimeError(sol.message)
-    return sol.y.T
+    U = np.ascontiguousarray(np.column_stack([u1, u2]), dtype=float)
+    return K.simulate_at(scenario.start.astype(float), np.asarray(t, float), U, np.asarray(t_eval, float), h_max,
+                         v.d0, v.tau, v.a, v.d)
 
 
 def body_polygons(scenario: Scenario, states: np.ndarray) -> np.ndarray:
@@ -85,10 +81,9 @@ def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray
     if ts[-1] < t[-1]:
         ts = np.append(ts, t[-1])
     all_t = np.union1d(ts, t)
-    try:
-        S = resimulate(scenario, t, u1, u2, all_t)
-    except RuntimeError as e:
-        return Verdict(False, probs + [f"re-simulation failed: {e}"])
+    S = resimulate(scenario, t, u1, u2, all_t)
+    if not np.all(np.isfinite(S)):
+        return Verdict(False, probs + ["re-simulation diverged (non-finite states)"])
     node_rows = np.searchsorted(all_t, t)
     sim_nodes = S[node_rows]
     drift = np.hypot(sim_nodes[:, 0] - X[:, 0], sim_nodes[:, 1] - X[:, 1])

@@ -81,3 +81,28 @@ def test_simulated_nodes_have_zero_defects():
     K.defects(X, U, 0.8, 3, 2.0, 0.5, A, D, Dk, S)
     np.testing.assert_allclose(Dk, 0.0, atol=1e-13)
     np.testing.assert_allclose(S[:, -1], X[1:], atol=1e-13)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), n_tr=st.integers(0, 3), tau=st.floats(0.2, 0.8))
+def test_dense_resimulation_matches_dop853(seed, n_tr, tau):
+    """The dense check's fixed-step RK4 (kernels.simulate_at) against scipy's DOP853 on random
+    first-order-hold controls, at sample times that fall between the nodes."""
+    rng = np.random.default_rng(seed)
+    A, D = np.array([0.3, 0.0, 0.5, 0.0])[:n_tr + 1], np.array([2.6, 3.0, 2.2])[:n_tr]
+    t = np.cumsum(np.r_[0.0, rng.uniform(0.5, 3.0, 12)])
+    U = np.column_stack([rng.uniform(-2, 2, 13), rng.uniform(-0.6, 0.6, 13)])
+    x0 = np.r_[rng.uniform(-5, 5, 2), 0.1, rng.uniform(-3, 3), rng.uniform(-0.3, 0.3, n_tr)]
+    te = np.sort(np.r_[rng.uniform(0, t[-1], 40), t[-1]])
+
+    def f(tt, s):
+        return ref.rhs(s, float(np.interp(tt, t, U[:, 0])), float(np.interp(tt, t, U[:, 1])), 2.0, tau, A, D)
+    knots = np.unique(np.r_[t, te])                 # piecewise, so DOP853 never steps across a kink
+    at = {knots[0]: x0}
+    x = x0.copy()
+    for a, b in zip(knots[:-1], knots[1:]):
+        x = solve_ivp(f, (a, b), x, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+        at[b] = x
+    expect = np.array([at[tt] for tt in te])
+    got = K.simulate_at(x0, t, U, te, 0.005, 2.0, tau, A, D)
+    np.testing.assert_allclose(got, expect, atol=1e-7)
