@@ -285,7 +285,32 @@ class OCP:
         lb, ub = self.bounds()
         ilo, ihi = self.ineq_bounds()
         return Problem(self.evaluate, self.pack(X0, U0, T0), lb, ub, ilo, ihi, (self.nodes - 1) * self.ns,
-                       elements=self.elements, pattern=self.pattern())
+                       elements=self.elements, pattern=self.pattern(), hessian0=self.hessian0())
+
+    def hessian0(self) -> np.ndarray:
+        """I plus the exact Hessian of the objective's quadratic terms: the smoothness terms of
+        Eqs. (21), (25), (32) (w 2/N times a path Laplacian, halved on its end edges) and Eq. (32)'s
+        reference term (w 2/N on each free node's x and y).  A start for SOLNP's BFGS matrix that
+        already knows the curvature the weights put on the inputs."""
+        n, w = self.nodes, self.weights
+        H = np.eye(self.size)
+        edge = np.full(n - 1, 2.0 / n)
+        edge[[0, -1]] *= 0.5
+        Lap = np.zeros((n, n))
+        k = np.arange(n - 1)
+        np.add.at(Lap, (k, k), edge)
+        np.add.at(Lap, (k + 1, k + 1), edge)
+        np.add.at(Lap, (k, k + 1), -edge)
+        np.add.at(Lap, (k + 1, k), -edge)
+        i2 = np.arange(self.i_u2, self.i_u1)
+        H[np.ix_(i2, i2)] += w.du2 * Lap
+        if w.du1 and self.u1_nodes.size:
+            i1 = np.arange(self.i_u1, self.i_T)
+            H[np.ix_(i1, i1)] += w.du1 * Lap[np.ix_(self.u1_nodes, self.u1_nodes)]
+        if w.ref:
+            xy = (np.arange(1, n)[:, None] - 1) * self.ns + np.array([0, 1])
+            H[xy.ravel(), xy.ravel()] += w.ref * 2.0 / n
+        return H
 
     def ineq_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         box = self.goal_box

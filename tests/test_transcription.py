@@ -95,3 +95,24 @@ def test_a_state_probe_re_integrates_only_the_interval_it_starts(ctx, monkeypatc
     z1[[(k - 1) * ocp.ns for k in (1, 3, 5)]] += 1e-6              # x of nodes 1, 3, 5
     ocp.evaluate(z1)
     assert [list(k) for k in seen] == [[1, 3, 5]]
+
+
+def test_hessian0_is_the_exact_hessian_of_the_quadratic_terms(ctx):
+    """With only the quadratic terms weighted (smoothness, Eq. 32's reference), hessian0 - I is the
+    objective's Hessian (central second differences are exact for a quadratic)."""
+    n = 8
+    ocp = P._full_ocp(ctx, n, 20.0, 0.15, weights=P.Weights(du1=10, du2=3, ref=2), ref_xy=np.ones((n, 2)))
+    ocp.obstacles = None
+    z = _random_z(ocp, np.random.default_rng(3))
+    f = lambda v: float(np.sum(ocp.elements(v)[0]))
+    h = 1e-3
+    idx = list(range(0, 2)) + list(range(ocp.i_u2, ocp.size))        # x, y of node 1 and every input
+    H0 = ocp.hessian0()
+    for a in idx:
+        for b in idx:
+            za = np.zeros_like(z)
+            zb = np.zeros_like(z)
+            za[a], zb[b] = h, h
+            d2 = (f(z + za + zb) - f(z + za - zb) - f(z - za + zb) + f(z - za - zb)) / (4 * h * h)
+            assert d2 == pytest.approx(H0[a, b] - (a == b), abs=1e-6), (a, b)
+    assert np.all(np.linalg.eigvalsh(H0) >= 1.0 - 1e-9)

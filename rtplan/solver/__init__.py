@@ -38,6 +38,7 @@ class Problem:
     n_eq: int
     elements: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
     pattern: sp.spmatrix | None = None   # rows [objective elements; eq; ineq] x variables
+    hessian0: np.ndarray | None = None   # positive definite start of the BFGS matrix (default I)
 
     def residuals(self, x: np.ndarray) -> dict[str, float]:
         """Objective and the worst violation of each constraint kind at x."""

@@ -30,6 +30,8 @@ What we changed against Rsolnp and pysolnp (the numbers are on the paper-like ph
     null space of A (one pivoted QR of A' per subproblem, then per Levenberg trial only a
     Cholesky of the (N - m)-square reduced matrix), and the phase-1 system by Cholesky of
     A D^2 A' (least squares as the fallback for a rank-deficient A).
+  * The BFGS matrix may start from the problem's own curvature (`Problem.hessian0`, e.g. the exact
+    Hessian of an objective's quadratic terms plus I) instead of I.
   * Warm starts: the `Solution` carries multipliers, Hessian, mu, rho and slacks
     (`extra["warm"]`); a solve of the same shape can start from them.
   * Honest status: "converged" needs the tolerance met; the residuals, a stationarity measure
@@ -386,6 +388,8 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
         if max(tt[1] - 10 * tol, S.m_in) <= 0:
             rho = 0.0
         H, mu = np.eye(S.N), float(S.n)
+        if problem.hessian0 is not None:
+            H[S.m_in:, S.m_in:] = problem.hessian0
         if warm is not None and warm.H.shape == H.shape and warm.y.shape == y.shape:
             y, H, mu, rho = warm.y.copy(), warm.H.copy(), max(10.0 * warm.mu, 1e-3), warm.rho
         j = f
