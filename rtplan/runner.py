@@ -79,6 +79,8 @@ def _phase_record(phase: int, name: str, seconds: float, nodes: int, sol: Soluti
         rec.update(objective=float(sol.fun), eq_residual=float(sol.eq_residual),
                    ineq_violation=float(sol.ineq_violation), evaluations=int(sol.nfev), iterations=int(sol.nit),
                    converged=bool(sol.success), solver_status=int(sol.status), solver_message=sol.message)
+        if "stationarity" in sol.extra:
+            rec["stationarity"] = float(sol.extra["stationarity"])
     rec.update(extra)
     return rec
 

@@ -76,6 +76,8 @@ def test_known_optima(name, backend):
     assert sol.fun == pytest.approx(f_star, abs=2e-4, rel=2e-5)
     np.testing.assert_allclose(sol.x, x_star, atol=2e-3)
     assert sol.eq_residual < 1e-6 and sol.ineq_violation < 1e-6
+    if backend == "solnp":
+        assert sol.extra["stationarity"] < 1e-4          # the KKT residual at the optimum
 
 
 @pytest.mark.parametrize("name", KNOWN)

@@ -335,6 +335,23 @@ class _SOLNP:
         return p, F, y_out, sf * Hs, mu
 
 
+def _stationarity(S: _SOLNP, x: np.ndarray, y: np.ndarray) -> float:
+    """max |grad f - J'y| over the variables that are off their bounds, relative to
+    max(1, max |grad f|): the KKT residual SOLNP's own stopping test does not look at (one
+    Jacobian at x; NaN if that cannot be evaluated)."""
+    try:
+        p = np.concatenate([np.zeros(S.m_in), x])
+        F = S.rows(x)
+        g, A = S.derivatives(p, F, 1.0, np.ones(S.m))
+    except (BudgetExceeded, _NonFinite):
+        return float("nan")
+    r = g[S.m_in:] - A[:, S.m_in:].T @ y if S.m else g[S.m_in:]
+    lb, ub = S.p.lb, S.p.ub
+    free = np.minimum(x - lb, ub - x) > 1e-3 * np.maximum(1.0, ub - lb)     # SOLNP stays strictly inside
+    scale = max(1.0, float(np.max(np.abs(g)))) if g.size else 1.0
+    return float(np.max(np.abs(r[free])) / scale) if free.any() else 0.0
+
+
 def _least_squares(G: np.ndarray, rhs: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Solve G y = rhs with G = B B' by Cholesky, or by least squares on B' when G is singular."""
     try:
@@ -421,14 +438,16 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
         status, message = 2, "a kernel returned NaN or inf"
     except _Singular as e:
         status, message = 1, f"stopped: {e}"
-    seconds = time.perf_counter() - t0
     x = S.x_last
+    stationarity = _stationarity(S, x, y) if status in (0, 1) else float("nan")
+    seconds = time.perf_counter() - t0
     r = problem.residuals(x)
     if status == 0 and max(r["eq"], r["ineq"], r["bounds"]) > 10 * tol:
         status, message = 1, "stopped at the tolerance on the objective change while infeasible"
     sol = Solution(x=x, fun=r["fun"], success=status == 0, status=status, message=message, nit=S.nit,
                    nfev=rows.nfev, seconds=seconds, eq_residual=r["eq"], ineq_violation=max(r["ineq"], r["bounds"]),
                    extra={"major_iterations": it, "jacobians": S.njac, "groups": S.groups.count,
+                          "stationarity": stationarity,
                           "warm": WarmStart(y.copy(), H.copy(), mu, rho, p[:S.m_in].copy())
                           if status in (0, 1) and p is not None else None})
     return keep_start_if_diverged(problem, sol, x0)
