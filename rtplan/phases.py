@@ -64,8 +64,17 @@ class Context:
         return (0.0, vmax) if m == "forward" else (-vmax, 0.0) if m == "reverse" else (-vmax, vmax)
 
     def heading_window(self) -> tuple[float, float]:
-        tol = self.scenario.goal.heading_tolerance - 0.01
-        return self.heading_target - tol, self.heading_target + tol
+        """The final-heading bounds: the goal's tolerance less a margin of 0.01 rad (a tenth of
+        the tolerance when that is below 0.1 rad, so the window never closes or inverts)."""
+        tol = self.scenario.goal.heading_tolerance
+        half = tol - min(0.01, 0.1 * tol)
+        return self.heading_target - half, self.heading_target + half
+
+    def phase2_speed(self) -> float:
+        """Phase 2's fixed speed (Eq. 12's u1 = 1 m/s), lowered to 0.8 max_speed for a slow vehicle:
+        Phase 3 keeps Phase 2's time and ramps from and to rest, which needs a peak of 1.25 times
+        the mean speed."""
+        return self.sign * min(1.0, 0.8 * self.scenario.vehicle.max_speed)
 
     def goal_frame(self) -> tuple[float, float, float]:
         g = self.scenario.goal
@@ -139,7 +148,7 @@ def _truck_ocp(ctx: Context, n: int, T: float, **kw) -> OCP:
 
 
 def phase2_initial_guess(ctx: Context, n: int) -> Trajectory:
-    """States along the Phase-1 path at unit speed: heading from the tangent, steering from curvature."""
+    """States along the Phase-1 path at Phase 2's speed: heading from the tangent, steering from curvature."""
     C = ctx.path.resample(n)
     sgn = ctx.sign
     d = np.gradient(C, axis=0)
@@ -151,17 +160,17 @@ def phase2_initial_guess(ctx: Context, n: int) -> Trajectory:
     phi = np.clip(np.arctan(v.d0 * kappa * sgn), -0.9 * v.max_steer, 0.9 * v.max_steer)
     X = np.column_stack([C, phi, th])
     X[0] = ctx.scenario.start[:4]
-    U = np.column_stack([np.full(n, sgn), phi])
-    return Trajectory(X, U, ctx.path.length)
+    u1 = ctx.phase2_speed()
+    U = np.column_stack([np.full(n, u1), phi])
+    return Trajectory(X, U, ctx.path.length / abs(u1))
 
 
 def phase2_total_time(ctx: Context) -> tuple[Trajectory, Solution]:
     n = ctx.settings.nodes
     guess = phase2_initial_guess(ctx, n)
-    L = ctx.path.length
-    ocp = _truck_ocp(ctx, n, guess.T, free_time=True, fixed_speed=ctx.sign, track=ctx.path.resample(n),
+    ocp = _truck_ocp(ctx, n, guess.T, free_time=True, fixed_speed=ctx.phase2_speed(), track=ctx.path.resample(n),
                      weights=Weights(track=50.0, time=1.0), goal_mode="r0_box", goal_box=ctx.r0_box(),
-                     T_bounds=(0.5 * L, 3.0 * L))
+                     T_bounds=(0.5 * guess.T, 3.0 * guess.T))
     return _run(ctx, 2, ocp, guess.X, guess.U, guess.T)
 
 

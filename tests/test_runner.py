@@ -93,3 +93,19 @@ def test_builtin_scenario_is_the_paper_like_example():
     shared = REPO.parent / "shared" / "scenarios" / "paper_like.toml"
     if shared.exists():
         assert shared.read_text() == builtin_scenario_path().read_text()
+
+
+@pytest.mark.parametrize("change,check", [
+    # Phase 2 used to fix u1 = 1 m/s whatever the vehicle: a 0.8 m/s vehicle could not be planned
+    (lambda d: d["vehicle"].update(max_speed=0.8), lambda doc: max(map(abs, doc["trajectory"]["speed"])) <= 0.8),
+    # a tolerance below 0.01 rad used to invert the final-heading window
+    (lambda d: d["goal"].update(heading_tolerance=0.005),
+     lambda doc: abs(doc["trajectory"]["heading"][-1]) <= 0.005),
+])
+def test_slow_vehicles_and_tight_heading_tolerances_plan(change, check):
+    d = tomllib.loads((REPO / "rtplan" / "data" / "tiny.toml").read_text())
+    change(d)
+    res = runner.plan(parse_scenario(d), Settings(nodes=10, refine_nodes=(14, 18), kg=2))
+    assert res.status == "ok", res.message
+    doc = runner.plan_document(res)
+    assert check(doc) and doc["verification"]["passed"]
