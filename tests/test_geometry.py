@@ -177,3 +177,26 @@ def test_touching_polygons_do_not_overlap():
     A, B = rect(0, 0, 0, 2, 2), rect(2, 0, 0, 2, 2)          # share the edge x = 1
     assert not K.convex_overlap(A, 4, B, 4)
     assert K.signed_distance(A, 4, B, 4) == pytest.approx(0.0, abs=1e-12)
+
+
+@settings(max_examples=150, deadline=None)
+@given(x=st.floats(-50, 50), y=st.floats(-50, 50), th=st.floats(-20, 20), arts=st.lists(st.floats(-1.0, 1.0), min_size=2,
+       max_size=2), kind=st.sampled_from(["inside", "same", "far", "edge"]), margin=st.floats(0.0, 0.5))
+def test_collision_cost_finite_and_equal_to_its_twin_in_degenerate_geometry(x, y, th, arts, kind, margin):
+    """Deep inside an obstacle, an obstacle identical to the truck's footprint, far away, or
+    sharing an edge with it: the cost is finite and equals the shapely-based twin."""
+    s = np.array([x, y, 0.1, th] + arts)
+    a, d = np.array([0.3, 0.0, 0.0]), np.array([2.6, 2.6])
+    back, front, width = np.full(3, -0.5), np.array([2.6, 1.8, 1.6]), np.full(3, 1.6)
+    truck = ref.footprints(s, a, d, back, front, width)[0]
+    c = truck.mean(axis=0)
+    obst = {"inside": [rect(c[0], c[1], 0.7, 12, 12)], "same": [truck[:]],
+            "far": [rect(c[0] + 900, c[1] - 900, 0.0, 3, 3)],
+            "edge": [truck + (truck[3] - truck[0])]}[kind]
+    o = pack_obstacles(obst)
+    out = np.empty(1)
+    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001, 10.0,
+                     100.0, 1.0, 0.1, out)
+    assert np.isfinite(out[0])
+    np.testing.assert_allclose(out[0], ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0,
+                                                          1.0, 0.1), rtol=1e-7, atol=1e-7)
