@@ -109,3 +109,17 @@ def test_slow_vehicles_and_tight_heading_tolerances_plan(change, check):
     assert res.status == "ok", res.message
     doc = runner.plan_document(res)
     assert check(doc) and doc["verification"]["passed"]
+
+
+@pytest.mark.parametrize("backend", ["solnp", "pysolnp"])
+def test_cli_solver_option_selects_the_backend(tmp_path, capsys, backend):
+    d = tomllib.loads((REPO / "rtplan" / "data" / "tiny.toml").read_text())
+    d["planner"] = {"nodes": 8, "refine_nodes": [12], "kg": 2}
+    sp = tmp_path / "tiny.json"
+    sp.write_text(json.dumps(d))
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(sp), "-o", str(out), "--solver", backend]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["status"] == "ok"
+    # only our backend reports a stationarity measure: the records show which one ran
+    assert all(("stationarity" in p) == (backend == "solnp") for p in doc["phases"] if p["phase"] >= 2)
