@@ -140,11 +140,17 @@ def _run(ctx: Context, phase: int, ocp: OCP, X0, U0, T0, effort: int = 1) -> tup
     return Trajectory(X.copy(), U.copy(), T), sol
 
 
-def _truck_ocp(ctx: Context, n: int, T: float, **kw) -> OCP:
-    veh = ctx.scenario.vehicle.truck_only()
-    return OCP(vehicle=veh, start=ctx.scenario.start[:4].copy(), nodes=n, T=T,
+def _ocp(ctx: Context, n: int, T: float, *, truck_only: bool, **kw) -> OCP:
+    """The OCP of one phase: the scenario's bounds, goal frame and heading window, on the truck
+    alone (Phases 2-4, the reduced model of Eq. 18) or on the whole vehicle (Phases 5-6)."""
+    veh = ctx.scenario.vehicle.truck_only() if truck_only else ctx.scenario.vehicle
+    return OCP(vehicle=veh, start=ctx.scenario.start[:veh.n_states].copy(), nodes=n, T=T,
                nsub=substeps(T / (n - 1), veh.tau), speed_bounds=ctx.speed_bounds(), xy_bounds=ctx.xy_bounds,
                goal_frame=ctx.goal_frame(), heading_window=ctx.heading_window(), **kw)
+
+
+def _truck_ocp(ctx: Context, n: int, T: float, **kw) -> OCP:
+    return _ocp(ctx, n, T, truck_only=True, **kw)
 
 
 def phase2_initial_guess(ctx: Context, n: int) -> Trajectory:
@@ -211,12 +217,9 @@ def phase4_truck(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
 
 
 def _full_ocp(ctx: Context, n: int, T: float, margin: float, **kw) -> OCP:
-    veh = ctx.scenario.vehicle
-    return OCP(vehicle=veh, start=ctx.scenario.start.copy(), nodes=n, T=T, nsub=substeps(T / (n - 1), veh.tau),
-               speed_bounds=ctx.speed_bounds(), xy_bounds=ctx.xy_bounds, zero_end_speed=True,
-               obstacles=ctx.obstacles, barrier=ctx.barrier(margin), goal_mode="bodies",
-               goal_box=ctx.body_box(1 + veh.n_trailers, truck_only=False), goal_frame=ctx.goal_frame(),
-               heading_window=ctx.heading_window(), **kw)
+    """Phases 5-6: every body's barrier at `margin`, every vertex in the goal (Eqs. 26-29)."""
+    return _ocp(ctx, n, T, truck_only=False, zero_end_speed=True, obstacles=ctx.obstacles, barrier=ctx.barrier(margin),
+                goal_mode="bodies", goal_box=ctx.body_box(1 + ctx.scenario.vehicle.n_trailers, truck_only=False), **kw)
 
 
 def with_trailers(ctx: Context, truck: Trajectory) -> Trajectory:
