@@ -138,3 +138,8 @@ def test_quick_bench_runs_both_backends_side_by_side(tmp_path):
     assert p2["evaluations"] > 0 and p2["objective"] is not None and p2["violation"] is not None
     m = doc["machine"]
     assert len(m["load_average"]) == 3 and "throttled" in m and m["cpu_flags"]
+    header, rows = report.backend_rows(doc)
+    total = next(r for r in rows if r[1] == "total")
+    ours, ref = by["full"]["total_seconds"]["median"], by["full-pysolnp"]["total_seconds"]["median"]
+    assert total[2] == f"{ours:.2f}" and total[6] == f"{ref:.2f}" and total[-1] == f"{ref / ours:.1f}x"
+    assert [r[1] for r in rows][:5] == ["1", "2", "3", "4", "5"]

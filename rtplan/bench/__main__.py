@@ -76,11 +76,13 @@ def main_bench(argv: list[str]) -> int:
 
 
 def main_compare(argv: list[str]) -> int:
-    from .report import ReportError, compare_rows, load, mismatches, render
+    from .report import ReportError, backend_rows, compare_rows, load, mismatches, render
     ap = argparse.ArgumentParser(prog="python -m rtplan.bench compare", description="Compare bench reports.")
     ap.add_argument("reports", nargs="+")
     ap.add_argument("--case", default="paper_like")
     ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--backends", action="store_true",
+                    help="per case and phase, rtplan's SOLNP beside pysolnp (reports made with --solver solnp pysolnp)")
     ap.add_argument("--estimate", action="append", default=[], metavar="NAME=SCORE",
                     help="project a machine with no report from its rtplan CPU score (labelled an estimate)")
     a = ap.parse_args(argv)
@@ -93,6 +95,10 @@ def main_compare(argv: list[str]) -> int:
     except (ReportError, ValueError) as e:
         _say(f"rtplan.bench: error: {e}")
         return 2
+    if a.backends:
+        for r in reps:
+            print(render(*backend_rows(r), markdown=a.markdown))
+        return 0
     print(render(*compare_rows(reps, a.case, est), markdown=a.markdown))
     for note in mismatches(reps, a.case):
         _say(f"note: {note}")

@@ -125,6 +125,38 @@ def compare_rows(reports: list[dict], case: str = "paper_like", estimates: dict[
     return [f"{case}"] + cols, rows
 
 
+def backend_rows(report: dict) -> tuple[list[str], list[list[str]]]:
+    """Both backends side by side, one row per case and phase of one report (`--solver solnp
+    pysolnp`): median seconds, evaluations, iterations and violation of each, and the speed-up."""
+    header = ["case", "phase", "solnp [s]", "evals", "its", "violation", "pysolnp [s]", "evals", "its", "violation",
+              "speed-up"]
+    rows = []
+    for c in report["cases"]:
+        if c["variant"] != "full":
+            continue
+        ref = _case(report, c["name"], "full-pysolnp")
+        if ref is None:
+            continue
+        fmt = lambda x, f: "-" if x is None else format(x, f)
+        ours_p, ref_p = {}, {}
+        for d, case in ((ours_p, c), (ref_p, ref)):
+            for p in case["phases"]:
+                d.setdefault(p["phase"], p)          # the first Phase 6 round
+        for ph in sorted(ours_p):
+            a, b = ours_p[ph], ref_p.get(ph)
+            if b is None:
+                continue
+            sa, sb = a["seconds"]["median"], b["seconds"]["median"]
+            rows.append([c["name"], str(ph), f"{sa:.2f}", fmt(a.get("evaluations"), "d"), fmt(a.get("iterations"), "d"),
+                         fmt(a.get("violation"), ".1e"), f"{sb:.2f}", fmt(b.get("evaluations"), "d"),
+                         fmt(b.get("iterations"), "d"), fmt(b.get("violation"), ".1e"),
+                         f"{sb / sa:.1f}x" if sa > 0 else "-"])
+        ta, tb = c["total_seconds"]["median"], ref["total_seconds"]["median"]
+        rows.append([c["name"], "total", f"{ta:.2f}", "", "", f"{c['status']}/{'yes' if c['verified'] else 'no'}",
+                     f"{tb:.2f}", "", "", f"{ref['status']}/{'yes' if ref['verified'] else 'no'}", f"{tb / ta:.1f}x"])
+    return header, rows
+
+
 def mismatches(reports: list[dict], case: str = "paper_like") -> list[str]:
     """Why the columns of a comparison may not be comparable: reports from different commits, or
     whose case was a different scenario file (by its SHA-256)."""
