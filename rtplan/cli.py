@@ -1,4 +1,5 @@
-"""Command line: `rtplan plan`, `rtplan verify`, `rtplan serve`, `rtplan request`.
+"""Command line: `rtplan plan`, `rtplan verify`, `rtplan serve`, `rtplan request`, and
+`rtplan study`, `rtplan plot`, `rtplan animate`, `rtplan export` (see `add_study_commands`).
 
 Exit codes: 0 ok, 1 infeasible or failed (or a plan the verifier rejects), 2 bad input.
 Bad input is one line on stderr naming the key; never a traceback (RTPLAN_DEBUG=1 shows one).
@@ -115,6 +116,171 @@ def cmd_request(args) -> int:
     return 0 if plan["status"] == "ok" else 1
 
 
+# ---------------------------------------------------------------------------------------------
+# study, plot, animate, export (issue 12)
+
+def _positive(name: str, value: float | int | None) -> None:
+    if value is not None and not value > 0:
+        raise ScenarioError(name, f"must be positive, got {value}")
+
+
+def _scenario_and_plan(scenario: str, plan: str):
+    from .planfile import check_matches, read_plan
+    sc = _load(scenario)
+    pl = read_plan(plan)
+    check_matches(pl, sc, plan)
+    return sc, pl
+
+
+def cmd_study(args) -> int:
+    _positive("--workers", args.workers)
+    try:
+        from .study.execute import run_study
+        from .study.report import write_report
+        from .study.spec import build_tasks, load_spec
+    except ImportError as e:
+        _say(f"error: rtplan study needs the study extra (pip install \"rtplan[study]\"): {e}")
+        return 2
+    study = load_spec(args.spec)
+    out = Path(args.output or Path(args.spec).with_suffix(".parquet").name)
+    if out.suffix != ".parquet":
+        raise ScenarioError("-o", f"the results table must be a .parquet file, got {out}")
+    from .study.table import parts_dir
+    if (out.exists() or parts_dir(out).exists()) and not (args.resume or args.overwrite):
+        raise ScenarioError(str(out), "already exists (--resume continues it, --overwrite replaces it)")
+    if not out.parent.is_dir():
+        raise ScenarioError(str(out), "its folder does not exist")
+    tasks = build_tasks(study)
+    import logging
+    from distributed import Client
+    cluster = None
+    try:
+        if args.scheduler:
+            try:
+                client = Client(args.scheduler, timeout=args.connect_timeout)
+            except (OSError, TimeoutError) as e:
+                _say(f"error: cannot reach the Dask scheduler at {args.scheduler}: {e}")
+                return 1
+        else:
+            from distributed import LocalCluster
+            cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1,
+                                   processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+            client = Client(cluster)
+        _say(f"study {study.name!r}: {len(tasks)} plans on {len(client.scheduler_info()['workers'])} workers"
+             f" ({args.scheduler or 'local cluster'}) -> {out}")
+        progress = sys.stderr.isatty() if args.progress is None else args.progress
+        try:
+            outcome = run_study(tasks, out, client, study.run, resume=args.resume, verifier=args.verifier,
+                                progress=progress)
+        except KeyboardInterrupt:
+            _say(f"interrupted: the rows done so far are in {out}; --resume continues")
+            return 130
+        finally:
+            client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()
+    if args.no_report:
+        _say(f"{outcome.rows} rows -> {out}")
+        return 0
+    text, files = write_report(out, study.name, outcome)
+    print(text)
+    _say(f"{outcome.rows} rows -> {out}; plots and summary -> " + ", ".join(str(f) for f in files))
+    return 0
+
+
+def cmd_plot_plan(args) -> int:
+    import numpy as np
+    from .plot import plot_plan
+    from .verify import resimulate
+    sc, pl = _scenario_and_plan(args.scenario, args.plan)
+    try:                       # draw the trajectories the controls produce, as `rtplan plan --plot` does
+        dense = resimulate(sc, pl.t, pl.speed, pl.steer_command, np.arange(0.0, pl.t[-1], 0.05))
+    except RuntimeError:
+        dense = None
+    plot_plan(sc, pl.doc, args.output, dense)
+    _say(f"plot -> {args.output}")
+    return 0
+
+
+def cmd_animate(args) -> int:
+    from .animate import animate, render_frame
+    _positive("--fps", args.fps)
+    _positive("--speed", args.speed)
+    _positive("--dpi", args.dpi)
+    sc, pl = _scenario_and_plan(args.scenario, args.plan)
+    out = Path(args.output)
+    if out.suffix.lower() == ".png":
+        at = render_frame(sc, pl, pl.t[-1] / 2 if args.at is None else args.at, out, args.fps, args.speed, args.dpi)
+        _say(f"frame at t = {at:.2f} s -> {out}")
+        return 0
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        raise ScenarioError("-o", f"must end in .gif, .mp4 (needs ffmpeg) or .png (one frame), got {out.name}")
+    if out.suffix.lower() == ".mp4":
+        import shutil
+        if shutil.which("ffmpeg") is None:
+            raise ScenarioError("-o", "an .mp4 needs ffmpeg, which is not installed (write a .gif instead)")
+    n = animate(sc, pl, out, args.fps, args.speed, args.dpi)
+    _say(f"{n} frames -> {out}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .export import write_csv, write_path
+    from .planfile import read_plan
+    if not (args.csv or args.path):
+        raise ScenarioError("export", "name at least one output: --csv FILE and/or --path FILE")
+    if args.stamp < 0:
+        raise ScenarioError("--stamp", f"must be non-negative seconds, got {args.stamp}")
+    pl = read_plan(args.plan)
+    if args.csv:
+        write_csv(pl, args.csv)
+        _say(f"{len(pl.t)} nodes -> {args.csv}")
+    if args.path:
+        write_path(pl, args.path, args.frame_id, args.stamp)
+        _say(f"{len(pl.t)} poses -> {args.path}")
+    return 0
+
+
+def add_study_commands(sub) -> None:
+    """The subcommands of issue 12 on the main parser's subparsers."""
+    s = sub.add_parser("study", help="plan a study (SPEC.toml) on a Dask cluster into a Parquet table")
+    s.add_argument("spec", help="study specification (rtplan.study/1, TOML)")
+    s.add_argument("-o", "--output", help="results table (default: SPEC's name with .parquet, here)")
+    where = s.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, help="workers of the local cluster (default: one per core)")
+    where.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use an existing Dask cluster")
+    s.add_argument("--connect-timeout", type=float, default=20.0, help=argparse.SUPPRESS)
+    s.add_argument("--resume", action="store_true", help="skip tasks the table already has a plan outcome for")
+    s.add_argument("--overwrite", action="store_true", help="replace an existing table")
+    s.add_argument("--verifier", help="independent verifier script on the workers (default: ../shared/tools)")
+    s.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: when stderr is a terminal)")
+    s.add_argument("--no-report", action="store_true", help="no plots or summary")
+    s.set_defaults(func=cmd_study)
+    p = sub.add_parser("plot", help="draw a saved plan over its scenario")
+    p.add_argument("scenario")
+    p.add_argument("plan")
+    p.add_argument("-o", "--output", default="plan.png")
+    p.set_defaults(func=cmd_plot_plan)
+    a = sub.add_parser("animate", help="animate a saved plan (GIF, MP4 with ffmpeg, or one PNG frame)")
+    a.add_argument("scenario")
+    a.add_argument("plan")
+    a.add_argument("-o", "--output", default="plan.gif", help="plan.gif, plan.mp4 or frame.png")
+    a.add_argument("--fps", type=float, default=10.0, help="frames per second of the animation (default 10)")
+    a.add_argument("--speed", type=float, default=1.0, help="plan seconds per animation second (default 1)")
+    a.add_argument("--dpi", type=float, default=80.0)
+    a.add_argument("--at", type=float, help="with -o FRAME.png: the plan time of the frame [s] (default: middle)")
+    a.set_defaults(func=cmd_animate)
+    e = sub.add_parser("export", help="write a plan as CSV and/or a ROS 2 nav_msgs/Path-shaped JSON")
+    e.add_argument("plan")
+    e.add_argument("--csv", metavar="OUT.csv", help="t, x, y, heading, steer, articulation_i, speed, steer_command")
+    e.add_argument("--path", metavar="OUT.json", help="nav_msgs/Path-shaped document of the truck's R0 poses")
+    e.add_argument("--frame-id", default="map", help="header frame_id of the path (default map)")
+    e.add_argument("--stamp", type=float, default=0.0, help="time of the plan's start [s since the epoch] (default 0)")
+    e.set_defaults(func=cmd_export)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rtplan", description="Parking planner for a truck with 0-3 trailers.")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -141,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     rq.add_argument("-o", "--output", default="plan.json")
     rq.add_argument("--budget-s", type=float, default=None)
     rq.set_defaults(func=cmd_request)
+    add_study_commands(sub)
     return ap
 
 

@@ -1,6 +1,7 @@
 """python -m rtplan.bench [--cases DIR|FILE ...] [--repeat K] [--out REPORT.json] [--quick] [--skip-phase 4]
    python -m rtplan.bench compare REPORT ... [--markdown] [--case NAME] [--estimate NAME=SCORE]
-   python -m rtplan.bench --robustness [--count 50] [--seed 0] [--jobs 1] [--out FILE]
+   python -m rtplan.bench --robustness [--count 50] [--seed 0] [--jobs 1 | --scheduler tcp://HOST:PORT] [--quick]
+                          [--out FILE]
    python -m rtplan.bench score
 """
 from __future__ import annotations
@@ -36,7 +37,8 @@ def main_bench(argv: list[str]) -> int:
     ap.add_argument("--cases", nargs="+", help="case files or folders (default: examples/)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", help="report file (default bench/reports/<label>-<time>.json)")
-    ap.add_argument("--quick", action="store_true", help="smallest settings, one repeat: a smoke check")
+    ap.add_argument("--quick", action="store_true", help="smallest settings, one repeat: a smoke check "
+                                                         "(--robustness: the warm-up's planner settings)")
     ap.add_argument("--skip-phase", type=int, choices=[4], help="also run without this phase (Table 3 ablation)")
     ap.add_argument("--label", help="column name of this machine/configuration in `compare`")
     ap.add_argument("--geekbench-single", type=int)
@@ -46,12 +48,30 @@ def main_bench(argv: list[str]) -> int:
     ap.add_argument("--count", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                    help="--robustness on this Dask cluster (the study machinery; rows also to OUT.parquet)")
+    ap.add_argument("--budget-s", type=float, default=180.0, help="--robustness: planner budget per yard [s]")
     a = ap.parse_args(argv)
     if a.robustness:
-        from .robustness import robustness
-        rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs)
+        from .robustness import SMOKE, robustness, robustness_on_dask
+        if a.count < 1 or a.jobs < 1 or not a.budget_s > 0:
+            _say("rtplan.bench: error: --count and --jobs must be at least 1, --budget-s positive")
+            return 2
+        planner = SMOKE if a.quick else None
         out = Path(a.out or f"bench/reports/robustness-seed{a.seed}-n{a.count}.json")
         out.parent.mkdir(parents=True, exist_ok=True)
+        if a.scheduler:
+            try:
+                rep = robustness_on_dask(a.scheduler, out.with_suffix(".parquet"), count=a.count, seed=a.seed,
+                                         budget_s=a.budget_s, planner=planner, progress=sys.stderr.isatty())
+            except ImportError as e:
+                _say(f"rtplan.bench: error: --scheduler needs the study extra (pip install \"rtplan[study]\"): {e}")
+                return 2
+            except (OSError, TimeoutError) as e:
+                _say(f"rtplan.bench: error: cannot reach the Dask scheduler at {a.scheduler}: {e}")
+                return 1
+        else:
+            rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs, budget_s=a.budget_s, planner=planner)
         out.write_text(json.dumps(rep, indent=1))
         s = {k: v for k, v in rep.items() if k != "runs"}
         _say(f"robustness: {s['ok_share']:.0%} ok, {s['verified_share_of_ok']:.0%} of ok verified, median "
