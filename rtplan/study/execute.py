@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -104,8 +105,10 @@ def run_study(tasks: list[Task], table: Path, client, options: RunOptions = RunO
     counts: dict[str, int] = {}
     pending: dict[str, tuple[Task, int]] = {}
 
+    run = uuid.uuid4().hex[:8]        # keys unique to this run: an old run's futures are never reused
+
     def submit(task: Task, attempt: int):
-        key = f"rtplan-plan-{task.task_id}-{attempt}"
+        key = f"rtplan-plan-{task.task_id}-{attempt}-{run}"
         pending[key] = (task, attempt)
         return client.submit(run_task, payload(task, options, attempt, verifier), plan_fn, key=key, pure=False,
                              retries=0)

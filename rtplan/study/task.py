@@ -132,6 +132,7 @@ def run_task(task: dict[str, Any], plan_fn: PlanFn | None = None) -> dict[str, A
             from ..runner import warm_up
             row["warmup_s"] = round(warm_up(), 3)
             _state["warm"] = True
+            t_task = time.perf_counter()          # the task's own seconds start after the warm-up
         res, failure = _plan_with_timeout(plan_fn or default_plan, sc, float(task.get("timeout_s", 600.0)))
         if failure is not None:
             status, message, tb = failure
