@@ -43,9 +43,11 @@ def write_csv(plan: PlanData, path: str | Path) -> None:
             w.writerow([repr(float(v)) for v in vals])
 
 
-def stamp(seconds: float) -> dict[str, int]:
-    """builtin_interfaces/Time from seconds (nanoseconds rounded, carried into sec)."""
-    ns = round(seconds * 1e9)
+def stamp(seconds: float, offset: float = 0.0) -> dict[str, int]:
+    """builtin_interfaces/Time of `offset` + `seconds`, to the nanosecond.  The two are rounded
+    to nanoseconds apart: an epoch offset (~1.7e9 s) plus t in one double would lose ~0.2 us."""
+    whole = math.floor(offset)
+    ns = whole * 1_000_000_000 + round((offset - whole) * 1e9) + round(seconds * 1e9)
     return {"sec": int(ns // 1_000_000_000), "nanosec": int(ns % 1_000_000_000)}
 
 
@@ -57,10 +59,10 @@ def path_document(plan: PlanData, frame_id: str = "map", start_stamp: float = 0.
     """The nav_msgs/Path-shaped document of a plan."""
     poses = []
     for k in range(len(plan.t)):
-        poses.append({"header": {"stamp": stamp(start_stamp + float(plan.t[k])), "frame_id": frame_id},
+        poses.append({"header": {"stamp": stamp(float(plan.t[k]), start_stamp), "frame_id": frame_id},
                       "pose": {"position": {"x": float(plan.X[k, 0]), "y": float(plan.X[k, 1]), "z": 0.0},
                                "orientation": yaw_quaternion(float(plan.X[k, 3]))}})
-    return {"header": {"stamp": stamp(start_stamp), "frame_id": frame_id}, "poses": poses}
+    return {"header": {"stamp": stamp(0.0, start_stamp), "frame_id": frame_id}, "poses": poses}
 
 
 def write_path(plan: PlanData, path: str | Path, frame_id: str = "map", start_stamp: float = 0.0) -> None:
