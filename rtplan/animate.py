@@ -85,7 +85,7 @@ class Animator:
         self.bodies = [ax.add_patch(Polygon(self.rects[0, b], closed=True, fc=COLOURS[b], alpha=0.5, ec=COLOURS[b],
                                             lw=1.5)) for b in range(nb)]
         ax.plot(*scenario.start[:2], "kx", ms=8, mew=2)
-        ax.legend(loc="lower right", fontsize=7)
+        ax.legend(loc="best", fontsize=7, framealpha=0.85)
         self.title = ax.set_title("", fontsize=10)
 
         t = plan.t

@@ -166,7 +166,8 @@ def cmd_study(args) -> int:
             cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1,
                                    processes=True, dashboard_address=None, silence_logs=logging.ERROR)
             client = Client(cluster)
-        _say(f"study {study.name!r}: {len(tasks)} plans on {len(client.scheduler_info()['workers'])} workers"
+        nw = len(client.scheduler_info()["workers"])
+        _say(f"study {study.name!r}: {len(tasks)} plans on {nw} worker{'s' if nw != 1 else ''}"
              f" ({args.scheduler or 'local cluster'}) -> {out}")
         progress = sys.stderr.isatty() if args.progress is None else args.progress
         try:

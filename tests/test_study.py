@@ -256,3 +256,12 @@ def test_study_cli_errors_are_one_line(tmp_path, capsys):
     assert capsys.readouterr().err.strip().endswith("r.parquet: already exists (--resume continues it, "
                                                     "--overwrite replaces it)")
     assert main(["study", _spec(tmp_path, "trailers = [1]"), "--workers", "0"]) == 2
+
+
+@pytest.mark.parametrize("name", ["robustness_200", "robustness_8", "one_trailer_sensitivity", "sampled_fleet"])
+def test_example_studies_build_valid_scenarios(name):
+    from rtplan.study.spec import load_spec
+    tasks = build_tasks(load_spec(REPO / "examples" / "studies" / f"{name}.toml"))
+    assert len(tasks) == {"robustness_200": 200, "robustness_8": 8, "one_trailer_sensitivity": 12, "sampled_fleet": 20}[name]
+    for t in tasks:
+        assert t.problem == "" and parse_scenario(t.scenario).name

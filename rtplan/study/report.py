@@ -63,7 +63,8 @@ def summary_text(df, name: str = "", outcome=None) -> str:
                      f"worst {secs.max():.2f} s (all rows with a planner result)")
     if outcome is not None:
         tpm = outcome.tasks_per_minute
-        lines.append(f"this run: {outcome.new_rows} plans in {outcome.wall_s:.1f} s on {outcome.workers} workers"
+        nw = outcome.workers
+        lines.append(f"this run: {outcome.new_rows} plans in {outcome.wall_s:.1f} s on {nw} worker{'s' if nw != 1 else ''}"
                      + (f" = {tpm:.1f} plans/minute" if tpm else "")
                      + f"; {outcome.skipped} already done (--resume), {outcome.resubmitted} attempts repeated")
     if "peak_rss_mib" in df and df["peak_rss_mib"].notna().any():
