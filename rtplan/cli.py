@@ -170,6 +170,11 @@ def cmd_study(args) -> int:
         _say(f"study {study.name!r}: {len(tasks)} plans on {nw} worker{'s' if nw != 1 else ''}"
              f" ({args.scheduler or 'local cluster'}) -> {out}")
         progress = sys.stderr.isatty() if args.progress is None else args.progress
+        import signal
+
+        def on_term(signum, frame):             # a batch system's stop: keep the rows, as Ctrl-C does
+            raise KeyboardInterrupt
+        old_term = signal.signal(signal.SIGTERM, on_term)
         try:
             outcome = run_study(tasks, out, client, study.run, resume=args.resume, verifier=args.verifier,
                                 progress=progress)
@@ -177,6 +182,7 @@ def cmd_study(args) -> int:
             _say(f"interrupted: the rows done so far are in {out}; --resume continues")
             return 130
         finally:
+            signal.signal(signal.SIGTERM, old_term)
             client.close()
     finally:
         if cluster is not None:

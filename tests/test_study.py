@@ -265,3 +265,36 @@ def test_example_studies_build_valid_scenarios(name):
     assert len(tasks) == {"robustness_200": 200, "robustness_8": 8, "one_trailer_sensitivity": 12, "sampled_fleet": 20}[name]
     for t in tasks:
         assert t.problem == "" and parse_scenario(t.scenario).name
+
+
+def test_a_bad_planner_table_fails_the_spec_not_every_row(tmp_path):
+    with pytest.raises(SpecError) as e:
+        _parse(tmp_path, "[planner]\nnodes = 2\n")
+    assert str(e.value) == "planner.nodes: must lie in [4, 200], got 2"
+
+
+def test_summary_and_plots_of_a_table_with_every_kind_of_row(tmp_path):
+    import pyarrow.parquet as pq
+    from rtplan.study.report import write_report
+    from rtplan.study.table import TableWriter, encode_variation, schema
+    variations = [{"planner.margins": [0.1, 0.2]}, {"planner.margins": [0.2, 0.3]}] * 3
+    sch = schema(variations)
+    assert sch.field("var.planner.margins").type == "string"          # lists are kept as JSON text
+    w = TableWriter(tmp_path / "t.parquet", sch, flush_rows=2)
+    statuses = ["ok", "ok", "failed", "error", "timeout", "invalid"]
+    for i, (v, st) in enumerate(zip(variations, statuses)):
+        w.add({"index": i, "task_id": f"t{i}", "base": "b", "status": st, "message": f"m{i}", "verified": st == "ok",
+               "total_seconds": 2.0 + i if st in ("ok", "failed") else None, "phase2_s": 1.0 if st == "ok" else None,
+               "distance_m": 30.0 if st == "ok" else None, "hostname": "h", "worker_pid": 1 + i % 2,
+               "peak_rss_mib": 100.0 + i, **encode_variation(v, sch)})
+        if i == 3:                                                      # two parts are on disk mid-run
+            assert len(list((tmp_path / "t.parquet.parts").glob("part-*.parquet"))) == 2
+    w.close()
+    assert pq.read_table(tmp_path / "t.parquet").num_rows == 6
+    text, files = write_report(tmp_path / "t.parquet", "synthetic")
+    lines = text.splitlines()
+    assert lines[0] == "study 'synthetic': 6 plans - 2 ok, 1 failed, 1 invalid, 1 error, 1 timeout"
+    assert "ok by planner.margins: [0.1, 0.2]: 1/3 (33 %), [0.2, 0.3]: 1/3 (33 %)" in lines
+    assert "peak memory per worker process: max 105 MiB, median 104 MiB (2 processes)" in lines
+    assert "error (b): m3" in lines and "timeout (b): m4" in lines
+    assert all(f.exists() for f in files)

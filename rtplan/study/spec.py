@@ -112,10 +112,6 @@ class Study:
     planner: dict[str, Any] = field(default_factory=dict)
     run: RunOptions = RunOptions()
 
-    @property
-    def variation_keys(self) -> list[str]:
-        return list(self.grid) + [k for k in self.sample if k not in self.grid]
-
 
 @dataclass(frozen=True)
 class Variation:
@@ -266,8 +262,27 @@ def parse_spec(doc: dict[str, Any], folder: Path = Path(".")) -> Study:
         else:
             _expect(_is_number(v) and v > 0, f"run.{k}", "must be a positive number")
         kw[k] = type(like)(v)
-    return Study(name, bases, grid, sample, int(count or 0), int(seed), dict(doc.get("planner", {})),
-                 RunOptions(**kw))
+    planner = dict(doc.get("planner", {}))
+    _check_planner(planner)
+    return Study(name, bases, grid, sample, int(count or 0), int(seed), planner, RunOptions(**kw))
+
+
+def _check_planner(planner: dict[str, Any]) -> None:
+    """Reject a bad [planner] table now, not as one invalid row per task: it is validated the
+    way every scenario validates it, on the built-in tiny case."""
+    if not planner:
+        return
+    import warnings
+    from ..scenario import parse_scenario
+    doc = read_document(Path(__file__).resolve().parent.parent / "data" / "tiny.toml")
+    doc["planner"] = copy.deepcopy(planner)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            parse_scenario(doc)
+        except ScenarioError as e:
+            if e.key.startswith("planner"):
+                raise SpecError(e.key, e.rule) from None
 
 
 def load_spec(path: str | Path) -> Study:
