@@ -25,6 +25,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from .scenario import Scenario
+from .stopping import ShouldStop, check
+
+CLEARANCE_CHUNK = 65536    # grid points per clearance computation between stop checks
 
 
 class NoPath(Exception):
@@ -87,6 +90,13 @@ class _Clearance:
         return d
 
 
+def grid_shape(scenario: Scenario, kg: float) -> tuple[int, int]:
+    """(nx, ny) of the Phase 1 grid at kg nodes per metre, without building it (np.arange's length)."""
+    x0, x1, y0, y1 = bounds_of(scenario)
+    hstep = 1.0 / kg
+    return (max(0, math.ceil((x1 + 1e-9 - x0) / hstep)), max(0, math.ceil((y1 + 1e-9 - y0) / hstep)))
+
+
 def _segment_free(clear: _Clearance, p, q, r, step) -> bool:
     n = max(2, int(math.ceil(np.hypot(*(q - p)) / step)) + 1)
     s = np.linspace(0.0, 1.0, n)[:, None]
@@ -94,8 +104,11 @@ def _segment_free(clear: _Clearance, p, q, r, step) -> bool:
 
 
 def shortest_path(scenario: Scenario, kg: float = 5.0, margin: float = 0.3, w_clear: float = 2.0,
-                  slack_pref: float = 2.0) -> Path:
-    """Phase 1.  Raises NoPath when start and goal are not connected at this clearance."""
+                  slack_pref: float = 2.0, should_stop: ShouldStop | None = None) -> Path:
+    """Phase 1.  Raises NoPath when start and goal are not connected at this clearance, and
+    `stopping.Stopped` when `should_stop` asks to stop (checked between chunks of the grid)."""
+    where = "phase 1 (path)"
+    check(should_stop, where)
     veh = scenario.vehicle
     r = 0.5 * float(np.max(veh.width)) + margin
     x0, x1, y0, y1 = bounds_of(scenario)
@@ -106,12 +119,17 @@ def shortest_path(scenario: Scenario, kg: float = 5.0, margin: float = 0.3, w_cl
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
     pts = np.column_stack([gx.ravel(), gy.ravel()])
     clear = _Clearance(scenario)
-    slack = (clear(pts) - r).reshape(nx, ny)
+    slack = np.empty(len(pts))
+    for lo in range(0, len(pts), CLEARANCE_CHUNK):
+        check(should_stop, where)
+        slack[lo:lo + CLEARANCE_CHUNK] = clear(pts[lo:lo + CLEARANCE_CHUNK]) - r
+    slack = slack.reshape(nx, ny)
     free = slack > 0
     idx = np.arange(nx * ny).reshape(nx, ny)
 
     rows, cols, w = [], [], []
     for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):   # each undirected 8-neighbour pair once
+        check(should_stop, where)
         jlo, jhi = max(0, -dj), ny - max(0, dj)
         sa, ia = slack[0:nx - di, jlo:jhi], idx[0:nx - di, jlo:jhi]
         sb, ib = slack[di:nx, jlo + dj:jhi + dj], idx[di:nx, jlo + dj:jhi + dj]
@@ -147,6 +165,7 @@ def shortest_path(scenario: Scenario, kg: float = 5.0, margin: float = 0.3, w_cl
         return int(fidx[int(np.argmin(d2))])
 
     s_node, t_node = nearest_free(head[-1]), nearest_free(tail[0])
+    check(should_stop, where)
     dist, pred = dijkstra(G, directed=False, indices=s_node, return_predecessors=True)
     if not np.isfinite(dist[t_node]):
         raise NoPath(f"the goal area is not reachable with {r:.2f} m clearance (vehicle half width + {margin} m)")

@@ -25,6 +25,7 @@ from . import phases as P
 from .path import NoPath, shortest_path
 from .scenario import Scenario
 from .solver import Solution
+from .stopping import Stopped
 from .verify import Verdict, body_polygons, dense_check
 
 PHASE_NAMES = {1: "path", 2: "total time", 3: "velocity profile", 4: "truck footprint", 5: "whole vehicle",
@@ -103,6 +104,11 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
     def cancelled() -> bool:
         return cancel is not None and cancel.is_set()
 
+    def should_stop() -> str | None:      # asked inside Phase 1 and the dense check
+        if cancelled():
+            return "cancelled"
+        return f"time budget of {budget:g} s exhausted" if time.monotonic() > deadline else None
+
     def check_budget(after: str) -> None:
         if cancelled():
             raise _Stop("failed", f"cancelled after {after}")
@@ -131,7 +137,7 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
             raise _Stop("infeasible", why)
         t0 = time.perf_counter()
         try:
-            path = shortest_path(scenario, settings.kg, settings.path_margin)
+            path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=should_stop)
         except NoPath as e:
             record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
             raise _Stop("infeasible", f"phase 1 (path): {e}") from None
@@ -149,7 +155,7 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
             traj, _ = run_phase(4, P.phase4_truck, ctx, traj)
             check_budget("phase 4")
         traj, _ = run_phase(5, P.phase5_vehicle, ctx, traj)
-        best = _candidate(scenario, traj, res.cost)
+        best = _candidate(scenario, traj, res.cost, should_stop)
         # Phase 6 runs once; further rounds (more nodes, larger margin) only while nothing has passed
         margins = settings.margins[1:] or settings.margins
         for r, n in enumerate(settings.refine_nodes):
@@ -158,16 +164,17 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
             margin = margins[min(r, len(margins) - 1)]
             try:
                 traj6, sol6 = run_phase(6, P.phase6_refine, ctx, traj, n, margin, r + 1)
-            except _Stop:
+                cand = _candidate(scenario, traj6, float(sol6.fun), should_stop)
+            except (_Stop, Stopped):      # out of time or cancelled: keep the plan that passed
                 if best is None:
                     raise
                 break
-            cand = _candidate(scenario, traj6, float(sol6.fun))
             res.phases[-1].update(margin_m=margin, dense_check="passed" if cand else "rejected")
             emit({"phase": 6, "name": "dense check", "passed": cand is not None})
             best, traj = (cand, traj6) if cand is not None else (best, traj6)
         if best is None:
-            v = dense_check(scenario, res.trajectory.t, res.trajectory.X, res.trajectory.U[:, 0], res.trajectory.U[:, 1])
+            v = dense_check(scenario, res.trajectory.t, res.trajectory.X, res.trajectory.U[:, 0], res.trajectory.U[:, 1],
+                            should_stop=should_stop)
             res.verdict = v
             last = res.phases[-1]
             why = "" if last.get("converged", True) else (
@@ -178,6 +185,8 @@ def plan(scenario: Scenario, settings: P.Settings | None = None, *, budget_s: fl
         res.status, res.message = "ok", ""
     except _Stop as s:
         res.status, res.message = s.status, s.message
+    except Stopped as s:                  # cancel or budget inside Phase 1 or the dense check
+        res.status, res.message = "failed", str(s)
     res.seconds = time.monotonic() - t_start
     return res
 
@@ -191,9 +200,9 @@ def warm_up() -> float:
     return time.perf_counter() - t0
 
 
-def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float):
+def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float, should_stop=None):
     """(trajectory, cost, verdict) if the dense check passes, else None."""
-    v = dense_check(scenario, traj.t, traj.X, traj.U[:, 0], traj.U[:, 1])
+    v = dense_check(scenario, traj.t, traj.X, traj.U[:, 0], traj.U[:, 1], should_stop=should_stop)
     return (traj, cost, v) if v.passed else None
 
 

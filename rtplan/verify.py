@@ -7,6 +7,10 @@ obstacle, the workspace and the other bodies; then the final footprint must lie 
 the final heading within tolerance, speed zero at both ends, every bound must hold, and the
 planned nodes may drift at most `max_drift` from the re-simulated motion.  The same rules as
 ../shared/tools/verify_plan.py, written against the planner's own data structures.
+
+The polygon tests run over chunks of `CHUNK` samples, so memory does not grow with the plan's
+duration, and `should_stop` (see `rtplan.stopping`) is asked between chunks and every
+`RHS_CHECK_EVERY` right-hand-side calls of the re-simulation.
 """
 from __future__ import annotations
 
@@ -19,6 +23,11 @@ from scipy.integrate import solve_ivp
 
 from . import kernels as K
 from .scenario import Scenario
+from .stopping import ShouldStop, check
+
+CHUNK = 2000              # dense samples per batch of polygon tests
+RHS_CHECK_EVERY = 256     # re-simulation right-hand-side calls between stop checks
+WHERE = "the dense check"
 
 
 @dataclass
@@ -34,11 +43,16 @@ class Verdict:
         return {"passed": self.passed, "problems": list(self.problems), **self.figures}
 
 
-def resimulate(scenario: Scenario, t: np.ndarray, u1: np.ndarray, u2: np.ndarray, t_eval: np.ndarray):
+def resimulate(scenario: Scenario, t: np.ndarray, u1: np.ndarray, u2: np.ndarray, t_eval: np.ndarray,
+               should_stop: ShouldStop | None = None):
     """States at t_eval under first-order-hold controls, from the scenario's start (DOP853)."""
     v = scenario.vehicle
+    calls = [0]
 
     def f(tt, s):
+        calls[0] += 1
+        if calls[0] % RHS_CHECK_EVERY == 0:
+            check(should_stop, WHERE)
         return K.rhs(s, float(np.interp(tt, t, u1)), float(np.interp(tt, t, u2)), v.d0, v.tau, v.a, v.d)
 
     sol = solve_ivp(f, (0.0, float(t[-1])), scenario.start.astype(float), method="DOP853", rtol=1e-9, atol=1e-9,
@@ -57,8 +71,10 @@ def body_polygons(scenario: Scenario, states: np.ndarray) -> np.ndarray:
 
 
 def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray, u2: np.ndarray,
-                dt: float = 0.01, max_drift: float = 0.3) -> Verdict:
-    """Check a plan given by node times t, planned node states X (n, ns) and controls u1, u2."""
+                dt: float = 0.01, max_drift: float = 0.3, should_stop: ShouldStop | None = None) -> Verdict:
+    """Check a plan given by node times t, planned node states X (n, ns) and controls u1, u2.
+
+    Raises `stopping.Stopped` when `should_stop` asks to stop."""
     v = scenario.vehicle
     probs: list[str] = []
     fig: dict = {}
@@ -86,7 +102,7 @@ def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray
         ts = np.append(ts, t[-1])
     all_t = np.union1d(ts, t)
     try:
-        S = resimulate(scenario, t, u1, u2, all_t)
+        S = resimulate(scenario, t, u1, u2, all_t, should_stop)
     except RuntimeError as e:
         return Verdict(False, probs + [f"re-simulation failed: {e}"])
     node_rows = np.searchsorted(all_t, t)
@@ -103,36 +119,49 @@ def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray
     if v.n_trailers and fig["max_articulation"] > v.max_articulation + 1e-3:
         probs.append(f"articulation reaches {fig['max_articulation']:.4f} rad (> {v.max_articulation:.4f})")
 
-    polys = body_polygons(scenario, dense)
-    m, nb = polys.shape
-    if scenario.obstacles:
-        obst = np.array([shapely.Polygon(o) for o in scenario.obstacles], dtype=object)
-        flat = polys.ravel()
-        hit = shapely.intersects(flat[:, None], obst[None, :]).reshape(m, nb, len(obst))
-        dist = shapely.distance(flat[:, None], obst[None, :]).reshape(m, nb, len(obst))
-        fig["min_clearance_m"] = float(dist.min())
-        for k, b, o in np.argwhere(hit)[:5]:
-            probs.append(f"t={ts[k]:.2f}s body {b} hits obstacle {o}")
-        if hit.sum() > 5:
-            probs.append(f"... {int(hit.sum()) - 5} more body/obstacle contacts")
-    else:
-        fig["min_clearance_m"] = None
-    if scenario.workspace is not None:
-        x0, x1, y0, y1 = scenario.workspace
-        rects = shapely.get_coordinates(polys.ravel()).reshape(m, nb, 5, 2)
-        out = ((rects[..., 0] < x0) | (rects[..., 0] > x1) | (rects[..., 1] < y0) | (rects[..., 1] > y1)).any(axis=(1, 2))
-        if out.any():
-            probs.append(f"t={ts[int(np.argmax(out))]:.2f}s a body leaves the workspace")
-    for i in range(nb):
-        for j in range(i + 1, nb):
-            area = shapely.area(shapely.intersection(polys[:, i], polys[:, j]))
-            if np.any(area > 1e-6):
-                probs.append(f"t={ts[int(np.argmax(area > 1e-6))]:.2f}s bodies {i} and {j} overlap")
+    m, nb = len(dense), 1 + v.n_trailers
+    obst = np.array([shapely.Polygon(o) for o in scenario.obstacles], dtype=object)
+    hits: list[str] = []          # the first five body/obstacle contacts, in time order
+    n_hits, min_clear, t_out = 0, math.inf, None
+    t_overlap: dict[tuple[int, int], float] = {}
+    for lo in range(0, m, CHUNK):
+        check(should_stop, WHERE)
+        polys = body_polygons(scenario, dense[lo:lo + CHUNK])
+        k = len(polys)
+        if len(obst):
+            flat = polys.ravel()
+            hit = shapely.intersects(flat[:, None], obst[None, :]).reshape(k, nb, len(obst))
+            dist = shapely.distance(flat[:, None], obst[None, :]).reshape(k, nb, len(obst))
+            min_clear = min(min_clear, float(dist.min()))
+            for i, b, o in np.argwhere(hit)[:5 - len(hits)]:
+                hits.append(f"t={ts[lo + i]:.2f}s body {b} hits obstacle {o}")
+            n_hits += int(hit.sum())
+        if scenario.workspace is not None and t_out is None:
+            x0, x1, y0, y1 = scenario.workspace
+            rects = shapely.get_coordinates(polys.ravel()).reshape(k, nb, 5, 2)
+            out = ((rects[..., 0] < x0) | (rects[..., 0] > x1) | (rects[..., 1] < y0) | (rects[..., 1] > y1)).any(axis=(1, 2))
+            if out.any():
+                t_out = ts[lo + int(np.argmax(out))]
+        for i in range(nb):
+            for j in range(i + 1, nb):
+                if (i, j) not in t_overlap:
+                    area = shapely.area(shapely.intersection(polys[:, i], polys[:, j]))
+                    if np.any(area > 1e-6):
+                        t_overlap[(i, j)] = ts[lo + int(np.argmax(area > 1e-6))]
+        last = polys[-1]
+    fig["min_clearance_m"] = min_clear if len(obst) else None
+    probs += hits
+    if n_hits > 5:
+        probs.append(f"... {n_hits - 5} more body/obstacle contacts")
+    if t_out is not None:
+        probs.append(f"t={t_out:.2f}s a body leaves the workspace")
+    for (i, j), tt in sorted(t_overlap.items()):
+        probs.append(f"t={tt:.2f}s bodies {i} and {j} overlap")
 
     g = scenario.goal
     goal = shapely.Polygon(g.polygon()).buffer(1e-6)
     final = dense[-1]
-    if not all(goal.contains(p) for p in polys[-1]):
+    if not all(goal.contains(p) for p in last):
         probs.append("final footprint (re-simulated) is not inside the goal area")
     herr = abs((final[3] - g.heading + math.pi) % (2 * math.pi) - math.pi)
     fig["final_heading_error"] = float(herr)

@@ -40,3 +40,25 @@ def test_walled_off_goal_has_no_path():
     d["obstacles"].append({"vertices": [[34.0, 29.5], [36.0, 29.5], [36.0, 35.0], [34.0, 35.0]]})
     with pytest.raises(NoPath, match="not reachable"):
         shortest_path(parse_scenario(d))
+
+
+def test_grid_shape_is_the_grid_phase1_builds(paper_like):
+    from rtplan.path import grid_shape
+    for kg in (0.5, 2.0, 5.0, 7.3):
+        nx, ny = grid_shape(paper_like, kg)
+        assert nx * ny == shortest_path(paper_like, kg=kg).grid_nodes
+
+
+def test_should_stop_ends_phase1_between_chunks(paper_like):
+    from rtplan.stopping import Stopped
+    calls = []
+
+    def stop_on_third():
+        calls.append(1)
+        return "cancelled" if len(calls) >= 3 else None
+    with pytest.raises(Stopped, match=r"^cancelled in phase 1 \(path\)$"):
+        shortest_path(paper_like, kg=5, should_stop=stop_on_third)
+    assert len(calls) == 3
+    # a callable that never stops changes nothing
+    a, b = shortest_path(paper_like, kg=5), shortest_path(paper_like, kg=5, should_stop=lambda: None)
+    np.testing.assert_array_equal(a.points, b.points)

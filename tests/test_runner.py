@@ -92,3 +92,19 @@ def test_builtin_scenario_is_the_paper_like_example():
     shared = REPO.parent / "shared" / "scenarios" / "paper_like.toml"
     if shared.exists():
         assert shared.read_text() == builtin_scenario_path().read_text()
+
+
+def test_budget_is_checked_inside_phase1(paper_like):
+    """kg = 20 makes a 0.8 M-node grid (seconds of work); a 0.05 s budget stops it inside Phase 1."""
+    res = runner.plan(paper_like, Settings(kg=20.0, nodes=12, refine_nodes=(16,)), budget_s=0.05)
+    assert res.status == "failed"
+    assert res.message == "time budget of 0.05 s exhausted in phase 1 (path)"
+    assert res.phases == [] and res.trajectory is None
+
+
+def test_cancel_is_checked_inside_phase1(paper_like):
+    import threading
+    cancel = threading.Event()
+    cancel.set()
+    res = runner.plan(paper_like, Settings(kg=20.0, nodes=12, refine_nodes=(16,)), cancel=cancel)
+    assert (res.status, res.message) == ("failed", "cancelled in phase 1 (path)")

@@ -104,3 +104,38 @@ def test_agrees_with_shared_verifier_on_a_turn(tmp_path):
         assert rep["executable"], rep["problems"]
         assert rep["max_articulation"] == pytest.approx(v.figures["max_articulation"], abs=1e-6)
         assert rep["max_node_drift_m"] == pytest.approx(v.figures["max_node_drift_m"], abs=1e-6)
+
+
+@pytest.mark.parametrize("defect", ["obstacle", "workspace", "clean"])
+def test_chunked_polygon_tests_give_the_same_verdict(monkeypatch, defect):
+    """The dense check batches its polygon tests; batches of 7 samples and one batch agree."""
+    from rtplan import verify
+    d = json.loads(json.dumps(SIMPLE))
+    if defect == "obstacle":
+        d["obstacles"][0]["vertices"] = [[12.0, 5.5], [14.0, 5.5], [14.0, 10.0], [12.0, 10.0]]
+    elif defect == "workspace":
+        d["workspace"]["x"] = [4.0, 30.0]
+    sc = parse_scenario(d)
+    plan = straight_plan(sc)
+    whole = dense_check(sc, *plan)
+    monkeypatch.setattr(verify, "CHUNK", 7)
+    chunked = dense_check(sc, *plan)
+    assert chunked.problems == whole.problems and chunked.passed == whole.passed
+    assert chunked.figures == whole.figures
+    assert (defect == "clean") == whole.passed
+
+
+def test_should_stop_ends_the_dense_check():
+    from rtplan.stopping import Stopped
+    sc = parse_scenario(SIMPLE)
+    calls = []
+
+    def stop_after(n):
+        def f():
+            calls.append(1)
+            return "time budget of 1 s exhausted" if len(calls) > n else None
+        return f
+    for n in (0, 5):          # inside the re-simulation (RHS calls), and later
+        calls.clear()
+        with pytest.raises(Stopped, match="^time budget of 1 s exhausted in the dense check$"):
+            dense_check(sc, *straight_plan(sc), should_stop=stop_after(n))
