@@ -19,6 +19,8 @@ import shapely
 
 SCHEMA = "rtplan.scenario/1"
 MOTIONS = ("forward", "reverse", "any")
+MAX_MAGNITUDE = 1e9     # no length [m], angle, time or setting of a yard comes near this
+MAX_DEPTH = 16          # tables and arrays nested deeper than this are not a scenario
 
 
 class ScenarioError(ValueError):
@@ -180,12 +182,32 @@ def _polygon(raw, key: str) -> np.ndarray:
     return P
 
 
+def _check_numbers(doc: dict) -> None:
+    """Every number anywhere in the document (the [planner] table and unknown keys included) is
+    finite and at most MAX_MAGNITUDE in size, and nesting stays within MAX_DEPTH; the first
+    offence is a ScenarioError naming its key.  Iterative, so hostile nesting cannot recurse."""
+    stack: list[tuple[str, Any, int]] = [(k, v, 1) for k, v in reversed(list(doc.items()))]
+    while stack:
+        key, v, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise ScenarioError(key, f"nested more than {MAX_DEPTH} levels deep")
+        if isinstance(v, dict):
+            stack += [(f"{key}.{k}", x, depth + 1) for k, x in reversed(list(v.items()))]
+        elif isinstance(v, list):
+            stack += [(f"{key}[{i}]", x, depth + 1) for i, x in reversed(list(enumerate(v)))]
+        elif isinstance(v, float) and not math.isfinite(v):
+            raise ScenarioError(key, f"must be finite, got {v}")
+        elif isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) > MAX_MAGNITUDE:
+            raise ScenarioError(key, f"must lie within +-{MAX_MAGNITUDE:g}")
+
+
 # ---------------------------------------------------------------------------------------------
 
 def parse_scenario(doc: dict[str, Any]) -> Scenario:
     """Validate a scenario document (the parsed TOML/JSON) and build the `Scenario`."""
     if not isinstance(doc, dict):
         raise ScenarioError("<document>", "must be a table")
+    _check_numbers(doc)
     _unknown(doc, {"schema", "name", "motion", "vehicle", "start", "goal", "workspace", "obstacles", "planner"}, "")
     if doc.get("schema") != SCHEMA:
         raise ScenarioError("schema", f"must be {SCHEMA!r}, got {doc.get('schema')!r}")

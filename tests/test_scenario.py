@@ -2,6 +2,7 @@
 import json
 import math
 import tomllib
+import warnings
 
 import pytest
 
@@ -109,3 +110,61 @@ def test_parsed_vehicle_geometry(doc):
     assert v.straight_extent() == pytest.approx((6.0, 2.6))     # 0.3 + 2.6 + 2.6 + 0.5 behind, 2.0 + 0.6 ahead
     assert list(v.front) == [2.6, 1.8, 1.6] and list(v.back) == [-0.5, -0.5, -0.5]
     assert sc.goal.heading_tolerance == pytest.approx(math.pi / 2)
+
+
+@pytest.mark.parametrize("text,key", [
+    ("[planner]\nnodes = nan\n", "planner.nodes: must be finite, got nan"),
+    ("[planner]\nkg = inf\n", "planner.kg: must be finite, got inf"),
+    ("[planner.solver]\ndelta = -inf\n", "planner.solver.delta: must be finite, got -inf"),
+])
+def test_nan_in_the_planner_table_exits_2_naming_it(tmp_path, capsys, text, key):
+    p = tmp_path / "s.toml"
+    p.write_text((EXAMPLES / "paper_like.toml").read_text() + "\n" + text)
+    assert main(["plan", str(p), "-o", str(tmp_path / "o.json")]) == 2
+    assert capsys.readouterr().err.strip() == f"rtplan: error: {key}"
+
+
+def _leaves(obj, path=()):
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _leaves(v, path + (k,))
+    elif isinstance(obj, list) and obj and all(isinstance(x, (list, dict)) for x in obj):
+        for i, v in enumerate(obj):
+            yield from _leaves(v, path + (i,))
+    else:
+        yield path
+
+
+def _key(path):
+    s = ""
+    for p in path:
+        s += f"[{p}]" if isinstance(p, int) else (f".{p}" if s else p)
+    return s
+
+
+HOSTILE = [None, "x", [], {}, True, math.nan, math.inf, -math.inf, 1e308, -1, 0, 10 ** 400, [math.nan]]
+
+
+def test_every_hostile_value_anywhere_is_a_scenario_error_never_a_crash(doc):
+    """Each leaf of the paper-like scenario replaced by each hostile value: it either still loads
+    or raises ScenarioError; a non-finite or huge number is named by its own key."""
+    from rtplan.scenario import ScenarioError
+    doc["planner"] = {"nodes": 20, "refine_nodes": [30], "solver": {"delta": 1e-5}}
+    leaves = list(_leaves(doc))
+    assert len(leaves) > 30
+    for path in leaves:
+        for bad in HOSTILE:
+            d = json.loads(json.dumps(doc))
+            node = d
+            for p in path[:-1]:
+                node = node[p]
+            node[path[-1]] = bad
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    parse_scenario(d)
+            except ScenarioError as e:
+                assert "\n" not in str(e)
+                if isinstance(bad, float) and not math.isfinite(bad) or bad == 10 ** 400:
+                    assert str(e).startswith(_key(path) + ":"), (path, bad, str(e))
+
