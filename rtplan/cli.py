@@ -6,7 +6,9 @@ Bad input is one line on stderr naming the key; never a traceback (RTPLAN_DEBUG=
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import os
 import sys
 import warnings
@@ -90,10 +92,9 @@ def cmd_verify(args) -> int:
 
 
 def cmd_serve(args) -> int:
-    from .service import serve
-    if args.queue < 1:
-        raise ScenarioError("--queue", "must be at least 1")
-    return serve(args.socket, args.queue)
+    from .service import Limits, serve
+    limits = Limits(**{k: getattr(args, k) for k in Limits.option_names()})
+    return serve(args.socket, args.queue, limits)
 
 
 def cmd_request(args) -> int:
@@ -115,6 +116,35 @@ def cmd_request(args) -> int:
     return 0 if plan["status"] == "ok" else 1
 
 
+_LIMIT_HELP = {
+    "max_clients": "connections at once; one more is answered with an error and closed",
+    "idle_timeout_s": "close a connection that sends nothing for this long with nothing pending [s]",
+    "max_line_bytes": "longest request line; a longer one is discarded and answered with an error",
+    "max_output_bytes": "unread answers buffered for one client before it is disconnected",
+    "max_scenario_bytes": "largest scenario (as compact JSON)",
+    "max_obstacles": "most obstacles in a scenario",
+    "max_nodes": "most NLP nodes (planner.nodes and each planner.refine_nodes)",
+    "max_grid_nodes": "largest Phase 1 grid (workspace area x planner.kg^2)",
+    "max_dense_samples": "most dense-check samples (plan duration / 0.01 s)",
+    "max_dense_tests": "most dense-check polygon tests (samples x bodies x obstacles)",
+    "max_budget_s": "largest budget_s a request may ask for [s]",
+    "stall_s": "a planner silent this long counts as stuck: watchdog pings stop [s]",
+}
+
+
+def _positive(kind):
+    """argparse type: a finite number above zero (an int where `kind` is int)."""
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a positive {'integer' if kind is int else 'number'}, got {text!r}")
+        if not (math.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+        return v
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rtplan", description="Parking planner for a truck with 0-3 trailers.")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -133,7 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=cmd_verify)
     sv = sub.add_parser("serve", help="run the planning service on a UNIX socket (systemd-aware)")
     sv.add_argument("--socket", help="socket path (default /run/rtplan/rtplan.sock; ignored when socket-activated)")
-    sv.add_argument("--queue", type=int, default=4, help="requests that may wait (default 4)")
+    sv.add_argument("--queue", type=_positive(int), default=4, help="requests that may wait (default 4)")
+    from .service import Limits
+    for f in dataclasses.fields(Limits):
+        sv.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=_positive(type(f.default)),
+                        default=f.default, metavar="N", help=f"{_LIMIT_HELP[f.name]} (default {f.default})")
     sv.set_defaults(func=cmd_serve)
     rq = sub.add_parser("request", help="ask a running service for a plan")
     rq.add_argument("scenario")
@@ -146,8 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "budget_s", None) is not None and not args.budget_s > 0:
-        _say("error: --budget-s must be positive")
+    if getattr(args, "budget_s", None) is not None and not (math.isfinite(args.budget_s) and args.budget_s > 0):
+        _say("error: --budget-s must be a positive finite number")
         return 2
     try:
         return args.func(args)

@@ -4,34 +4,166 @@ Protocol: line-delimited JSON over a UNIX stream socket.
     request   {"id": ..., "scenario": {...rtplan.scenario/1...}, "budget_s": 60}
     progress  {"id": ..., "phase": 2, "seconds": 1.93}              (one per phase)
     answer    {"id": ..., "plan": {...rtplan.plan/1...}}  or  {"id": ..., "error": "..."}   (exactly one)
-    cancel    {"cancel": id}  -> the request `id` is answered with an error "cancelled"
-Requests run one at a time from a bounded queue; a request that finds the queue full is answered
-at once with an error.  Any number of clients may be connected.  Malformed JSON, an invalid
-scenario or an exhausted budget is an error answer on that connection; the service goes on.
+    cancel    {"cancel": id}  -> that request of this connection is answered with "cancelled"
+An id (a string or an integer) names a request on its own connection only: two clients may both
+use id 1, and a cancel reaches only the sender's own requests.  A line that cannot be tied to a
+request (malformed JSON, a bad id, an over-long line, an idle or refused connection) is
+answered with "id": null.
+
+What one client can do to the others, bounded:
+- Any failure while handling a request is an error answer to that request alone; the process
+  ends only on SIGTERM/SIGINT (answering what it holds) or when systemd's watchdog restarts it.
+- Connections are served by an asyncio event loop: a line longer than `max_line_bytes` is
+  discarded up to its newline and answered with an error (the next line is read normally); a
+  connection idle for `idle_timeout_s` with nothing pending is closed; connections beyond
+  `max_clients` get an error and a close; writes never block (a client whose unread answers pass
+  `max_output_bytes` is disconnected); a client that half-closes gets its answers, then a close.
+- A disconnect cancels that client's running request and drops its queued ones.
+- Work is bounded before it starts (`Limits`): scenario bytes, obstacles, NLP nodes and the
+  Phase 1 grid from the request; the dense check from the request and again, as an upper bound,
+  from Phase 1's path before any NLP runs.  The budget covers every phase and the dense check.
+Requests run one at a time on a planner thread from a bounded queue (a full queue is an
+immediate error).
 
 systemd: the socket comes from LISTEN_FDS when socket-activated; READY=1 is sent to
 $NOTIFY_SOCKET only after every kernel is compiled (or loaded from the cache) by planning a tiny
-built-in case; STATUS= lines say what it is doing; WATCHDOG=1 pings follow WATCHDOG_USEC.
-SIGTERM cancels the running request, answers it and every queued one, and exits 0.
+built-in case; STATUS= lines say what it is doing; WATCHDOG=1 pings follow WATCHDOG_USEC, but only
+while the planner thread is idle or making progress (it beats at every solver evaluation and
+every chunk of Phase 1 and the dense check): a planner stuck for `stall_s` stops the pings and
+systemd restarts the service.  SIGTERM cancels the running request, answers it and every queued
+one, and exits 0.
 """
 from __future__ import annotations
 
+import asyncio
 import json
+import math
 import os
-import queue
-import selectors
+import resource
+import select
 import signal
 import socket
 import sys
 import threading
 import time
+import traceback
+import uuid
 import warnings
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 DEFAULT_SOCKET = "/run/rtplan/rtplan.sock"
-MAX_LINE = 4 * 1024 * 1024
-MAX_BUDGET_S = 3600.0
+DEFAULT_BUDGET_S = 120.0
+DENSE_DT = 0.01                 # verify.dense_check's sample step [s]
+# phases.phase2_total_time bounds the plan's duration T to [0.5 L, 3 L] seconds for a path of L metres
+T_MIN_PER_PATH_METRE, T_MAX_PER_PATH_METRE = 0.5, 3.0
+MAX_ID_CHARS = 200
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What one request or connection may use; every field is a `rtplan serve --option`.
+
+    Defaults fit a Raspberry Pi 4 with 2 GB beside the vehicle's control software (the unit caps
+    the service at MemoryMax=1G): measured on x86, the warmed-up service holds ~250 MB, Phase 1
+    needs ~310 bytes per grid node (1 M nodes: +310 MB, 6 s here, ~25 s on a Pi 4), the dense check
+    ~2 us per body/obstacle polygon test in batches of flat memory."""
+
+    max_clients: int = 16               # connections at once
+    idle_timeout_s: float = 300.0       # a connection with nothing pending and nothing sent is closed
+    max_line_bytes: int = 1 << 20       # one request line
+    max_output_bytes: int = 4 << 20     # unread answers buffered for one client before it is cut off
+    max_scenario_bytes: int = 256 << 10  # the scenario as compact JSON
+    max_obstacles: int = 100
+    max_nodes: int = 160                # planner.nodes and each planner.refine_nodes (NLP size)
+    max_grid_nodes: int = 1_000_000     # Phase 1 grid: workspace area x kg^2
+    max_dense_samples: int = 100_000    # dense-check samples (plan duration / 0.01 s)
+    max_dense_tests: int = 10_000_000   # samples x bodies x obstacles polygon tests
+    max_budget_s: float = 3600.0
+    stall_s: float = 60.0               # planner silent this long = stuck: watchdog pings stop
+
+    @classmethod
+    def option_names(cls) -> list[str]:
+        return [f.name for f in fields(cls)]
+
+
+class Refused(Exception):
+    """A request above a limit; str() is one line naming the key and the option that sets it."""
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _settings(scenario):
+    """The scenario's planner settings (validated when it was parsed)."""
+    from .phases import settings_from
+    return settings_from(scenario.planner)
+
+
+def request_limits(scenario, raw_bytes: int, limits: Limits) -> None:
+    """Refuse (raise Refused) a parsed scenario whose work exceeds `limits`, before it is queued."""
+    from .path import grid_shape, r0_target
+    if raw_bytes > limits.max_scenario_bytes:
+        raise Refused(f"scenario: {raw_bytes} bytes as JSON, this service takes at most "
+                      f"{limits.max_scenario_bytes} (--max-scenario-bytes)")
+    if len(scenario.obstacles) > limits.max_obstacles:
+        raise Refused(f"obstacles: {len(scenario.obstacles)} obstacles, this service takes at most "
+                      f"{limits.max_obstacles} (--max-obstacles)")
+    s = _settings(scenario)
+    for key, n in [("planner.nodes", s.nodes)] + [(f"planner.refine_nodes[{i}]", n) for i, n in enumerate(s.refine_nodes)]:
+        if n > limits.max_nodes:
+            raise Refused(f"{key}: {n} nodes, this service takes at most {limits.max_nodes} (--max-nodes)")
+    nx, ny = grid_shape(scenario, s.kg)
+    if nx * ny > limits.max_grid_nodes:
+        raise Refused(f"workspace: the Phase 1 grid would have {nx * ny} nodes ({nx} x {ny} at planner.kg = {s.kg:g} "
+                      f"per metre), this service takes at most {limits.max_grid_nodes} (--max-grid-nodes); "
+                      f"shrink the workspace or lower planner.kg")
+    # no plan takes less than 0.5 s per metre of the straight line to the goal (Phase 2's lower bound)
+    straight = float(math.dist(scenario.start[:2], r0_target(scenario)))
+    dense_limits(scenario, T_MIN_PER_PATH_METRE * straight, limits,
+                 f"at least {T_MIN_PER_PATH_METRE * straight:.1f} s ({T_MIN_PER_PATH_METRE:g} s per metre of the "
+                 f"straight {straight:.1f} m to the goal)")
+
+
+def phase1_limits(scenario, path_length_m: float, limits: Limits) -> None:
+    """Refuse, right after Phase 1, a plan whose dense check could exceed the limits: Phase 2 bounds
+    the duration by T_MAX_PER_PATH_METRE seconds per metre of the path."""
+    T = T_MAX_PER_PATH_METRE * path_length_m
+    dense_limits(scenario, T, limits, f"up to {T:.1f} s ({T_MAX_PER_PATH_METRE:g} s per metre of the "
+                                      f"{path_length_m:.1f} m Phase 1 path)")
+
+
+def dense_limits(scenario, duration_s: float, limits: Limits, how: str) -> None:
+    """Refuse (raise Refused) the dense check of a plan lasting `duration_s` above the limits."""
+    samples = math.ceil(duration_s / DENSE_DT - 1e-9) + 1
+    bodies = 1 + scenario.vehicle.n_trailers
+    tests = samples * bodies * len(scenario.obstacles)
+    what = f"the dense check of a plan of {how} needs {samples} samples"
+    if samples > limits.max_dense_samples:
+        raise Refused(f"goal: {what}, this service takes at most {limits.max_dense_samples} (--max-dense-samples)")
+    if tests > limits.max_dense_tests:
+        raise Refused(f"obstacles: {what} x {bodies} bodies x {len(scenario.obstacles)} obstacles = {tests} "
+                      f"polygon tests, this service takes at most {limits.max_dense_tests} (--max-dense-tests)")
+
+
+def check_id(value, key: str = "id"):
+    """A request id: a string of 1..200 characters or an integer within +-2**53; else ValueError."""
+    if isinstance(value, str) and 0 < len(value) <= MAX_ID_CHARS:
+        return value
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) <= 2 ** 53:
+        return value
+    got = "a number out of range" if isinstance(value, (int, float)) and not isinstance(value, bool) else type(value).__name__
+    if isinstance(value, str):
+        got = f"a string of {len(value)} characters"
+    raise ValueError(f"{key}: must be a string of 1-{MAX_ID_CHARS} characters or an integer, got {got}")
+
+
+def check_budget(value, limits: Limits) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= limits.max_budget_s:
+        raise ValueError(f"budget_s: must be a number in (0, {limits.max_budget_s:g}], got {value!r}")
+    return float(value)
 
 
 def sd_notify(message: str) -> bool:
@@ -68,207 +200,398 @@ def listen_socket(path: str | None) -> tuple[socket.socket, str]:
         p.unlink()
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     s.bind(path)
-    s.listen(16)
+    s.listen(64)
     return s, path
 
 
-class Client:
-    """One connected client: buffered line reader and a locked writer (worker and loop both write)."""
+class Heartbeat(threading.Event):
+    """A request's cancel flag that also records when the planner last looked at it: the solver
+    asks at every evaluation, Phase 1 and the dense check at every chunk, so `beat` is the
+    planner thread's last sign of progress."""
 
-    def __init__(self, sock: socket.socket):
-        self.sock = sock
-        self.buf = b""
-        self.lock = threading.Lock()
-        self.closed = False
+    def __init__(self):
+        super().__init__()
+        self.beat = time.monotonic()
 
-    def send(self, obj: dict) -> None:
-        data = (json.dumps(obj, separators=(",", ":")) + "\n").encode()
-        with self.lock:
-            if self.closed:
-                return
-            try:
-                self.sock.setblocking(True)
-                self.sock.sendall(data)
-            except OSError:
-                self.closed = True
+    def is_set(self) -> bool:
+        self.beat = time.monotonic()
+        return super().is_set()
 
 
-@dataclass
+@dataclass(eq=False)
 class Request:
     id: object
     scenario: object
     budget_s: float
-    client: Client
-    cancel: threading.Event = field(default_factory=threading.Event)
+    conn: "Connection"
+    cancel: Heartbeat = field(default_factory=Heartbeat)
+    refusal: str | None = None            # set by the Phase 1 dense-check bound, then cancel is set
+    dropped: bool = False                 # its client left: nobody to answer
+
+
+class Connection:
+    """One client: its writer and its own pending requests (queued or running) by id.
+
+    Lives on the event loop; the planner thread reaches it only through call_soon_threadsafe."""
+
+    def __init__(self, number: int, writer: asyncio.StreamWriter, service: "Service"):
+        self.number = number
+        self.writer = writer
+        self.service = service
+        self.requests: dict[object, Request] = {}
+        self.eof = False                  # the client half-closed (or closed) its side
+        self.closed = False
+        self.settled = asyncio.Event()    # set whenever nothing is pending
+
+    def send(self, obj: dict) -> None:
+        """Queue one line for the client; never blocks.  A client whose unread output passes
+        max_output_bytes is cut off (its requests cancelled)."""
+        if self.closed:
+            return
+        t = self.writer.transport
+        if t.is_closing():
+            self.service.disconnected(self, "connection lost")
+            return
+        try:
+            data = json.dumps(obj, separators=(",", ":"), allow_nan=False)
+        except (TypeError, ValueError) as e:   # never a NaN or an unserialisable object on the wire
+            data = json.dumps({"id": obj.get("id") if isinstance(obj.get("id"), (str, int)) else None,
+                               "error": f"internal error: answer not serialisable ({_one_line(e)})"})
+        t.write(data.encode() + b"\n")
+        if t.get_write_buffer_size() > self.service.limits.max_output_bytes:
+            self.service.disconnected(self, f"not reading its answers ({t.get_write_buffer_size()} bytes unread)")
+
+    def close(self) -> None:
+        """Close after the buffered answers are written (aborted after 5 s if the client stops reading)."""
+        if not self.closed:
+            self.closed = True
+            t = self.writer.transport
+            t.close()
+            asyncio.get_running_loop().call_later(5.0, t.abort)
+
+    def abort(self) -> None:
+        self.closed = True
+        self.writer.transport.abort()
+
+    def hung_up(self) -> bool:
+        """The client closed its socket entirely (not just its sending side): POLLHUP on a UNIX socket."""
+        sock = self.writer.transport.get_extra_info("socket")
+        if sock is None or self.writer.transport.is_closing():
+            return True
+        p = select.poll()
+        p.register(sock.fileno(), select.POLLHUP | select.POLLERR)
+        return any(ev & (select.POLLHUP | select.POLLERR) for _, ev in p.poll(0))
 
 
 class Service:
-    def __init__(self, sock: socket.socket, queue_size: int = 4, log=None):
+    def __init__(self, sock: socket.socket, queue_size: int = 4, limits: Limits = Limits(), log=None):
         self.sock = sock
-        self.queue: queue.Queue[Request] = queue.Queue(maxsize=queue_size)
         self.queue_size = queue_size
-        self.running: Request | None = None
-        self.stopping = threading.Event()
+        self.limits = limits
         self.log = log or (lambda m: print(f"rtplan serve: {m}", file=sys.stderr, flush=True))
-        self.sel = selectors.DefaultSelector()
+        self.stopping = threading.Event()
+        self.queue: deque[Request] = deque()
+        self.cv = threading.Condition()
+        self.running: Request | None = None
+        self.conns: set[Connection] = set()
+        self.n_conns = 0
+        self.loop: asyncio.AbstractEventLoop | None = None
         self.worker = threading.Thread(target=self._work, name="planner", daemon=True)
         wd = os.environ.get("WATCHDOG_USEC")
         self.watchdog_s = int(wd) / 2e6 if wd and wd.isdigit() and int(wd) > 0 else None
 
-    # ---- protocol --------------------------------------------------------------------------
-    def handle_line(self, client: Client, line: bytes) -> None:
+    # ---- event loop: connections -------------------------------------------------------------
+    async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self.n_conns += 1
+        conn = Connection(self.n_conns, writer, self)
+        if len(self.conns) >= self.limits.max_clients or self.stopping.is_set():
+            why = "service stopping" if self.stopping.is_set() else \
+                f"too many connections ({self.limits.max_clients}, --max-clients), try again later"
+            conn.send({"id": None, "error": why})
+            conn.close()
+            return
+        self.conns.add(conn)
         try:
-            msg = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            client.send({"id": None, "error": f"malformed JSON: {e}"})
+            await self._read_lines(conn, reader)
+            conn.eof = True
+            await self._linger(conn)
+        except (ConnectionError, OSError) as e:
+            self.disconnected(conn, f"connection error: {e}")
+        except Exception as e:           # a bug here must not reach the loop: log it, drop this client
+            self.log(f"client {conn.number}: internal error {type(e).__name__}: {e}\n{traceback.format_exc()}")
+            self.disconnected(conn, "internal error")
+        finally:
+            self.conns.discard(conn)
+            conn.close()
+
+    async def _read_lines(self, conn: Connection, reader: asyncio.StreamReader) -> None:
+        """Split the byte stream into lines of at most max_line_bytes until EOF (or idle timeout).
+
+        An over-long line is answered with an error at once and discarded up to its newline."""
+        limit = self.limits.max_line_bytes
+        buf = bytearray()
+        discarding = False
+        while not conn.closed:
+            try:
+                chunk = await asyncio.wait_for(reader.read(65536), self.limits.idle_timeout_s)
+            except asyncio.TimeoutError:
+                if conn.requests:
+                    continue             # waiting for an answer is not idle
+                conn.send({"id": None, "error": f"idle for {self.limits.idle_timeout_s:g} s (--idle-timeout-s), closing"})
+                conn.close()
+                return
+            if not chunk:
+                return
+            while chunk and not conn.closed:
+                nl = chunk.find(b"\n")
+                if discarding:
+                    if nl < 0:
+                        break
+                    chunk, discarding = chunk[nl + 1:], False
+                    continue
+                if (nl < 0 and len(buf) + len(chunk) > limit) or (nl >= 0 and len(buf) + nl > limit):
+                    conn.send({"id": None, "error": f"request line longer than {limit} bytes (--max-line-bytes): "
+                                                    f"discarded up to its newline"})
+                    buf.clear()
+                    discarding = True
+                    continue
+                if nl < 0:
+                    buf += chunk
+                    break
+                line = bytes(buf) + chunk[:nl]
+                buf.clear()
+                chunk = chunk[nl + 1:]
+                if line.strip():
+                    self.handle_line(conn, line)
+
+    async def _linger(self, conn: Connection) -> None:
+        """After the client's EOF: answer what it still has pending, unless it hung up entirely."""
+        while conn.requests and not conn.closed:
+            if conn.hung_up():
+                self.disconnected(conn, "hung up")
+                return
+            conn.settled.clear()
+            try:
+                await asyncio.wait_for(conn.settled.wait(), 0.2)
+            except asyncio.TimeoutError:
+                pass
+
+    def disconnected(self, conn: Connection, why: str) -> None:
+        """The client is gone (or cut off): cancel its running request, drop its queued ones."""
+        if not conn.closed:
+            conn.abort()
+        if not conn.requests:
+            self.log(f"client {conn.number} {why}: disconnected")
             return
-        if not isinstance(msg, dict):
-            client.send({"id": None, "error": "a request must be a JSON object"})
-            return
-        if "cancel" in msg:
-            self.cancel(msg["cancel"], client)
-            return
-        rid = msg.get("id")
-        if "scenario" not in msg:
-            client.send({"id": rid, "error": "request has no 'scenario'"})
-            return
-        budget = msg.get("budget_s", 120.0)
-        if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not 0 < budget <= MAX_BUDGET_S:
-            client.send({"id": rid, "error": f"budget_s must be a number in (0, {MAX_BUDGET_S:g}]"})
-            return
+        with self.cv:
+            for req in conn.requests.values():
+                req.dropped = True
+                req.cancel.set()
+                if req in self.queue:
+                    self.queue.remove(req)
+        self.log(f"client {conn.number} {why}: cancelled {len(conn.requests)} request(s) "
+                 f"{', '.join(repr(r) for r in conn.requests)}")
+        conn.requests.clear()
+        conn.settled.set()
+
+    # ---- event loop: protocol ----------------------------------------------------------------
+    def handle_line(self, conn: Connection, line: bytes) -> None:
+        """One request line -> at most one immediate answer; never raises."""
+        rid = None
+        try:
+            try:
+                msg = json.loads(line)
+            except (ValueError, RecursionError) as e:   # JSONDecodeError, too many digits, too deep
+                conn.send({"id": None, "error": f"malformed JSON: {_one_line(e)}"})
+                return
+            if not isinstance(msg, dict):
+                conn.send({"id": None, "error": "a request must be a JSON object"})
+                return
+            if "cancel" in msg:
+                self.cancel(conn, check_id(msg["cancel"], "cancel"))
+                return
+            if "id" not in msg:
+                raise ValueError("id: missing (a string or an integer naming the request on this connection)")
+            rid = check_id(msg["id"])
+            if rid in conn.requests:
+                raise ValueError(f"id: {rid!r} is still pending on this connection")
+            budget = check_budget(msg.get("budget_s", DEFAULT_BUDGET_S), self.limits)
+            if "scenario" not in msg:
+                raise ValueError("scenario: missing")
+            self.submit(conn, rid, msg["scenario"], budget)
+        except Refused as e:
+            conn.send({"id": rid, "error": f"refused: {_one_line(e)}"})
+        except ValueError as e:
+            conn.send({"id": rid, "error": _one_line(e)})
+        except Exception as e:          # a bug must not take the service down: answer and go on
+            self.log(f"client {conn.number} request {rid!r}: internal error {type(e).__name__}: {e}\n"
+                     f"{traceback.format_exc()}")
+            conn.send({"id": rid, "error": f"internal error: {type(e).__name__}: {_one_line(e)}"})
+
+    def submit(self, conn: Connection, rid, doc, budget: float) -> None:
         from .scenario import ScenarioError, parse_scenario
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                sc = parse_scenario(msg["scenario"])
+                sc = parse_scenario(doc)
         except ScenarioError as e:
-            client.send({"id": rid, "error": f"invalid scenario: {e}"})
-            return
+            raise ValueError(f"invalid scenario: {e}") from None
+        request_limits(sc, len(json.dumps(doc, separators=(",", ":"))), self.limits)
         if self.stopping.is_set():
-            client.send({"id": rid, "error": "service stopping"})
-            return
-        try:
-            self.queue.put_nowait(Request(rid, sc, float(budget), client))
-        except queue.Full:
-            client.send({"id": rid, "error": f"queue full ({self.queue_size} requests waiting), try again later"})
+            raise ValueError("service stopping")
+        req = Request(rid, sc, budget, conn)
+        with self.cv:
+            if len(self.queue) >= self.queue_size:
+                raise ValueError(f"queue full ({self.queue_size} requests waiting, --queue), try again later")
+            self.queue.append(req)
+            self.cv.notify()
+        conn.requests[rid] = req
+        conn.settled.clear()
 
-    def cancel(self, rid, client: Client) -> None:
+    def cancel(self, conn: Connection, rid) -> None:
+        req = conn.requests.get(rid)
+        if req is None:
+            conn.send({"id": rid, "error": f"cancel: no request {rid!r} pending on this connection"})
+            return
+        with self.cv:
+            queued = req in self.queue
+            if queued:
+                self.queue.remove(req)
+            req.cancel.set()
+        if queued:
+            self.finished(req, {"id": rid, "error": "cancelled"})
+        # a running request is answered by the planner thread when it stops
+
+    def finished(self, req: Request, answer: dict) -> None:
+        """The one final answer of `req` (on the loop)."""
+        conn = req.conn
+        if req.dropped or conn.requests.get(req.id) is not req:
+            return
+        del conn.requests[req.id]
+        conn.send(answer)
+        if not conn.requests:
+            conn.settled.set()
+
+    # ---- planner thread ----------------------------------------------------------------------
+    def worker_alive(self, now: float | None = None) -> bool:
+        """Idle, or the running request's planner looked at its cancel flag within stall_s."""
+        if not self.worker.is_alive():
+            return False
         r = self.running
-        if r is not None and r.id == rid:
-            r.cancel.set()
-            return
-        with self.queue.mutex:
-            for q in self.queue.queue:
-                if q.id == rid:
-                    q.cancel.set()
-                    return
-        client.send({"id": rid, "error": "no such request to cancel"})
+        return r is None or (now if now is not None else time.monotonic()) - r.cancel.beat < self.limits.stall_s
 
-    # ---- planner thread --------------------------------------------------------------------
     def _work(self) -> None:
-        from .phases import settings_from
-        from .runner import plan, plan_document
         while True:
-            req = self.queue.get()
-            if req is None:
-                return
-            if req.cancel.is_set() or self.stopping.is_set():
-                req.client.send({"id": req.id, "error": "cancelled" if req.cancel.is_set() else "service stopping"})
-                continue
-            self.running = req
-            sd_notify(f"STATUS=planning request {req.id!r}")
+            with self.cv:
+                while not self.queue and not self.stopping.is_set():
+                    self.cv.wait()
+                if not self.queue:
+                    return
+                req = self.queue.popleft()
+                req.cancel.beat = time.monotonic()
+                self.running = req
             try:
-                settings = settings_from(req.scenario.planner)
-                res = plan(req.scenario, settings, budget_s=req.budget_s, cancel=req.cancel,
-                           progress=lambda rec, r=req: r.client.send({"id": r.id, "phase": rec["phase"],
-                                                                       "seconds": rec.get("seconds")})
-                           if "seconds" in rec else None)
-                if req.cancel.is_set() and res.status != "ok":
-                    req.client.send({"id": req.id, "error": "cancelled" + (": service stopping" if self.stopping.is_set() else "")})
-                elif res.status == "failed" and "budget" in res.message:
-                    req.client.send({"id": req.id, "error": res.message})
-                else:
-                    req.client.send({"id": req.id, "plan": plan_document(res)})
-                self.log(f"request {req.id!r}: {res.status} in {res.seconds:.2f} s {res.message}")
-            except Exception as e:   # a bug must not take the service down: answer and go on
-                req.client.send({"id": req.id, "error": f"internal error: {type(e).__name__}: {e}"})
-                self.log(f"request {req.id!r}: internal error {type(e).__name__}: {e}")
+                answer = self._plan(req)
             finally:
-                self.running = None
-                sd_notify("STATUS=ready")
+                with self.cv:
+                    self.running = None
+            self._to_loop(self.finished, req, answer)
+            sd_notify("STATUS=ready")
 
-    # ---- event loop ------------------------------------------------------------------------
-    def serve_forever(self) -> int:
-        self.sock.setblocking(False)
-        self.sel.register(self.sock, selectors.EVENT_READ, None)
-        self.worker.start()
-        last_ping = 0.0
-        while not self.stopping.is_set():
-            timeout = 0.5 if self.watchdog_s is None else min(0.5, self.watchdog_s)
-            for key, _ in self.sel.select(timeout):
-                if key.data is None:
-                    self._accept()
-                else:
-                    self._read(key.data)
-            if self.watchdog_s is not None and time.monotonic() - last_ping >= self.watchdog_s:
-                sd_notify("WATCHDOG=1")
-                last_ping = time.monotonic()
-        return self._shutdown()
-
-    def _accept(self) -> None:
+    def _to_loop(self, fn, *args) -> None:
         try:
-            conn, _ = self.sock.accept()
-        except (BlockingIOError, InterruptedError):
-            return
-        conn.setblocking(False)
-        self.sel.register(conn, selectors.EVENT_READ, Client(conn))
+            self.loop.call_soon_threadsafe(fn, *args)
+        except RuntimeError:              # the loop has closed: nobody left to tell
+            pass
 
-    def _read(self, c: Client) -> None:
+    def _plan(self, req: Request) -> dict:
+        """Plan one request; every outcome, a bug included, is one answer dict."""
+        from . import runner
+        rid = req.id
+        sd_notify(f"STATUS=planning request {rid!r} of client {req.conn.number}")
+
+        def progress(rec: dict) -> None:
+            if rec.get("phase") == 1 and "length_m" in rec:
+                try:
+                    phase1_limits(req.scenario, rec["length_m"], self.limits)
+                except Refused as e:      # stop before any NLP: the runner sees a cancel
+                    req.refusal = str(e)
+                    req.cancel.set()
+            if "seconds" in rec:
+                self._to_loop(req.conn.send, {"id": rid, "phase": rec["phase"], "seconds": rec["seconds"]})
         try:
-            with c.lock:
-                c.sock.setblocking(False)
-                data = c.sock.recv(65536)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:
-            data = b""
-        if not data:
-            self.sel.unregister(c.sock)
-            with c.lock:
-                c.closed = True
-                c.sock.close()
-            return
-        c.buf += data
-        while b"\n" in c.buf:
-            line, c.buf = c.buf.split(b"\n", 1)
-            if line.strip():
-                self.handle_line(c, line)
-        if len(c.buf) > MAX_LINE:
-            c.buf = b""
-            c.send({"id": None, "error": f"request line longer than {MAX_LINE} bytes"})
+            res = runner.plan(req.scenario, _settings(req.scenario), budget_s=req.budget_s, cancel=req.cancel,
+                              progress=progress)
+            who = f"request {rid!r} of client {req.conn.number}"
+            self.log(f"{who}: {res.status} in {res.seconds:.2f} s {res.message}".rstrip()
+                     + (" (client gone)" if req.dropped else ""))
+            if req.refusal:
+                return {"id": rid, "error": f"refused after phase 1: {req.refusal}"}
+            if req.cancel.is_set() and res.status != "ok":
+                return {"id": rid, "error": "cancelled" + (": service stopping" if self.stopping.is_set() else "")}
+            if res.status == "failed" and "budget" in res.message:
+                return {"id": rid, "error": res.message}
+            return {"id": rid, "plan": runner.plan_document(res)}
+        except Exception as e:            # a bug must not take the service down: answer and go on
+            self.log(f"request {rid!r}: internal error {type(e).__name__}: {e}\n{traceback.format_exc()}")
+            return {"id": rid, "error": f"internal error: {type(e).__name__}: {_one_line(e)}"}
 
-    def stop(self, *_):
+    # ---- lifecycle ---------------------------------------------------------------------------
+    def stop(self, *_) -> None:
         self.stopping.set()
+        if self.loop is not None:
+            self._to_loop(lambda: None)   # wake the loop
 
-    def _shutdown(self) -> int:
-        sd_notify("STOPPING=1")
-        r = self.running
-        if r is not None:
-            r.cancel.set()
+    async def _watchdog(self) -> None:
+        """WATCHDOG=1 every WATCHDOG_USEC/2 while the planner thread is idle or making progress."""
+        withheld = False
         while True:
-            try:
-                q = self.queue.get_nowait()
-            except queue.Empty:
+            await asyncio.sleep(self.watchdog_s)
+            if self.worker_alive():
+                sd_notify("WATCHDOG=1")
+                withheld = False
+            elif not withheld:
+                withheld = True
+                self.log(f"planner thread silent for more than {self.limits.stall_s:g} s (--stall-s): "
+                         f"watchdog pings withheld")
+
+    async def run(self) -> int:
+        self.loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            self.loop.add_signal_handler(sig, self.stop)
+        server = await asyncio.start_unix_server(self._client, sock=self.sock, limit=1 << 16)
+        self.worker.start()
+        dog = asyncio.create_task(self._watchdog()) if self.watchdog_s is not None else None
+        while not self.stopping.is_set():
+            await asyncio.sleep(0.1)
+        sd_notify("STOPPING=1")
+        server.close()
+        if dog is not None:
+            dog.cancel()
+        with self.cv:
+            queued = list(self.queue)
+            self.queue.clear()
+            if self.running is not None:
+                self.running.cancel.set()
+            self.cv.notify_all()
+        for req in queued:
+            self.finished(req, {"id": req.id, "error": "service stopping"})
+        for _ in range(600):              # the running request stops at its next check
+            if not self.worker.is_alive():
                 break
-            if q is not None:
-                q.client.send({"id": q.id, "error": "service stopping"})
-        self.queue.put(None)
-        self.worker.join(timeout=30)
+            await asyncio.sleep(0.05)
+        await asyncio.sleep(0)            # deliver the answers the worker scheduled
+        for conn in list(self.conns):
+            conn.close()
+        for _ in range(40):               # let the answers reach the clients (at most 2 s)
+            if all(c.writer.transport.get_write_buffer_size() == 0 for c in self.conns):
+                break
+            await asyncio.sleep(0.05)
         self.log("stopped")
         return 0
 
 
-def serve(socket_path: str | None = None, queue_size: int = 4) -> int:
+def serve(socket_path: str | None = None, queue_size: int = 4, limits: Limits = Limits()) -> int:
     """Listen first (clients connecting now wait in the backlog), warm up, then tell systemd READY=1."""
     log = lambda m: print(f"rtplan serve: {m}", file=sys.stderr, flush=True)
     try:
@@ -276,30 +599,43 @@ def serve(socket_path: str | None = None, queue_size: int = 4) -> int:
     except OSError as e:
         log(f"error: cannot listen on {socket_path or DEFAULT_SOCKET}: {e.strerror or e}")
         return 1
-    svc = Service(sock, queue_size, log)
+    svc = Service(sock, queue_size, limits, log)
     signal.signal(signal.SIGTERM, svc.stop)
     signal.signal(signal.SIGINT, svc.stop)
     sd_notify("STATUS=compiling the planner (first start on a Raspberry Pi 4 takes minutes)")
     log(f"listening on {where}; warming up")
     from .runner import warm_up
     secs = warm_up()
-    log(f"warm-up done in {secs:.1f} s")
-    if not svc.stopping.is_set():         # a SIGTERM during warm-up: shut down without READY
-        sd_notify("READY=1\nSTATUS=ready")
-    return svc.serve_forever()
+    log(f"warm-up done in {secs:.1f} s; limits: "
+        + ", ".join(f"{k}={getattr(limits, k)}" for k in Limits.option_names()) + f", queue={queue_size}")
+    soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft != resource.RLIM_INFINITY and limits.max_clients + 64 > soft:
+        log(f"warning: --max-clients {limits.max_clients} does not fit the open-file limit {soft}: "
+            f"accept() will fail (EMFILE) before the cap answers; connections wait and are retried")
+    if svc.stopping.is_set():             # a SIGTERM during warm-up: shut down without READY
+        log("stopped")
+        return 0
+    sd_notify("READY=1\nSTATUS=ready")
+    return asyncio.run(svc.run())
 
 
-def request(scenario_doc: dict, socket_path: str, budget_s: float | None, on_progress, rid: str = "1") -> dict:
-    """Client side: send one request and return the final answer (plan or error)."""
+def request(scenario_doc: dict, socket_path: str, budget_s: float | None, on_progress, rid: str | None = None,
+            timeout_s: float | None = None) -> dict:
+    """Client side: send one request (a fresh id unless `rid` is given) and return the final
+    answer (plan or error); an error about the connection itself ("id": null) ends it too."""
+    rid = rid or uuid.uuid4().hex[:16]
     msg = {"id": rid, "scenario": scenario_doc}
     if budget_s is not None:
         msg["budget_s"] = budget_s
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+        s.settimeout(timeout_s)
         s.connect(socket_path)
         s.sendall((json.dumps(msg) + "\n").encode())
         f = s.makefile("rb")
         for line in f:
             ans = json.loads(line)
+            if ans.get("id") is None and "error" in ans:
+                return ans
             if ans.get("id") != rid:
                 continue
             if "plan" in ans or "error" in ans:

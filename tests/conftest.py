@@ -15,3 +15,9 @@ VERIFIER = REPO.parent / "shared" / "tools" / "verify_plan.py"
 def paper_like():
     from rtplan.scenario import load_scenario
     return load_scenario(EXAMPLES / "paper_like.toml")
+
+
+def require_verifier():
+    """Skip the calling test (visibly, with -ra) when the shared independent checker is absent."""
+    if not VERIFIER.exists():
+        pytest.skip(f"shared verifier {VERIFIER} is absent: this check needs it")
