@@ -1,23 +1,35 @@
-"""Every shipped example plans `ok`, and the independent shared checker accepts each plan."""
+"""Every shipped example plans `ok`, and the independent shared checker accepts each plan.
+
+Each example is planned once (a module-scoped fixture); the shared-checker test skips, visibly,
+when ../shared/tools/verify_plan.py is absent instead of passing without checking."""
+import contextlib
+import io
 import json
 import subprocess
 import sys
 
 import pytest
 
-from conftest import EXAMPLES, VERIFIER
+from conftest import EXAMPLES, VERIFIER, require_verifier
 from rtplan.cli import main
 
 CASES = sorted(p.name for p in EXAMPLES.glob("*.toml"))
 
 
-@pytest.mark.parametrize("name", CASES)
-def test_example_plans_ok_and_verifies(tmp_path, capsys, name):
-    scenario = EXAMPLES / name
-    out = tmp_path / "plan.json"
-    assert main(["plan", str(scenario), "-o", str(out), "--plot", str(tmp_path / "plan.png")]) == 0
-    err = capsys.readouterr().err
-    assert "status ok" in err
+@pytest.fixture(scope="module", params=CASES)
+def planned(request, tmp_path_factory):
+    """(scenario path, plan path, plot path, stderr, exit code) of `rtplan plan` on one example."""
+    tmp = tmp_path_factory.mktemp(request.param.removesuffix(".toml"))
+    scenario, out, png = EXAMPLES / request.param, tmp / "plan.json", tmp / "plan.png"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(["plan", str(scenario), "-o", str(out), "--plot", str(png)])
+    return scenario, out, png, err.getvalue(), code
+
+
+def test_example_plans_ok(planned):
+    scenario, out, png, err, code = planned
+    assert code == 0 and "status ok" in err, err
     for phase in range(1, 7):
         assert f"phase {phase} (" in err                  # one progress line per phase
     doc = json.loads(out.read_text())
@@ -26,9 +38,14 @@ def test_example_plans_ok_and_verifies(tmp_path, capsys, name):
     for key in ("cost", "driving_time_s", "points", "distance_m", "cumulative_steer_change_rad",
                 "min_clearance_m", "max_articulation_rad"):
         assert m[key] is not None
-    assert (tmp_path / "plan.png").stat().st_size > 10_000
+    assert png.stat().st_size > 10_000
     assert main(["verify", str(scenario), str(out)]) == 0
-    if VERIFIER.exists():
-        r = subprocess.run([sys.executable, str(VERIFIER), str(scenario), str(out)], capture_output=True, text=True)
-        rep = json.loads(r.stdout)
-        assert r.returncode == 0 and rep["executable"], rep["problems"]
+
+
+def test_example_plan_passes_the_shared_verifier(planned):
+    require_verifier()
+    scenario, out, _, _, code = planned
+    assert code == 0
+    r = subprocess.run([sys.executable, str(VERIFIER), str(scenario), str(out)], capture_output=True, text=True)
+    rep = json.loads(r.stdout)
+    assert r.returncode == 0 and rep["executable"], rep["problems"]

@@ -89,9 +89,13 @@ def test_unconverged_last_phase_is_named(paper_like, monkeypatch):
 
 def test_builtin_scenario_is_the_paper_like_example():
     assert builtin_scenario_path().read_text() == (EXAMPLES / "paper_like.toml").read_text()
+
+
+def test_builtin_scenario_is_the_shared_paper_like_case():
     shared = REPO.parent / "shared" / "scenarios" / "paper_like.toml"
-    if shared.exists():
-        assert shared.read_text() == builtin_scenario_path().read_text()
+    if not shared.exists():
+        pytest.skip(f"{shared} is absent")
+    assert shared.read_text() == builtin_scenario_path().read_text()
 
 
 def test_budget_is_checked_inside_phase1(paper_like):

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import VERIFIER
+from conftest import VERIFIER, require_verifier
 from rtplan import kernels as K
 from rtplan.scenario import parse_scenario
 from rtplan.verify import dense_check
@@ -58,11 +58,14 @@ def test_straight_drive_passes():
     assert v.figures["min_clearance_m"] == pytest.approx(7.5 - 5.8, abs=1e-6)   # truck side 0.8 m below y=6
 
 
-@pytest.mark.parametrize("defect,needle", [
+DEFECTS = [
     ("obstacle", "hits obstacle 0"), ("drift", "leaves the planned nodes"), ("end_speed", "not zero"),
     ("goal", "not inside the goal area"), ("speed", "exceeds 3.0"), ("workspace", "leaves the workspace"),
-])
-def test_rejections(tmp_path, defect, needle):
+]
+
+
+def _defective(defect):
+    """(scenario document, parsed scenario, t, X, u1, u2) of the straight drive with one defect."""
     d = json.loads(json.dumps(SIMPLE))
     sc = parse_scenario(d)
     t, X, u1, u2 = straight_plan(sc)
@@ -78,11 +81,21 @@ def test_rejections(tmp_path, defect, needle):
         t, X, u1, u2 = straight_plan(sc, dist=16.0, T=10.0)
     elif defect == "workspace":
         d["workspace"]["x"] = [4.0, 30.0]
-    sc = parse_scenario(d)
+    return d, parse_scenario(d), t, X, u1, u2
+
+
+@pytest.mark.parametrize("defect,needle", DEFECTS)
+def test_rejections(defect, needle):
+    _, sc, t, X, u1, u2 = _defective(defect)
     v = dense_check(sc, t, X, u1, u2)
     assert not v.passed and any(needle in p for p in v.problems), v.problems
-    if VERIFIER.exists():
-        assert not _shared(tmp_path, d, _plan_doc(sc, t, X, u1, u2))["executable"]
+
+
+@pytest.mark.parametrize("defect", [d for d, _ in DEFECTS])
+def test_shared_verifier_rejects_the_same_defects(tmp_path, defect):
+    require_verifier()
+    d, sc, t, X, u1, u2 = _defective(defect)
+    assert not _shared(tmp_path, d, _plan_doc(sc, t, X, u1, u2))["executable"]
 
 
 def test_agrees_with_shared_verifier_on_a_turn(tmp_path):
@@ -99,11 +112,11 @@ def test_agrees_with_shared_verifier_on_a_turn(tmp_path):
     X = K.simulate(sc.start.copy(), np.column_stack([u1, u2]), T / (n - 1), 8, 2.0, 0.5, sc.vehicle.a, sc.vehicle.d)
     v = dense_check(sc, t, X, u1, u2)
     assert v.passed, v.problems
-    if VERIFIER.exists():
-        rep = _shared(tmp_path, d, _plan_doc(sc, t, X, u1, u2))
-        assert rep["executable"], rep["problems"]
-        assert rep["max_articulation"] == pytest.approx(v.figures["max_articulation"], abs=1e-6)
-        assert rep["max_node_drift_m"] == pytest.approx(v.figures["max_node_drift_m"], abs=1e-6)
+    require_verifier()
+    rep = _shared(tmp_path, d, _plan_doc(sc, t, X, u1, u2))
+    assert rep["executable"], rep["problems"]
+    assert rep["max_articulation"] == pytest.approx(v.figures["max_articulation"], abs=1e-6)
+    assert rep["max_node_drift_m"] == pytest.approx(v.figures["max_node_drift_m"], abs=1e-6)
 
 
 @pytest.mark.parametrize("defect", ["obstacle", "workspace", "clean"])
