@@ -102,15 +102,21 @@ def _settings(scenario):
     return settings_from(scenario.planner)
 
 
-def request_limits(scenario, raw_bytes: int, limits: Limits) -> None:
+def document_limits(doc, limits: Limits) -> None:
+    """Refuse (raise Refused) a scenario document too large to be worth validating."""
+    size = len(json.dumps(doc, separators=(",", ":")))
+    if size > limits.max_scenario_bytes:
+        raise Refused(f"scenario: {size} bytes as JSON, this service takes at most "
+                      f"{limits.max_scenario_bytes} (--max-scenario-bytes)")
+    obstacles = doc.get("obstacles") if isinstance(doc, dict) else None
+    if isinstance(obstacles, list) and len(obstacles) > limits.max_obstacles:
+        raise Refused(f"obstacles: {len(obstacles)} obstacles, this service takes at most "
+                      f"{limits.max_obstacles} (--max-obstacles)")
+
+
+def request_limits(scenario, limits: Limits) -> None:
     """Refuse (raise Refused) a parsed scenario whose work exceeds `limits`, before it is queued."""
     from .path import grid_shape, r0_target
-    if raw_bytes > limits.max_scenario_bytes:
-        raise Refused(f"scenario: {raw_bytes} bytes as JSON, this service takes at most "
-                      f"{limits.max_scenario_bytes} (--max-scenario-bytes)")
-    if len(scenario.obstacles) > limits.max_obstacles:
-        raise Refused(f"obstacles: {len(scenario.obstacles)} obstacles, this service takes at most "
-                      f"{limits.max_obstacles} (--max-obstacles)")
     s = _settings(scenario)
     for key, n in [("planner.nodes", s.nodes)] + [(f"planner.refine_nodes[{i}]", n) for i, n in enumerate(s.refine_nodes)]:
         if n > limits.max_nodes:
@@ -415,7 +421,7 @@ class Service:
             rid = check_id(msg["id"])
             if rid in conn.requests:
                 raise ValueError(f"id: {rid!r} is still pending on this connection")
-            budget = check_budget(msg.get("budget_s", DEFAULT_BUDGET_S), self.limits)
+            budget = check_budget(msg.get("budget_s", min(DEFAULT_BUDGET_S, self.limits.max_budget_s)), self.limits)
             if "scenario" not in msg:
                 raise ValueError("scenario: missing")
             self.submit(conn, rid, msg["scenario"], budget)
@@ -430,13 +436,14 @@ class Service:
 
     def submit(self, conn: Connection, rid, doc, budget: float) -> None:
         from .scenario import ScenarioError, parse_scenario
+        document_limits(doc, self.limits)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 sc = parse_scenario(doc)
         except ScenarioError as e:
             raise ValueError(f"invalid scenario: {e}") from None
-        request_limits(sc, len(json.dumps(doc, separators=(",", ":"))), self.limits)
+        request_limits(sc, self.limits)
         if self.stopping.is_set():
             raise ValueError("service stopping")
         req = Request(rid, sc, budget, conn)

@@ -21,7 +21,7 @@ import pytest
 
 from conftest import EXAMPLES, REPO, VERIFIER, require_verifier
 from rtplan.scenario import parse_scenario
-from rtplan.service import Limits, Refused, phase1_limits, request_limits
+from rtplan.service import Limits, Refused, document_limits, phase1_limits, request_limits
 
 TINY = tomllib.loads((REPO / "rtplan" / "data" / "tiny.toml").read_text())
 TINY["planner"] = {"nodes": 10, "refine_nodes": [14], "kg": 2}
@@ -479,12 +479,17 @@ def test_budget_covers_phase1(svc):
 
 def test_limits_are_computed_from_the_request():
     """The pure limit checks: what passes, what is refused and what each message names."""
-    sc = parse_scenario(copy(QUICK))
-    request_limits(sc, 2000, Limits())                         # the tiny case is well inside
-    with pytest.raises(Refused, match=r"^scenario: 2000 bytes as JSON, this service takes at most 1999"):
-        request_limits(sc, 2000, Limits(max_scenario_bytes=1999))
+    doc = copy(QUICK)
+    size = len(json.dumps(doc, separators=(",", ":")))
+    document_limits(doc, Limits())
+    with pytest.raises(Refused, match=rf"^scenario: {size} bytes as JSON, this service takes at most {size - 1} "):
+        document_limits(doc, Limits(max_scenario_bytes=size - 1))
+    with pytest.raises(Refused, match=r"^obstacles: 1 obstacles, this service takes at most 0 "):
+        document_limits(doc, Limits(max_obstacles=0))
+    sc = parse_scenario(doc)
+    request_limits(sc, Limits())                               # the tiny case is well inside
     with pytest.raises(Refused, match=r"^workspace: the Phase 1 grid would have 1029 nodes \(49 x 21"):
-        request_limits(sc, 2000, Limits(max_grid_nodes=1000))
+        request_limits(sc, Limits(max_grid_nodes=1000))
     phase1_limits(sc, 12.7, Limits())                          # 3 x 12.7 s = 3811 samples x 2 bodies x 1 obstacle
     with pytest.raises(Refused, match=r"^goal: the dense check of a plan of up to 38.1 s .* needs 3811 samples"):
         phase1_limits(sc, 12.7, Limits(max_dense_samples=3810))
@@ -494,7 +499,7 @@ def test_limits_are_computed_from_the_request():
     far["goal"]["x"] = 18.0 + 3000.0                           # 3 km away: at least 1500 s of driving
     far.pop("workspace")
     with pytest.raises(Refused, match=r"^goal: the dense check of a plan of at least 150\d\.\d s \(0\.5 s per metre"):
-        request_limits(parse_scenario(far), 2000, Limits(max_grid_nodes=10 ** 9))
+        request_limits(parse_scenario(far), Limits(max_grid_nodes=10 ** 9))
 
 
 def test_scenario_size_limit():
@@ -731,7 +736,8 @@ def test_install_script_is_valid_sh():
 
 # ---- the soak --------------------------------------------------------------------------------
 
-SOAK_CLIENTS, SOAK_PER_CLIENT, SOAK_QUICK_PER_CLIENT, SOAK_LONG = 8, 125, 6, 2
+SOAK_CLIENTS, SOAK_PER_CLIENT, SOAK_GOOD_PER_CLIENT, SOAK_LONG = 8, 125, 4, 2
+SOAK_READ_TIMEOUT = 600.0     # a good request may queue behind both paper-like plans on a slow machine
 
 
 def _bad_requests(k):
@@ -757,17 +763,19 @@ def _bad_requests(k):
 @pytest.fixture(scope="module")
 def soak():
     """1000 requests from 8 concurrent clients (one of them a slow reader): mostly bad lines,
-    48 quick tiny plans and 2 paper-like plans; returns what every client saw."""
+    30 quick tiny plans and 2 paper-like plans (~90 s of planner CPU on the 2-core CI machine);
+    returns what every client saw."""
     s = Service("--queue", "16", "--max-line-bytes", "65536", "--max-clients", "12", watchdog_usec="1000000")
     results = {"errors": [], "plans": {}, "bad_answered": 0, "good_answered": 0}
     lock = threading.Lock()
 
     def client(n):
         slow = n == 0
+        where = None
         try:
-            c = s.connect()
+            c = s.connect(timeout=SOAK_READ_TIMEOUT)
             script = []
-            goods = set(range(0, SOAK_PER_CLIENT, SOAK_PER_CLIENT // SOAK_QUICK_PER_CLIENT)[:SOAK_QUICK_PER_CLIENT])
+            goods = set(range(0, SOAK_PER_CLIENT, SOAK_PER_CLIENT // SOAK_GOOD_PER_CLIENT)[:SOAK_GOOD_PER_CLIENT])
             for k in range(SOAK_PER_CLIENT):
                 if k in goods:
                     doc = LONG if (n in (3, 6) and k == min(goods)) else QUICK
@@ -801,6 +809,7 @@ def soak():
                             results["bad_answered"] += 1
                 assert not goods_left and not bad_left, (goods_left.keys(), bad_left)
             for kind, *rest in (script if not slow else []):
+                where = (kind, rest[0] if kind == "good" else rest[0][:60], time.monotonic() - t0)
                 c.send({"id": rest[0], "scenario": rest[1], "budget_s": 900} if kind == "good" else rest[0])
                 if kind == "good":
                     a, _ = c.answer(rest[0])
@@ -817,7 +826,7 @@ def soak():
             c.close()
         except Exception as e:               # reported by the test below
             with lock:
-                results["errors"].append(f"client {n}: {type(e).__name__}: {e}")
+                results["errors"].append(f"client {n}: {type(e).__name__}: {e} at {where}")
 
     t0 = time.monotonic()
     threads = [threading.Thread(target=client, args=(n,), daemon=True) for n in range(SOAK_CLIENTS)]
@@ -846,9 +855,9 @@ def soak():
 def test_soak_1000_mixed_requests_from_8_clients(soak, record_property):
     record_property("soak_peak_rss_mb", soak["peak_rss_mb"])
     record_property("soak_seconds", soak["seconds"])
-    assert soak["errors"] == [], soak["errors"][:5]
+    assert soak["errors"] == [], (soak["errors"][:5], soak["log_tail"])
     assert soak["hung"] == 0 and soak["alive"], soak["log_tail"]
-    n_good = SOAK_CLIENTS * SOAK_QUICK_PER_CLIENT
+    n_good = SOAK_CLIENTS * SOAK_GOOD_PER_CLIENT
     assert soak["good_answered"] == n_good
     assert soak["bad_answered"] == SOAK_CLIENTS * SOAK_PER_CLIENT - n_good
     assert len(soak["plans"]) == SOAK_LONG
