@@ -66,9 +66,9 @@ class Limits:
     """What one request or connection may use; every field is a `rtplan serve --option`.
 
     Defaults fit a Raspberry Pi 4 with 2 GB beside the vehicle's control software (the unit caps
-    the service at MemoryMax=1G): measured on x86, the warmed-up service holds ~250 MB, Phase 1
-    needs ~310 bytes per grid node (1 M nodes: +310 MB, 6 s here, ~25 s on a Pi 4), the dense check
-    ~2 us per body/obstacle polygon test in batches of flat memory."""
+    the service at MemoryMax=1G): measured on x86, the warmed-up service holds ~200 MB, Phase 1
+    needs ~310 bytes per grid node (1 M nodes: +310 MB, 6 s here; a Pi 4 is perhaps 4x slower), the
+    dense check ~2 us per body/obstacle polygon test, in batches of flat memory."""
 
     max_clients: int = 16               # connections at once
     idle_timeout_s: float = 300.0       # a connection with nothing pending and nothing sent is closed

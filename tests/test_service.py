@@ -687,6 +687,27 @@ def test_request_cli_uses_a_fresh_id_each_time(svc, tmp_path, monkeypatch):
     assert json.loads((tmp_path / "p1.json").read_text())["status"] == "ok"
 
 
+def test_request_cli_reports_a_connection_level_error_instead_of_waiting(svc, tmp_path, capsys):
+    from rtplan.cli import main
+    fat = copy(QUICK)
+    fat["name"] = "n" * 70_000                                 # over this service's 64 KiB line limit
+    p = tmp_path / "s.json"
+    p.write_text(json.dumps(fat))
+    assert main(["request", str(p), "--socket", svc.sock_path, "-o", str(tmp_path / "p.json")]) == 1
+    assert capsys.readouterr().err.strip().splitlines()[-1] == \
+        "rtplan: error: request line longer than 65536 bytes (--max-line-bytes): discarded up to its newline"
+
+
+@pytest.mark.parametrize("cmd", ["plan", "request"])
+@pytest.mark.parametrize("value", ["nan", "inf", "-1"])
+def test_cli_budget_must_be_positive_and_finite(tmp_path, capsys, cmd, value):
+    from rtplan.cli import main
+    p = tmp_path / "s.json"
+    p.write_text(json.dumps(QUICK))
+    assert main([cmd, str(p), "--budget-s", value, "-o", str(tmp_path / "p.json")]) == 2
+    assert capsys.readouterr().err.strip() == "rtplan: error: --budget-s must be a positive finite number"
+
+
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
 def test_units_verify_and_are_hardened(tmp_path):
     """systemd-analyze checks that ExecStart exists: point it at this venv's rtplan for the check."""
