@@ -226,6 +226,8 @@ class Heartbeat(threading.Event):
 
 @dataclass(eq=False)
 class Request:
+    """One accepted request: queued, then running on the planner thread, then answered once."""
+
     id: object
     scenario: object
     budget_s: float
@@ -290,6 +292,8 @@ class Connection:
 
 
 class Service:
+    """The event loop's connections and protocol, one planner thread, the queue between them."""
+
     def __init__(self, sock: socket.socket, queue_size: int = 4, limits: Limits = Limits(), log=None):
         self.sock = sock
         self.queue_size = queue_size
