@@ -85,7 +85,7 @@ def test_corrupted_toml_text_loads_or_raises(tmp_path_factory, which, pos, junk)
     ({"margins": [0.1, -1]}, "planner.margins[1]: must lie in [0, 3], got -1.0"),
     ({"solver": {"max_major_iter": 0}}, "planner.solver.max_major_iter: must lie in [1, 10000], got 0"),
     ({"phase5": {"tolerence": 1e-4}}, "planner.phase5.tolerence: unknown planner setting"),
-    ({"budget_s": math.nan}, "planner.budget_s: must lie in [0.001, 1e+06], got nan"),
+    ({"budget_s": math.nan}, "planner.budget_s: must be finite, got nan"),
 ])
 def test_planner_settings_are_validated(table, message):
     doc = copy.deepcopy(DOCS[0])
