@@ -153,6 +153,16 @@ def _truck_ocp(ctx: Context, n: int, T: float, **kw) -> OCP:
     return _ocp(ctx, n, T, truck_only=True, **kw)
 
 
+DURATION_PER_METRE = (0.5, 3.0)   # Phase 2's bounds on T, in seconds per metre at its speed
+
+
+def phase2_duration_bounds(path_length: float, max_speed: float) -> tuple[float, float]:
+    """Phase 2's bounds on the plan's duration T for a path of `path_length` metres (the service
+    sizes its dense-check limits from them); later phases keep Phase 2's T."""
+    v = min(1.0, 0.8 * max_speed)
+    return DURATION_PER_METRE[0] * path_length / v, DURATION_PER_METRE[1] * path_length / v
+
+
 def phase2_initial_guess(ctx: Context, n: int) -> Trajectory:
     """States along the Phase-1 path at Phase 2's speed: heading from the tangent, steering from curvature."""
     C = ctx.path.resample(n)
@@ -176,7 +186,7 @@ def phase2_total_time(ctx: Context) -> tuple[Trajectory, Solution]:
     guess = phase2_initial_guess(ctx, n)
     ocp = _truck_ocp(ctx, n, guess.T, free_time=True, fixed_speed=ctx.phase2_speed(), track=ctx.path.resample(n),
                      weights=Weights(track=50.0, time=1.0), goal_mode="r0_box", goal_box=ctx.r0_box(),
-                     T_bounds=(0.5 * guess.T, 3.0 * guess.T))
+                     T_bounds=phase2_duration_bounds(ctx.path.length, ctx.scenario.vehicle.max_speed))
     return _run(ctx, 2, ocp, guess.X, guess.U, guess.T)
 
 

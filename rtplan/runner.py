@@ -27,6 +27,7 @@ from .path import NoPath, shortest_path
 from .scenario import Scenario
 from .settings import Settings
 from .solver import Solution
+from .stopping import Stopped
 from .verify import Verdict, body_polygons, dense_check
 
 PHASE_NAMES = {1: "path", 2: "total time", 3: "velocity profile", 4: "truck footprint", 5: "whole vehicle",
@@ -107,6 +108,11 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
     def cancelled() -> bool:
         return cancel is not None and cancel.is_set()
 
+    def should_stop() -> str | None:      # asked inside Phase 1 and the dense check
+        if cancelled():
+            return "cancelled"
+        return f"time budget of {budget:g} s exhausted" if time.monotonic() > deadline else None
+
     def check_budget(after: str) -> None:
         if cancelled():
             raise _Stop("failed", f"cancelled after {after}")
@@ -135,7 +141,7 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
             raise _Stop("infeasible", why)
         t0 = time.perf_counter()
         try:
-            path = shortest_path(scenario, settings.kg, settings.path_margin)
+            path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=should_stop)
         except NoPath as e:
             record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
             raise _Stop("infeasible", f"phase 1 (path): {e}") from None
@@ -156,7 +162,7 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
         traj5, cost5 = traj, res.cost
         # Phase 5's own plan is the fallback of a rejected first refinement; it is dense-checked
         # only when that is needed
-        fallback = functools.cache(lambda: _candidate(scenario, traj5, cost5))
+        fallback = functools.cache(lambda: _candidate(scenario, traj5, cost5, should_stop))
         best = None
         # Phase 6 runs once; further rounds (more nodes, larger margin) only while nothing has passed
         margins = settings.margins[1:] or settings.margins
@@ -169,11 +175,11 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
             margin = margins[min(r, len(margins) - 1)]
             try:
                 traj6, sol6 = run_phase(6, P.phase6_refine, ctx, traj, n, margin, r + 1)
-            except _Stop:
+                cand = _candidate(scenario, traj6, float(sol6.fun), should_stop)
+            except (_Stop, Stopped):      # out of time or cancelled: keep Phase 5's plan if it passes
                 if fallback() is None:
                     raise
                 break
-            cand = _candidate(scenario, traj6, float(sol6.fun))
             res.phases[-1].update(margin_m=margin, dense_check="passed" if cand else "rejected")
             emit({"phase": 6, "name": "dense check", "passed": cand is not None})
             if cand is not None:
@@ -182,7 +188,8 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
             traj = traj6
         best = best or fallback()
         if best is None:
-            v = dense_check(scenario, res.trajectory.t, res.trajectory.X, res.trajectory.U[:, 0], res.trajectory.U[:, 1])
+            v = dense_check(scenario, res.trajectory.t, res.trajectory.X, res.trajectory.U[:, 0], res.trajectory.U[:, 1],
+                            should_stop=should_stop)
             res.verdict = v
             last = res.phases[-1]
             why = "" if last.get("converged", True) else (
@@ -193,6 +200,8 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
         res.status, res.message = "ok", ""
     except _Stop as s:
         res.status, res.message = s.status, s.message
+    except Stopped as s:                  # cancel or budget inside Phase 1 or the dense check
+        res.status, res.message = "failed", str(s)
     res.seconds = time.monotonic() - t_start
     return res
 
@@ -206,9 +215,9 @@ def warm_up() -> float:
     return time.perf_counter() - t0
 
 
-def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float):
+def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float, should_stop=None):
     """(trajectory, cost, verdict) if the dense check passes, else None."""
-    v = dense_check(scenario, traj.t, traj.X, traj.U[:, 0], traj.U[:, 1])
+    v = dense_check(scenario, traj.t, traj.X, traj.U[:, 0], traj.U[:, 1], should_stop=should_stop)
     return (traj, cost, v) if v.passed else None
 
 
