@@ -148,7 +148,7 @@ def test_should_stop_ends_the_dense_check():
             calls.append(1)
             return "time budget of 1 s exhausted" if len(calls) > n else None
         return f
-    for n in (0, 5):          # inside the re-simulation (RHS calls), and later
+    for n in (0, 1):          # before the re-simulation, and before the first chunk of polygon tests
         calls.clear()
         with pytest.raises(Stopped, match="^time budget of 1 s exhausted in the dense check$"):
             dense_check(sc, *straight_plan(sc), should_stop=stop_after(n))
