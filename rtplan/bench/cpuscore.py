@@ -18,8 +18,11 @@ from numba import njit
 
 from .. import kernels as K
 
-# per-call seconds on the reference machine (2-core x86 CI box, 2026-12)
-REFERENCE = {"rk4_defects": 6.5e-05, "collision": 1.47e-03, "dense_lu": 7.5e-03}
+# per-call seconds on the reference machine (2-core x86 CI box, 2026-12).  The collision kernel
+# became faster (rectangle-frame distances, precomputed obstacle edges): its reference is the old
+# 1.47e-3 s times the new/old ratio measured side by side on one machine (0.978 / 1.976 ms), so
+# scores stay comparable with earlier reports.
+REFERENCE = {"rk4_defects": 6.5e-05, "collision": 7.28e-04, "dense_lu": 7.5e-03}
 REFERENCE_NAME = "rtplan CI machine (2-core x86_64), 2026-12"
 
 
