@@ -298,3 +298,9 @@ def test_summary_and_plots_of_a_table_with_every_kind_of_row(tmp_path):
     assert "peak memory per worker process: max 105 MiB, median 104 MiB (2 processes)" in lines
     assert "error (b): m3" in lines and "timeout (b): m4" in lines
     assert all(f.exists() for f in files)
+
+
+def test_percentages_never_round_a_failure_to_100():
+    from rtplan.study.report import _pct
+    assert _pct(199, 200) == "199/200 (99.5 %)" and _pct(1, 1000) == "1/1000 (0.1 %)"
+    assert _pct(3, 3) == "3/3 (100 %)" and _pct(1, 3) == "1/3 (33 %)" and _pct(0, 0) == "0/0"

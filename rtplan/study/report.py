@@ -44,7 +44,15 @@ def ok_rates(df) -> dict[str, list[tuple[str, int, int]]]:
 
 
 def _pct(a: int, b: int) -> str:
-    return f"{a}/{b} ({100.0 * a / b:.0f} %)" if b else "0/0"
+    """"a/b (p %)", with a decimal where rounding would read 100 % for a failure (199/200) or
+    0 % for a success."""
+    if not b:
+        return "0/0"
+    p = 100.0 * a / b
+    text = f"{p:.0f}"
+    if (text == "100" and a < b) or (text == "0" and a > 0):
+        text = f"{p:.1f}"
+    return f"{a}/{b} ({text} %)"
 
 
 def summary_text(df, name: str = "", outcome=None) -> str:
