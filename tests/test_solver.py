@@ -239,3 +239,31 @@ def test_transcription_pattern_needs_2q_plus_1_groups(paper_like):
         zp[j] += 1e-6
         plain[:, j] = (rows(zp) - F0) / 1e-6
     np.testing.assert_allclose(J, plain, atol=1e-6)
+
+
+@pytest.mark.parametrize("phase", [2, 3])
+def test_our_port_matches_pysolnp_on_phase_nlps(phase):
+    """The zero-trailer example's Phases 2 and 3 from the same warm start: both backends feasible
+    to 1e-5, our objective within 0.1 % of the reference's (or better), in fewer evaluations."""
+    from conftest import EXAMPLES
+    from rtplan import phases as P
+    from rtplan.path import shortest_path
+    from rtplan.scenario import load_scenario
+    from rtplan.settings import Settings
+    sc = load_scenario(EXAMPLES / "zero_trailers.toml")
+    out = {}
+    warm = None
+    for backend in BACKENDS:
+        st = Settings(nodes=12, kg=2).with_backend(backend)
+        ctx = P.make_context(sc, st, shortest_path(sc, st.kg, st.path_margin), None)
+        if phase == 2:
+            _, sol = P.phase2_total_time(ctx)
+        else:
+            warm = warm or P.phase2_total_time(P.make_context(sc, Settings(nodes=12, kg=2),
+                                                              shortest_path(sc, 2, st.path_margin), None))[0]
+            _, sol = P.phase3_velocity(ctx, warm)
+        out[backend] = sol
+    ours, ref = out["solnp"], out["pysolnp"]
+    assert max(ours.eq_residual, ours.ineq_violation) < 1e-5 and max(ref.eq_residual, ref.ineq_violation) < 1e-5
+    assert ours.fun <= ref.fun + 1e-3 * abs(ref.fun)
+    assert ours.nfev < ref.nfev
