@@ -18,7 +18,7 @@ import numpy as np
 
 from . import kernels as K
 from .planfile import PlanData
-from .plot import COLOURS, _axles
+from .plot import COLOURS, _axles, draw_yard
 from .scenario import Scenario
 
 
@@ -62,12 +62,7 @@ class Animator:
         self.fig = fig
         ax = fig.add_axes([0.05, 0.09, 0.55, 0.82])
         self.ax = ax
-        for o in scenario.obstacles:
-            ax.add_patch(Polygon(o, closed=True, fc="0.6", ec="0.25"))
-        ax.add_patch(Polygon(scenario.goal.polygon(), closed=True, fill=False, ec="red", lw=1.8, label="goal area"))
-        if scenario.workspace is not None:
-            x0, x1, y0, y1 = scenario.workspace
-            ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], "k-", lw=1)
+        draw_yard(ax, scenario, face="0.6", edge="0.25", goal_lw=1.8)
         pts = self.rects.reshape(-1, 2)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         if scenario.workspace is not None:

@@ -24,12 +24,7 @@ def plot_plan(scenario: Scenario, doc: dict, path: str, dense_states: np.ndarray
     fig = plt.figure(figsize=(13, 6.5), constrained_layout=True)
     gs = fig.add_gridspec(2, 2, width_ratios=[1.7, 1])
     ax = fig.add_subplot(gs[:, 0])
-    for o in scenario.obstacles:
-        ax.add_patch(Polygon(o, closed=True, fc="0.55", ec="0.2"))
-    ax.add_patch(Polygon(scenario.goal.polygon(), closed=True, fill=False, ec="red", lw=2, label="goal area"))
-    if scenario.workspace is not None:
-        x0, x1, y0, y1 = scenario.workspace
-        ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], "k-", lw=1)
+    draw_yard(ax, scenario)
     S = dense_states if dense_states is not None else X
     axles = np.stack([_axles(s, v) for s in S])          # (m, n_bodies, 2)
     names = ["truck"] + [f"trailer {i + 1}" for i in range(v.n_trailers)]
@@ -58,6 +53,17 @@ def plot_plan(scenario: Scenario, doc: dict, path: str, dense_states: np.ndarray
     a2.grid(alpha=0.3)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def draw_yard(ax, scenario: Scenario, face: str = "0.55", edge: str = "0.2", goal_lw: float = 2.0) -> None:
+    """The obstacles, the goal area and the workspace border of `scenario` on the axes `ax`."""
+    from matplotlib.patches import Polygon
+    for o in scenario.obstacles:
+        ax.add_patch(Polygon(o, closed=True, fc=face, ec=edge))
+    ax.add_patch(Polygon(scenario.goal.polygon(), closed=True, fill=False, ec="red", lw=goal_lw, label="goal area"))
+    if scenario.workspace is not None:
+        x0, x1, y0, y1 = scenario.workspace
+        ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], "k-", lw=1)
 
 
 def _axles(s: np.ndarray, v) -> np.ndarray:
