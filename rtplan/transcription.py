@@ -99,8 +99,8 @@ class OCP:
         # Per-interval results (RK4 end states E, collision cost q) of the last few fully
         # evaluated points; a point near one of them (a finite-difference probe) recomputes only
         # the intervals whose start state or inputs differ.
-        self._refs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self._ref_z = np.empty((self._MAX_REFS, self.size))
+        self._refs: list[tuple[np.ndarray, np.ndarray]] = []          # (E, q) of each cached point
+        self._ref_z = np.empty((self._MAX_REFS, self.size))           # and the points themselves
         self._S = np.empty((n - 1, self.nsub, ns))
         # the node each variable belongs to (-1: T), and the intervals it moves: a node's state
         # starts interval k = node (the defect of k - 1 sees it only as X[k] - E[k-1]); its inputs
@@ -111,8 +111,8 @@ class OCP:
         is_state = np.arange(self.size) < self.nx
         self._k_lo = np.where(is_state, node, np.maximum(node - 1, 0))
         self._k_hi = np.minimum(node, n - 2)
-        self._k_lo = np.where(is_state & (node > n - 2), n - 1, self._k_lo)     # the last node starts none
-        self._k_hi = np.where(is_state & (node > n - 2), n - 1, self._k_hi)
+        last = is_state & (node > n - 2)                  # the last node's state starts no interval:
+        self._k_lo[last] = self._k_hi[last] = n - 1       # slot n - 1 of `_moved` means "none"
         self._all = np.arange(n - 1)
         self.full_evaluations = 0
         self.partial_evaluations = 0
@@ -188,14 +188,14 @@ class OCP:
             # the cached point differing in the fewest coordinates is (almost always) the one
             # that needs the fewest intervals; one vectorised comparison finds it
             i = int(np.argmin(np.count_nonzero(self._ref_z[:len(self._refs)] != z, axis=1)))
-            moved = self._moved(z, self._refs[i][0])
+            moved = self._moved(z, self._ref_z[i])
             if moved.size < ks.size:
                 best, ks = self._refs[i], moved
         if best is None:
             E, q = np.empty((self.nodes - 1, self.ns)), np.zeros(self.nodes - 1)
             self.full_evaluations += 1
         else:
-            E, q = best[1].copy(), best[2].copy()
+            E, q = best[0].copy(), best[1].copy()
             self.partial_evaluations += 1
         if ks.size:
             K.ends_at(X, U, h, self.nsub, v.d0, v.tau, v.a, v.d, ks, E, self._S)
@@ -206,7 +206,7 @@ class OCP:
                 self._refs.pop(0)
                 self._ref_z[:-1] = self._ref_z[1:]
             self._ref_z[len(self._refs)] = z
-            self._refs.append((z.copy(), E, q))
+            self._refs.append((E, q))
         return X, U, T, X[1:] - E, q
 
     def evaluate(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
