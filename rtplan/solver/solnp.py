@@ -283,7 +283,7 @@ class _SOLNP:
     def subproblem(self, p, F, y, H, mu, rho, max_minor):
         """One major iteration's linearly constrained subproblem from p (F = rows at p).
 
-        y and H come in unscaled and go out unscaled.  Returns (p, F, y, H, mu, accepted)."""
+        y and H come in unscaled and go out unscaled.  Returns (p, F, y, H, mu)."""
         f, eq, _ = self.split(F)
         tol = self.tol
         # Ye's scaling: f by |f| and the equalities by one max|eq|, only when there are equalities
@@ -307,7 +307,7 @@ class _SOLNP:
         j = self.merit(F, p, st)
         y_new = ys
         sx = yg = None
-        for minit in range(max_minor):
+        for _ in range(max_minor):
             if need_grad:
                 gf, J = self.derivatives(p, F, sf, sc)
                 self.nit += 1
