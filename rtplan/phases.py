@@ -14,7 +14,7 @@ phase's OCP (`transcription.OCP`), warm-starts it from the previous result and r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -71,10 +71,8 @@ class Context:
         return self.heading_target - half, self.heading_target + half
 
     def phase2_speed(self) -> float:
-        """Phase 2's fixed speed (Eq. 12's u1 = 1 m/s), lowered to 0.8 max_speed for a slow vehicle:
-        Phase 3 keeps Phase 2's time and ramps from and to rest, which needs a peak of 1.25 times
-        the mean speed."""
-        return self.sign * min(1.0, 0.8 * self.scenario.vehicle.max_speed)
+        """Phase 2's fixed, signed speed (`phase2_speed`)."""
+        return self.sign * phase2_speed(self.scenario.vehicle.max_speed)
 
     def goal_frame(self) -> tuple[float, float, float]:
         g = self.scenario.goal
@@ -156,10 +154,17 @@ def _truck_ocp(ctx: Context, n: int, T: float, **kw) -> OCP:
 DURATION_PER_METRE = (0.5, 3.0)   # Phase 2's bounds on T, in seconds per metre at its speed
 
 
+def phase2_speed(max_speed: float) -> float:
+    """Phase 2's fixed speed (Eq. 12's u1 = 1 m/s), lowered to 0.8 max_speed for a slow vehicle:
+    Phase 3 keeps Phase 2's time and ramps from and to rest, which needs a peak of 1.25 times the
+    mean speed."""
+    return min(1.0, 0.8 * max_speed)
+
+
 def phase2_duration_bounds(path_length: float, max_speed: float) -> tuple[float, float]:
     """Phase 2's bounds on the plan's duration T for a path of `path_length` metres (the service
     sizes its dense-check limits from them); later phases keep Phase 2's T."""
-    v = min(1.0, 0.8 * max_speed)
+    v = phase2_speed(max_speed)
     return DURATION_PER_METRE[0] * path_length / v, DURATION_PER_METRE[1] * path_length / v
 
 
