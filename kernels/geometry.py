@@ -102,16 +102,6 @@ def point_in_convex(px, py, P, n):
 
 
 @njit(cache=True)
-def segments_cross(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
-    """Proper crossing of segments p1p2 and q1q2 (each strictly separates the other's ends)."""
-    d1 = (q2x - q1x) * (p1y - q1y) - (q2y - q1y) * (p1x - q1x)
-    d2 = (q2x - q1x) * (p2y - q1y) - (q2y - q1y) * (p2x - q1x)
-    d3 = (p2x - p1x) * (q1y - p1y) - (p2y - p1y) * (q1x - p1x)
-    d4 = (p2x - p1x) * (q2y - p1y) - (p2y - p1y) * (q2x - p1x)
-    return d1 * d2 < 0.0 and d3 * d4 < 0.0
-
-
-@njit(cache=True)
 def convex_overlap(A, na, B, nb):
     """Do convex polygons A[:na] and B[:nb] (counter-clockwise) share interior points?
 
