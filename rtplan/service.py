@@ -325,6 +325,8 @@ class Service:
             await self._read_lines(conn, reader)
             conn.eof = True
             await self._linger(conn)
+        except (ConnectionResetError, BrokenPipeError):   # the client vanished with answers unread
+            self.disconnected(conn, "connection lost")
         except (ConnectionError, OSError) as e:
             self.disconnected(conn, f"connection error: {e}")
         except Exception as e:           # a bug here must not reach the loop: log it, drop this client
