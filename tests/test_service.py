@@ -29,6 +29,10 @@ TINY["planner"] = {"nodes": 10, "refine_nodes": [14], "kg": 2}
 QUICK = json.loads(json.dumps(TINY))
 QUICK["planner"] = {"nodes": 6, "refine_nodes": [8], "kg": 2, "solver": {"max_major_iter": 2, "max_minor_iter": 3}}
 LONG = tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
+# a request still running when a test cancels it: paper_like plans in about 5 s with rtplan's own
+# SOLNP, which a test's cancel can miss on a fast machine; on the pysolnp reference it takes ~40 s
+RUNNING = json.loads(json.dumps(LONG))
+RUNNING["planner"] = dict(RUNNING.get("planner", {}), solver="pysolnp")
 READ_TIMEOUT = 240.0          # no single answer may take longer than this, even on a loaded CI machine
 
 
@@ -336,7 +340,7 @@ def test_over_long_line_sent_in_small_pieces(svc):
 
 def test_ids_are_per_connection_and_cancel_reaches_only_the_sender(svc):
     a, b = svc.connect(), svc.connect()
-    a.send({"id": 1, "scenario": LONG, "budget_s": 600})
+    a.send({"id": 1, "scenario": RUNNING, "budget_s": 600})
     msg = a.read()
     assert msg["id"] == 1 and "phase" in msg                  # running
     b.send({"cancel": 1})                                     # b has no request 1
@@ -356,7 +360,7 @@ def test_ids_are_per_connection_and_cancel_reaches_only_the_sender(svc):
 
 def test_two_clients_full_queue_and_cancel_of_a_queued_request(svc):
     c1, c2, c3 = svc.connect(), svc.connect(), svc.connect()
-    c1.send({"id": "long", "scenario": LONG, "budget_s": 600})
+    c1.send({"id": "long", "scenario": RUNNING, "budget_s": 600})
     assert "phase" in c1.read()                               # running
     c2.send({"id": "q1", "scenario": QUICK})                  # the queue holds 2
     c2.send({"id": "q2", "scenario": QUICK})
@@ -377,7 +381,7 @@ def test_two_clients_full_queue_and_cancel_of_a_queued_request(svc):
 
 def test_disconnect_cancels_the_running_and_the_queued_requests(svc):
     a = svc.connect()
-    a.send({"id": "gone-running", "scenario": LONG, "budget_s": 600})
+    a.send({"id": "gone-running", "scenario": RUNNING, "budget_s": 600})
     assert "phase" in a.read()
     a.send({"id": "gone-queued", "scenario": QUICK})
     time.sleep(0.3)
@@ -573,7 +577,7 @@ def test_out_of_file_descriptors_on_accept_is_survived():
 
 def test_watchdog_pings_while_the_planner_makes_progress(svc):
     c = svc.connect()
-    c.send({"id": "wd", "scenario": LONG, "budget_s": 600})
+    c.send({"id": "wd", "scenario": RUNNING, "budget_s": 600})
     assert "phase" in c.read()
     svc.notify.drain()
     pings = [t for t, m in svc.notify.collect(3.0) if "WATCHDOG=1" in m]
@@ -640,7 +644,7 @@ def test_sigterm_during_a_plan_answers_it_and_exits_0():
     s = Service()
     try:
         c = s.connect()
-        c.send({"id": "x", "scenario": LONG, "budget_s": 600})
+        c.send({"id": "x", "scenario": RUNNING, "budget_s": 600})
         c2 = s.connect()
         c2.send({"id": "y", "scenario": QUICK})                   # queued behind x
         assert "phase" in c.read()
