@@ -2,17 +2,17 @@
 
 Arrays and floats in, arrays and floats out; nothing here imports the rest of rtplan.
 """
-from .geometry import (barrier, boundary_distance, collision_cost, convex_overlap, footprints,
+from .geometry import (barrier, body_frames_into, boundary_distance, collision_cost, convex_overlap, footprints,
                        footprints_into, goal_coordinates, interval_collision_cost, obstacle_edges, penetration_depth,
-                       point_in_convex, rect_obstacle_distance, rect_penetration_depth, rect_signed_distance,
-                       point_segment_distance, signed_distance, vertex_in_quad)
+                       point_in_convex, point_segment_distance, rect_obstacle_distance, rect_penetration_depth,
+                       rect_rect_distance, rect_signed_distance, signed_distance, vertex_in_quad)
 from .model import rhs, rhs_into, steady_articulation
 from .rk4 import defects, defects_at, ends_at, rk4_interval, simulate, simulate_at
 
 __all__ = [
     "barrier", "boundary_distance", "collision_cost", "convex_overlap", "footprints", "footprints_into",
     "goal_coordinates", "interval_collision_cost", "obstacle_edges", "penetration_depth", "rect_obstacle_distance",
-    "rect_penetration_depth", "rect_signed_distance", "point_in_convex", "point_segment_distance",
-    "signed_distance", "vertex_in_quad", "rhs", "rhs_into", "steady_articulation",
+    "rect_penetration_depth", "rect_rect_distance", "rect_signed_distance", "body_frames_into", "point_in_convex",
+    "point_segment_distance", "signed_distance", "vertex_in_quad", "rhs", "rhs_into", "steady_articulation",
     "defects", "defects_at", "ends_at", "rk4_interval", "simulate", "simulate_at",
 ]

@@ -281,15 +281,29 @@ def obstacle_edges(V, offs):
 
 
 @njit(cache=True)
-def rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n):
+def _box_distance2(u, v, hl, hw):
+    """Squared distance from the point (u, v) to the box [-hl, hl] x [-hw, hw] (0 inside)."""
+    du = max(abs(u) - hl, 0.0)
+    dv = max(abs(v) - hw, 0.0)
+    return du * du + dv * dv
+
+
+@njit(cache=True)
+def rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
     """`signed_distance` of a rectangle (centre, unit axis e, half-length hl, half-width hw) and
     the convex obstacle V[i0:i0+n] with its precomputed edge table E (`obstacle_edges`).
 
-    The same separating-axis depth and vertex-to-edge distance as `signed_distance`, computed in
-    the rectangle's frame: its two axes test the obstacle's vertices against [-hl, hl] x
-    [-hw, hw], its projection on an obstacle normal is c.n +- (hl |e.n| + hw |e_perp.n|), an
-    obstacle vertex's distance to it is that to a box, and the edges' directions and lengths are
-    not recomputed per call.  Exact up to rounding.
+    Exact (up to rounding) whenever the result is below `cap`; a pair at least `cap` apart
+    returns a separating-axis lower bound of its distance that is itself >= cap (the barrier is 0
+    there, so its exact value is never needed).
+
+    Computed in the rectangle's frame, where it is the box [-hl, hl] x [-hw, hw]: its two axes
+    test the obstacle's vertices (u, v) against the box, its projection on an obstacle normal is
+    c.n +- (hl |e.n| + hw |e_perp.n|).  Apart, the nearest pair has a vertex of one polygon in it
+    (disjoint convex polygons), so the distance is the smaller of the obstacle vertices' box
+    distances and the box corners' distances to the obstacle's edges; a corner is tried only
+    when the obstacle's bounding box in this frame reaches that corner's normal cone (otherwise
+    the obstacle cannot touch the quadrant in which the corner would be nearest).
     """
     umin = np.inf
     umax = -np.inf
@@ -316,16 +330,21 @@ def rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n):
                 break
     if best > 0.0:
         return -best
-    # apart (or touching): the nearest vertex-to-edge pair, both ways
+    gap = max(max(umin - hl, -hl - umax), max(vmin - hw, -hw - vmax))
+    if gap >= cap:
+        return gap
+    # apart (or touching): the nearest vertex-to-polygon pair, both ways
     d2 = np.inf
     for k in range(i0, i0 + n):
         px = V[k, 0] - cx
         py = V[k, 1] - cy
-        du = max(abs(px * ex + py * ey) - hl, 0.0)
-        dv = max(abs(-px * ey + py * ex) - hw, 0.0)
-        d2 = min(d2, du * du + dv * dv)
+        d2 = min(d2, _box_distance2(px * ex + py * ey, -px * ey + py * ex, hl, hw))
     for sa in (-1.0, 1.0):
+        if (umax < hl) if sa > 0.0 else (umin > -hl):
+            continue
         for sb in (-1.0, 1.0):
+            if (vmax < hw) if sb > 0.0 else (vmin > -hw):
+                continue
             qx = cx + sa * hl * ex - sb * hw * ey
             qy = cy + sa * hl * ey + sb * hw * ex
             for k in range(i0, i0 + n):
@@ -343,39 +362,108 @@ def rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n):
 
 
 @njit(cache=True)
+def _interval_overlap(h, c, r):
+    """Length of [-h, h] intersected with [c - r, c + r]; negative: their gap."""
+    return min(h, c + r) - max(-h, c - r)
+
+
+@njit(cache=True)
+def rect_rect_distance(c1x, c1y, e1x, e1y, hl1, hw1, c2x, c2y, e2x, e2y, hl2, hw2, cap=np.inf):
+    """Signed distance of two rectangles, each given by its centre, unit axis, half-length and
+    half-width: the distance when apart, minus the separating-axis penetration depth when they
+    overlap (the same quantity as `signed_distance` of their corner arrays).
+
+    Everything in closed form: on each of the four axes the overlap is the length of the
+    intersection of the two projections, each the centre's coordinate +- its half-extent; apart, the distance is the smallest distance of
+    a corner of either rectangle to the other one's box (the nearest pair of disjoint convex
+    polygons has a vertex in it).  As in `rect_obstacle_distance`, a pair at least `cap` apart
+    returns a separating-axis lower bound >= cap instead of the exact distance.
+    """
+    dx = c2x - c1x
+    dy = c2y - c1y
+    cs = e1x * e2x + e1y * e2y          # rectangle 2's axis in rectangle 1's frame: (cs, sn)
+    sn = e1x * e2y - e1y * e2x
+    acs = abs(cs)
+    asn = abs(sn)
+    u2 = dx * e1x + dy * e1y            # centre 2 in frame 1
+    v2 = -dx * e1y + dy * e1x
+    u1 = -(dx * e2x + dy * e2y)         # centre 1 in frame 2
+    v1 = -(-dx * e2y + dy * e2x)
+    depth = min(min(_interval_overlap(hl1, u2, hl2 * acs + hw2 * asn), _interval_overlap(hw1, v2, hl2 * asn + hw2 * acs)),
+                min(_interval_overlap(hl2, u1, hl1 * acs + hw1 * asn), _interval_overlap(hw2, v1, hl1 * asn + hw1 * acs)))
+    if depth > 0.0:
+        return -depth
+    if -depth >= cap:
+        return -depth
+    d2 = np.inf
+    for sa in (-1.0, 1.0):
+        for sb in (-1.0, 1.0):
+            d2 = min(d2, _box_distance2(u2 + sa * hl2 * cs - sb * hw2 * sn, v2 + sa * hl2 * sn + sb * hw2 * cs,
+                                        hl1, hw1))
+            d2 = min(d2, _box_distance2(u1 + sa * hl1 * cs + sb * hw1 * sn, v1 - sa * hl1 * sn + sb * hw1 * cs,
+                                        hl2, hw2))
+    return math.sqrt(d2)
+
+
+@njit(cache=True)
+def body_frames_into(s, a, d, back, front, width, out):
+    """Each body as (centre x, centre y, axis x, axis y, half-length, half-width) in out (nb, 6):
+    the rectangles of `footprints_into` in the form the distance kernels take."""
+    rx = s[0]
+    ry = s[1]
+    th = s[3]
+    for i in range(back.shape[0]):
+        if i > 0:
+            qx = rx - a[i - 1] * math.cos(th)
+            qy = ry - a[i - 1] * math.sin(th)
+            th = th - s[3 + i]
+            rx = qx - d[i - 1] * math.cos(th)
+            ry = qy - d[i - 1] * math.sin(th)
+        ex = math.cos(th)
+        ey = math.sin(th)
+        mid = 0.5 * (back[i] + front[i])
+        out[i, 0] = rx + mid * ex
+        out[i, 1] = ry + mid * ey
+        out[i, 2] = ex
+        out[i, 3] = ey
+        out[i, 4] = 0.5 * (front[i] - back[i])
+        out[i, 5] = 0.5 * width[i]
+
+
+@njit(cache=True)
 def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
                    self_margin, out):
     """Proximity cost q of every sampled state (out[m]): all bodies against all obstacles and each other.
 
     Body-obstacle pairs use `barrier(signed_distance - margin)` (`rect_obstacle_distance` with the
-    edge table `edges` of `obstacle_edges`); pairs whose bounding circles are farther apart than
-    margin + W2 contribute exactly 0 and are skipped.  Body-body pairs (jack-knifing) cost
-    q_inf * (self_margin - signed distance) while closer than self_margin, and every articulation
-    beyond art_lim costs q_inf per radian: both hold between the nodes too, where the node bounds
-    do not reach.
+    edge table `edges` of `obstacle_edges`); pairs whose bounding circles, or whose projections on
+    one of the body's axes, are farther apart than margin + W2 contribute exactly 0 and cost no
+    distance computation.  Body-body pairs (jack-knifing) cost q_inf * (self_margin - signed
+    distance) while closer than self_margin (`rect_rect_distance`, cut off at self_margin), and
+    every articulation beyond art_lim costs q_inf per radian: both hold between the nodes too,
+    where the node bounds do not reach.
     """
     nb = back.shape[0]
     nobs = offs.shape[0] - 1
-    rect = np.empty((nb, 4, 2))
+    fr = np.empty((nb, 6))
+    reach = margin + W2
     for m in range(states.shape[0]):
-        footprints_into(states[m], a, d, back, front, width, rect)
+        body_frames_into(states[m], a, d, back, front, width, fr)
         q = 0.0
         for b in range(nb):
-            cx = 0.25 * (rect[b, 0, 0] + rect[b, 1, 0] + rect[b, 2, 0] + rect[b, 3, 0])
-            cy = 0.25 * (rect[b, 0, 1] + rect[b, 1, 1] + rect[b, 2, 1] + rect[b, 3, 1])
-            hl = 0.5 * (front[b] - back[b])
-            hw = 0.5 * width[b]
-            ex = (rect[b, 1, 0] - rect[b, 0, 0]) / (2.0 * hl)
-            ey = (rect[b, 1, 1] - rect[b, 0, 1]) / (2.0 * hl)
+            cx, cy, ex, ey, hl, hw = fr[b, 0], fr[b, 1], fr[b, 2], fr[b, 3], fr[b, 4], fr[b, 5]
             rb = math.sqrt(hl * hl + hw * hw)
             for o in range(nobs):
-                gap = math.hypot(cx - centres[o, 0], cy - centres[o, 1]) - rb - radii[o]
-                if gap >= margin + W2:
+                gx = cx - centres[o, 0]
+                gy = cy - centres[o, 1]
+                gap = math.sqrt(gx * gx + gy * gy) - rb - radii[o]
+                if gap >= reach:
                     continue
-                sd = rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o])
+                sd = rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o], reach)
                 q += barrier(sd - margin, W1, W2, q_inf)
             for c in range(b + 1, nb):
-                sd = rect_signed_distance(rect[b], rect[c], 4)
+                sd = rect_rect_distance(cx, cy, ex, ey, hl, hw, fr[c, 0], fr[c, 1], fr[c, 2], fr[c, 3], fr[c, 4],
+                                        fr[c, 5], self_margin)
                 if sd < self_margin:
                     q += q_inf * (self_margin - sd)
             if b > 0:

@@ -153,6 +153,54 @@ def test_rect_obstacle_distance_matches_shapely(A, B):
     np.testing.assert_allclose(sd, ref.signed_distance(A, B), atol=1e-9)
 
 
+def _frame(A):
+    c = A.mean(axis=0)
+    L, W = np.hypot(*(A[1] - A[0])), np.hypot(*(A[3] - A[0]))
+    e = (A[1] - A[0]) / L
+    return c[0], c[1], e[0], e[1], L / 2, W / 2
+
+
+@settings(max_examples=300, deadline=None)
+@given(A=rects, B=convex_polygons(), cap=st.floats(0.0, 6.0))
+def test_rect_obstacle_distance_is_exact_below_its_cap(A, B, cap):
+    """With a cap, the kernel is exact while the pair is closer than the cap, and otherwise
+    returns a value that is at least the cap and at most the true distance (a lower bound)."""
+    o = pack_obstacles([B])
+    sd = K.rect_obstacle_distance(*_frame(A), o.V, o.edges, 0, len(B), cap)
+    true = ref.signed_distance(A, B)
+    if true < cap - 1e-9:
+        np.testing.assert_allclose(sd, true, atol=1e-9)
+    else:
+        assert cap <= sd <= true + 1e-9
+
+
+@settings(max_examples=400, deadline=None)
+@given(A=rects, B=rects, cap=st.sampled_from([np.inf, 0.1, 1.0]))
+def test_rect_rect_distance_matches_shapely(A, B, cap):
+    """The closed-form rectangle pair distance of the self-collision cost against the shapely
+    twin, overlapping or apart, exact below its cap and a lower bound >= cap above it."""
+    sd = K.rect_rect_distance(*_frame(A), *_frame(B), cap)
+    true = ref.signed_distance(A, B)
+    if true < cap - 1e-9:
+        np.testing.assert_allclose(sd, true, atol=1e-9)
+    else:
+        assert cap <= sd <= true + 1e-9
+    np.testing.assert_allclose(K.rect_rect_distance(*_frame(B), *_frame(A)), true, atol=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(s=st.lists(st.floats(-1, 1), min_size=7, max_size=7), n=st.integers(0, 3))
+def test_body_frames_describe_the_footprints(s, n):
+    """Centre, axis and half sizes of each body rebuild the rectangles of the NumPy twin."""
+    s = np.array([s[0] * 20, s[1] * 20, s[2], s[3] * 7] + s[4:4 + n])
+    a, d = np.array([0.3, 0.2, 0.0, 0.1])[:n + 1], np.array([2.6, 3.1, 2.0])[:n]
+    back, front, width = -np.array([0.5, 0.6, 0.5, 0.4])[:n + 1], np.array([2.6, 1.8, 1.6, 1.2])[:n + 1], np.array([1.6, 1.7, 1.5, 1.6])[:n + 1]
+    fr = np.empty((n + 1, 6))
+    K.body_frames_into(s, a, d, back, front, width, fr)
+    for f, R in zip(fr, ref.footprints(s, a, d, back, front, width)):
+        np.testing.assert_allclose(rect(f[0], f[1], math.atan2(f[3], f[2]), 2 * f[4], 2 * f[5]), R, atol=1e-9)
+
+
 @pytest.mark.parametrize("A,B", [
     (rect(0, 0, 0.3, 4, 2), rect(0, 0, 0.3, 4, 2)),                                      # identical
     (rect(0, 0, 0, 4, 2), rect(1, 0, 0, 4, 2)),                                          # collinear edges
