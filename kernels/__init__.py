@@ -7,6 +7,7 @@ from .geometry import (barrier, body_frames_into, boundary_distance, collision_c
                        point_in_convex, point_segment_distance, rect_obstacle_distance, rect_penetration_depth,
                        rect_rect_distance, rect_signed_distance, signed_distance, vertex_in_quad)
 from .model import rhs, rhs_into, steady_articulation
+from .objective import objective_elements, probe_intervals
 from .rk4 import defects, defects_at, ends_at, rk4_interval, simulate, simulate_at
 
 __all__ = [
@@ -14,5 +15,5 @@ __all__ = [
     "goal_coordinates", "interval_collision_cost", "obstacle_edges", "penetration_depth", "rect_obstacle_distance",
     "rect_penetration_depth", "rect_rect_distance", "rect_signed_distance", "body_frames_into", "point_in_convex",
     "point_segment_distance", "signed_distance", "vertex_in_quad", "rhs", "rhs_into", "steady_articulation",
-    "defects", "defects_at", "ends_at", "rk4_interval", "simulate", "simulate_at",
+    "objective_elements", "probe_intervals", "defects", "defects_at", "ends_at", "rk4_interval", "simulate", "simulate_at",
 ]

@@ -99,8 +99,14 @@ class OCP:
         # Per-interval results (RK4 end states E, collision cost q) of the last few fully
         # evaluated points; a point near one of them (a finite-difference probe) recomputes only
         # the intervals whose start state or inputs differ.
-        self._refs: list[tuple[np.ndarray, np.ndarray]] = []          # (E, q) of each cached point
-        self._ref_z = np.empty((self._MAX_REFS, self.size))           # and the points themselves
+        # (a ring of _MAX_REFS slots; _n_refs are filled, _next_ref is overwritten next)
+        self._ref_z = np.empty((self._MAX_REFS, self.size))
+        self._ref_E = np.empty((self._MAX_REFS, n - 1, ns))
+        self._ref_q = np.zeros((self._MAX_REFS, n - 1))
+        self._n_refs = 0
+        self._next_ref = 0
+        self._moved_buf = np.zeros(n, np.bool_)
+        self._ks = np.empty(n - 1, np.int64)
         self._S = np.empty((n - 1, self.nsub, ns))
         # the node each variable belongs to (-1: T), and the intervals it moves: a node's state
         # starts interval k = node (the defect of k - 1 sees it only as X[k] - E[k-1]); its inputs
@@ -112,8 +118,13 @@ class OCP:
         self._k_lo = np.where(is_state, node, np.maximum(node - 1, 0))
         self._k_hi = np.minimum(node, n - 2)
         last = is_state & (node > n - 2)                  # the last node's state starts no interval:
-        self._k_lo[last] = self._k_hi[last] = n - 1       # slot n - 1 of `_moved` means "none"
-        self._all = np.arange(n - 1)
+        self._k_lo[last] = self._k_hi[last] = n - 1       # slot n - 1 means "none"
+        self._i_T = self.i_T if self.free_time else -1
+        w = self.weights
+        self._w = np.array([w.track, w.time * abs(self.fixed_speed or 1.0), w.du1, w.du2, w.length, w.ref])
+        self._track = self.track if self.track is not None else np.zeros((n, 2))
+        self._ref_xy = self.ref_xy if self.ref_xy is not None else np.zeros((n, 2))
+        self._n_ineq = len(self.ineq_bounds()[0])
         self.full_evaluations = 0
         self.partial_evaluations = 0
 
@@ -165,17 +176,6 @@ class OCP:
 
     _MAX_REFS = 8
 
-    def _moved(self, z: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        """Intervals whose start state, inputs or step differ between z and ref."""
-        changed = np.flatnonzero(z != ref)
-        moved = np.zeros(self.nodes, bool)                 # one spare slot for "no interval"
-        if self.free_time and changed.size and changed[-1] == self.i_T:
-            moved[:] = True
-        else:
-            moved[self._k_lo[changed]] = True
-            moved[self._k_hi[changed]] = True
-        return np.flatnonzero(moved[:-1])
-
     def _intervals_at(self, z: np.ndarray):
         """(X, U, T, D, q) at z: defects and collision cost per interval, integrated only where z
         differs from the nearest cached point in an interval's start state or inputs (exact: an
@@ -183,30 +183,25 @@ class OCP:
         X, U, T = self.unpack(z)
         v = self.vehicle
         h = T / (self.nodes - 1)
-        best, ks = None, self._all
-        if self._refs:
-            # the cached point differing in the fewest coordinates is (almost always) the one
-            # that needs the fewest intervals; one vectorised comparison finds it
-            i = int(np.argmin(np.count_nonzero(self._ref_z[:len(self._refs)] != z, axis=1)))
-            moved = self._moved(z, self._ref_z[i])
-            if moved.size < ks.size:
-                best, ks = self._refs[i], moved
-        if best is None:
+        r, m = K.probe_intervals(self._ref_z, self._n_refs, z, self._k_lo, self._k_hi, self._i_T, self._moved_buf,
+                                 self._ks)
+        if r >= 0 and m < self.nodes - 1:
+            E, q = self._ref_E[r].copy(), self._ref_q[r].copy()
+            self.partial_evaluations += 1
+        else:
             E, q = np.empty((self.nodes - 1, self.ns)), np.zeros(self.nodes - 1)
             self.full_evaluations += 1
-        else:
-            E, q = best[0].copy(), best[1].copy()
-            self.partial_evaluations += 1
-        if ks.size:
+            r = -1
+        ks = self._ks[:m]
+        if m:
             K.ends_at(X, U, h, self.nsub, v.d0, v.tau, v.a, v.d, ks, E, self._S)
             if self.obstacles is not None:
                 self._interval_collision(self._S, ks, q)
-        if best is None:
-            if len(self._refs) == self._MAX_REFS:
-                self._refs.pop(0)
-                self._ref_z[:-1] = self._ref_z[1:]
-            self._ref_z[len(self._refs)] = z
-            self._refs.append((E, q))
+        if r < 0:                     # a full evaluation becomes a cached point
+            i = self._next_ref
+            self._ref_z[i], self._ref_E[i], self._ref_q[i] = z, E, q
+            self._next_ref = (i + 1) % self._MAX_REFS
+            self._n_refs = min(self._n_refs + 1, self._MAX_REFS)
         return X, U, T, X[1:] - E, q
 
     def evaluate(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -230,28 +225,13 @@ class OCP:
         finite difference needs (`pattern`).
         """
         X, U, T, D, q = self._intervals_at(z)
-        w, n = self.weights, self.nodes
-        e = np.zeros(n)
-        if self.obstacles is not None:
-            e[:-1] += q
-        if w.track:
-            e[:-1] += w.track * np.hypot(X[1:, 0] - self.track[1:, 0], X[1:, 1] - self.track[1:, 1])
-            e[-1] += w.track * math.hypot(X[0, 0] - self.track[0, 0], X[0, 1] - self.track[0, 1])
-        if w.time:
-            e[-1] += w.time * abs(self.fixed_speed or 1.0) * T
-        if w.du1:
-            e[:-1] += w.du1 * smoothness_terms(U[:, 0])
-        if w.du2:
-            e[:-1] += w.du2 * smoothness_terms(U[:, 1])
-        if w.length:
-            e[:-1] += w.length * np.hypot(np.diff(X[:, 0]), np.diff(X[:, 1]))
-        if w.ref:
-            r2 = (X[:, 0] - self.ref_xy[:, 0]) ** 2 + (X[:, 1] - self.ref_xy[:, 1]) ** 2
-            e[:-1] += w.ref * r2[1:] / n
-            e[-1] += w.ref * r2[0] / n
-        ineq = self.final_points(X[-1]).ravel()
+        e = np.empty(self.nodes)
+        K.objective_elements(X, U, T, q, self._track, self._ref_xy, self._w, e)
+        ineq = np.empty(self._n_ineq)
+        fp = self.final_points(X[-1]).ravel()
+        ineq[:fp.size] = fp
         if self.heading_window is not None:
-            ineq = np.append(ineq, X[-1, 3])
+            ineq[-1] = X[-1, 3]
         return e, D.ravel(), ineq
 
     def pattern(self) -> sp.csr_matrix:
@@ -320,19 +300,6 @@ class OCP:
             lo = np.append(lo, self.heading_window[0])
             hi = np.append(hi, self.heading_window[1])
         return lo, hi
-
-
-def smoothness_terms(u: np.ndarray) -> np.ndarray:
-    """The per-interval terms of `smoothness`: (u_k - u_{k+1})^2 / N, halved on the first and last."""
-    t = np.diff(u) ** 2 / len(u)
-    t[0] *= 0.5
-    t[-1] *= 0.5
-    return t
-
-
-def smoothness(u: np.ndarray) -> float:
-    """(1/N)(1/2 (u_1-u_2)^2 + sum_{n=2}^{N-2} (u_n-u_{n+1})^2 + 1/2 (u_{N-1}-u_N)^2): Eqs. (21), (25), (32)."""
-    return float(np.sum(smoothness_terms(u)))
 
 
 def substeps(h: float, tau: float) -> int:

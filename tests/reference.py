@@ -112,3 +112,26 @@ def collision_cost(state, a, d, back, front, width, obstacles, margin, W1, W2, q
         if b > 0:
             q += q_inf * max(0.0, abs(state[3 + b]) - art_lim)
     return q
+
+
+def objective_elements(X, U, T, q, track, ref_xy, w):
+    """Twin of `kernels.objective_elements`, written from the module doc's formulas with NumPy."""
+    n = len(X)
+    w_track, w_time, w_du1, w_du2, w_len, w_ref = w
+    e = np.zeros(n)
+    e[:-1] += q
+    if w_track:
+        e[:-1] += w_track * np.hypot(X[1:, 0] - track[1:, 0], X[1:, 1] - track[1:, 1])
+        e[-1] += w_track * np.hypot(X[0, 0] - track[0, 0], X[0, 1] - track[0, 1])
+    e[-1] += w_time * T
+    for col, wu in ((0, w_du1), (1, w_du2)):
+        t = np.diff(U[:, col]) ** 2 / n
+        t[0] *= 0.5
+        t[-1] *= 0.5
+        e[:-1] += wu * t
+    e[:-1] += w_len * np.hypot(np.diff(X[:, 0]), np.diff(X[:, 1]))
+    if w_ref:
+        r2 = (X[:, 0] - ref_xy[:, 0]) ** 2 + (X[:, 1] - ref_xy[:, 1]) ** 2
+        e[:-1] += w_ref * r2[1:] / n
+        e[-1] += w_ref * r2[0] / n
+    return e

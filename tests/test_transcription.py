@@ -6,7 +6,9 @@ from hypothesis import given, settings, strategies as st
 from rtplan import phases as P
 from rtplan.path import shortest_path
 from rtplan.settings import Settings
-from rtplan.transcription import smoothness
+from rtplan import kernels as K
+
+import reference as ref
 
 
 @pytest.fixture(scope="module")
@@ -25,11 +27,28 @@ def _random_z(ocp, rng):
 
 
 def test_smoothness_is_eq21_trapezoid():
+    """With only the du1 weight, the elements sum to Eq. (21)'s trapezoid of squared input steps."""
     u = np.array([0.0, 1.0, 3.0, 2.0, 2.5])
     N = len(u)
     expect = (0.5 * (u[0] - u[1]) ** 2 + sum((u[n] - u[n + 1]) ** 2 for n in range(1, N - 2))
               + 0.5 * (u[N - 2] - u[N - 1]) ** 2) / N
-    assert smoothness(u) == pytest.approx(expect)
+    U = np.column_stack([u, np.zeros(N)])
+    e = np.empty(N)
+    K.objective_elements(np.zeros((N, 4)), U, 0.0, np.zeros(N - 1), np.zeros((N, 2)), np.zeros((N, 2)),
+                         np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), e)
+    assert e.sum() == pytest.approx(expect)
+
+
+@settings(max_examples=100, deadline=None)
+@given(n=st.integers(2, 12), seed=st.integers(0, 2**32 - 1), w=st.lists(st.floats(0, 10), min_size=6, max_size=6))
+def test_objective_elements_match_numpy_twin(n, seed, w):
+    rng = np.random.default_rng(seed)
+    X, U = rng.normal(size=(n, 6)) * 5, rng.normal(size=(n, 2))
+    q, track, ref_xy = rng.uniform(0, 3, n - 1), rng.normal(size=(n, 2)) * 5, rng.normal(size=(n, 2)) * 5
+    T = float(rng.uniform(1, 60))
+    e = np.empty(n)
+    K.objective_elements(X, U, T, q, track, ref_xy, np.array(w), e)
+    np.testing.assert_allclose(e, ref.objective_elements(X, U, T, q, track, ref_xy, w), rtol=1e-12, atol=1e-12)
 
 
 def test_pack_unpack_round_trip(ctx):
