@@ -28,6 +28,14 @@ class Groups:
     cols: list[np.ndarray]          # and their columns (the one perturbed column of each row)
     shape: tuple[int, int]
 
+    def entries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(group, row, column) of every Jacobian entry, flat: the scatter `jacobian` does once."""
+        if not self.columns:
+            e = np.zeros(0, np.int64)
+            return e, e, e
+        g = np.concatenate([np.full(r.size, i, np.int64) for i, r in enumerate(self.rows)])
+        return g, np.concatenate(self.rows), np.concatenate(self.cols)
+
     @property
     def count(self) -> int:
         return len(self.columns)
@@ -71,18 +79,22 @@ def dense_groups(m: int, n: int) -> Groups:
 
 
 def jacobian(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: float,
-             lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+             lb: np.ndarray, ub: np.ndarray, entries=None) -> np.ndarray:
     """Dense Jacobian dF/dx at x by one probe per group (`rows_at(x)` returns the row vector F).
 
     Each column steps by +delta, or by -delta where +delta would leave its upper bound.
+    `entries` may pass `groups.entries()` computed once for many Jacobians.
     """
     m, n = groups.shape
-    J = np.zeros((m, n))
     step = np.where(x + delta <= ub, delta, -delta)
     step = np.where((step < 0) & (x - delta < lb), delta, step)
-    for cols, r, c in zip(groups.columns, groups.rows, groups.cols):
+    dF = np.empty((groups.count, m))
+    for i, cols in enumerate(groups.columns):
         xp = x.copy()
         xp[cols] += step[cols]
-        F = rows_at(xp)
-        J[r, c] = (F[r] - F0[r]) / step[c]
+        dF[i] = rows_at(xp)
+    dF -= F0
+    g, r, c = groups.entries() if entries is None else entries
+    J = np.zeros((m, n))
+    J[r, c] = dF[g, r] / step[c]
     return J

@@ -139,6 +139,7 @@ class _SOLNP:
         self.lo = np.concatenate([problem.ineq_lb, problem.lb]).astype(float)
         self.hi = np.concatenate([problem.ineq_ub, problem.ub]).astype(float)
         self.groups = rows.groups()
+        self.entries = self.groups.entries()
         self.n_el = rows.n_el
         self.nit = 0                     # minor iterations (one Jacobian each)
         self.njac = 0
@@ -165,7 +166,7 @@ class _SOLNP:
     def derivatives(self, p: np.ndarray, F: np.ndarray, sf: float, sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(grad f, dc/dp), both over p = [s; x] and scaled, from one grouped Jacobian at p."""
         x = p[self.m_in:]
-        JF = jacobian(self.rows, x, F, self.groups, self.delta, self.p.lb, self.p.ub)
+        JF = jacobian(self.rows, x, F, self.groups, self.delta, self.p.lb, self.p.ub, self.entries)
         self.njac += 1
         e, mi = self.n_el, self.m_in
         g = np.zeros(self.N)
@@ -217,18 +218,17 @@ class _SOLNP:
         r = int(np.sum(d > 1e-12 * max(d[0], 1e-300))) if d.size else 0
         return Q[:, r:], Q[:, :r], R[:r, :r], piv[:r]
 
-    def step(self, p: np.ndarray, g: np.ndarray, H: np.ndarray, basis, mu: float):
+    def step(self, p: np.ndarray, g: np.ndarray, ZH: np.ndarray, basis, mu: float):
         """The interior step: min g'u + u'(H + mu D^2)u/2 s.t. A u = 0, with D = diag(1/gap), and
         mu raised (after a tenfold cut) until p + u is strictly inside the bounds.
 
-        Solved in the null space of A (u = Z w): the reduced matrices Z'HZ and Z'D^2Z are formed
-        once per call, each mu trial factors only their (N - m)-square sum; Rsolnp factors the
-        full N-square matrix and solves with all m constraints in every trial.  The multipliers
-        are the least-squares solution of A'y = g + (H + mu D^2) u.  Returns (p + u, y, mu).
+        Solved in the null space of A (u = Z w), with the reduced Hessian ZH = Z'HZ kept by the
+        caller: each mu trial factors only the (N - m)-square ZH + mu Z'D^2Z; Rsolnp factors the
+        full N-square matrix and solves with all m constraints in every trial.
+        Returns (p + u, u, mu, D^2) (the last three for `multipliers`).
         """
-        Z, Q1, R1, piv = basis
+        Z = basis[0]
         d2 = 1.0 / (self.gap(p) + math.sqrt(_EPS)) ** 2
-        ZH = Z.T @ H @ Z
         ZD = (Z.T * d2) @ Z
         gz = Z.T @ g
         mu = mu / 10.0
@@ -240,15 +240,20 @@ class _SOLNP:
             u = -Z @ la.cho_solve(cf, gz, check_finite=False)
             pn = p + u
             if np.min(self.gap(pn)) > 0:
-                break
+                return pn, u, mu, d2
             mu *= 3.0
-        else:
-            raise _Singular("no interior step found")
+        raise _Singular("no interior step found")
+
+    def multipliers(self, basis, g: np.ndarray, H: np.ndarray, u: np.ndarray, mu: float, d2: np.ndarray) -> np.ndarray:
+        """The step's multipliers: the least-squares solution of A'y = g + (H + mu D^2) u (by the
+        pivoted QR of A' in `basis`).  Only the last minor iteration's are kept, so they are
+        computed once per subproblem."""
+        _, Q1, R1, piv = basis
         y = np.zeros(self.m)
         if Q1 is not None and Q1.shape[1]:
             v = g + H @ u + mu * d2 * u
             y[piv] = la.solve_triangular(R1, Q1.T @ v, lower=False, check_finite=False)
-        return pn, y, mu
+        return y
 
     def line_search(self, p, pn, j, st: _State, F_p):
         """Rsolnp's three-point search on the merit between p (alpha 0) and pn (alpha 1)."""
@@ -306,7 +311,9 @@ class _SOLNP:
         basis = self.null_space(A)
         j = self.merit(F, p, st)
         y_new = ys
-        sx = yg = None
+        Z = basis[0]
+        ZH = Z.T @ Hs @ Z
+        sx = yg = last = None
         for _ in range(max_minor):
             if need_grad:
                 gf, J = self.derivatives(p, F, sf, sc)
@@ -318,11 +325,15 @@ class _SOLNP:
                 g[:self.m_in] = 0.0
             if sx is not None:
                 ds, dg = p - sx, g - yg
-                sHs, sy = ds @ Hs @ ds, ds @ dg
+                Hd = Hs @ ds
+                sHs, sy = ds @ Hd, ds @ dg
                 if sHs * sy > 0:
-                    Hd = Hs @ ds
+                    # BFGS, and the same rank-two update of the reduced Hessian Z'HZ
                     Hs = Hs - np.outer(Hd, Hd) / sHs + np.outer(dg, dg) / sy
-            pn, y_new, mu = self.step(p, g, Hs, basis, mu)
+                    a, c2 = Z.T @ Hd, Z.T @ dg
+                    ZH = ZH - np.outer(a, a) / sHs + np.outer(c2, c2) / sy
+            pn, u, mu, d2 = self.step(p, g, ZH, basis, mu)
+            last = (g, Hs, u, mu, d2)
             sx, yg = p, g
             p, F, jn, obn = self.line_search(p, pn, j, st, F)
             self.x_last = p[self.m_in:].copy()
@@ -331,6 +342,8 @@ class _SOLNP:
             j = jn
             if stop:
                 break
+        if last is not None:
+            y_new = self.multipliers(basis, *last)
         y_out = sf * y_new / sc if self.m else y_new
         return p, F, y_out, sf * Hs, mu
 
