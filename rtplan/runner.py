@@ -162,7 +162,7 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
         traj5, cost5 = traj, res.cost
         # Phase 5's own plan is the fallback of a rejected first refinement; it is dense-checked
         # only when that is needed
-        fallback = functools.cache(lambda: _candidate(scenario, traj5, cost5, should_stop))
+        fallback = functools.cache(lambda: _candidate(scenario, traj5, cost5, should_stop, phase=5))
         best = None
         # Phase 6 runs once; further rounds (more nodes, larger margin) only while nothing has passed
         margins = settings.margins[1:] or settings.margins
@@ -176,9 +176,13 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
             try:
                 traj6, sol6 = run_phase(6, P.phase6_refine, ctx, traj, n, margin, r + 1)
                 cand = _candidate(scenario, traj6, float(sol6.fun), should_stop)
-            except (_Stop, Stopped):      # out of time or cancelled: keep Phase 5's plan if it passes
-                if fallback() is None:
-                    raise
+            except (_Stop, Stopped) as stop:   # out of time or cancelled: keep Phase 5's plan if it passes
+                try:
+                    kept = fallback()
+                except Stopped:                # no time left to check that either: say where the run stopped
+                    kept = None
+                if kept is None:
+                    raise stop from None
                 break
             res.phases[-1].update(margin_m=margin, dense_check="passed" if cand else "rejected")
             emit({"phase": 6, "name": "dense check", "passed": cand is not None})
@@ -215,9 +219,12 @@ def warm_up() -> float:
     return time.perf_counter() - t0
 
 
-def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float, should_stop=None):
-    """(trajectory, cost, verdict) if the dense check passes, else None."""
-    v = dense_check(scenario, traj.t, traj.X, traj.U[:, 0], traj.U[:, 1], should_stop=should_stop)
+def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float, should_stop=None, phase: int = 6):
+    """(trajectory, cost, verdict) if the dense check of `phase`'s plan passes, else None."""
+    try:
+        v = dense_check(scenario, traj.t, traj.X, traj.U[:, 0], traj.U[:, 1], should_stop=should_stop)
+    except Stopped as e:
+        raise Stopped(f"{e} of phase {phase}'s plan") from None
     return (traj, cost, v) if v.passed else None
 
 
