@@ -21,6 +21,7 @@ from .settings import Settings, SettingsError, parse_settings
 
 SCHEMA = "rtplan.scenario/1"
 MOTIONS = ("forward", "reverse", "any")
+COUPLINGS = ("drawbar", "fifth_wheel")   # how a trailer hangs on the body ahead (formats.md)
 MAX_MAGNITUDE = 1e9     # no length [m], angle, time or setting of a yard comes near this
 MAX_DEPTH = 16          # tables and arrays nested deeper than this are not a scenario
 
@@ -40,6 +41,9 @@ class Vehicle:
 
     a[0..N]: hitch offsets (a[0] the truck's), d[0..N-1]: trailer lengths,
     back/front/width[0..N]: body extents along each body's axis from its axle point R_i.
+    fifth_wheel[0..N-1]: trailer i + 1 rides over body i (coupling = "fifth_wheel"), so that pair
+    may overlap in plan view; `self_exempt` (N+1, N+1) is the same as a symmetric pair mask, the
+    form the kernels take (True: the pair is not checked for self-collision).
     """
 
     tau: float
@@ -52,6 +56,19 @@ class Vehicle:
     back: np.ndarray
     front: np.ndarray
     width: np.ndarray
+    fifth_wheel: np.ndarray | None = None     # None: every trailer on a drawbar
+    self_exempt: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        n = self.d.shape[0]
+        fw = np.zeros(n, bool) if self.fifth_wheel is None else np.asarray(self.fifth_wheel, bool).copy()
+        if fw.shape != (n,):
+            raise ValueError(f"fifth_wheel needs one flag per trailer ({n}), got shape {fw.shape}")
+        exempt = np.zeros((n + 1, n + 1), bool)
+        for i in np.flatnonzero(fw):
+            exempt[i, i + 1] = exempt[i + 1, i] = True
+        object.__setattr__(self, "fifth_wheel", fw)
+        object.__setattr__(self, "self_exempt", exempt)
 
     @property
     def n_trailers(self) -> int:
@@ -65,7 +82,7 @@ class Vehicle:
         """The truck alone: the reduced model and footprint of Phases 2-4."""
         return Vehicle(self.tau, self.max_steer, self.max_speed, self.max_articulation, self.d0,
                        self.a[:1].copy(), self.d[:0].copy(), self.back[:1].copy(), self.front[:1].copy(),
-                       self.width[:1].copy())
+                       self.width[:1].copy(), np.zeros(0, bool))
 
     def straight_extent(self) -> tuple[float, float]:
         """(rear, front): how far the straightened vehicle reaches behind and ahead of R0."""
@@ -239,12 +256,12 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
         raise ScenarioError("vehicle.trailers", "must be an array of tables")
     if len(trailers) > 3:
         raise ScenarioError("vehicle.trailers", f"at most 3 trailers are supported, got {len(trailers)}")
-    d = []
+    d, fifth_wheel = [], []
     for i, tr in enumerate(trailers):
         p = f"vehicle.trailers[{i}]."
         if not isinstance(tr, dict):
             raise ScenarioError(p[:-1], "must be a table")
-        _unknown(tr, {"length", "hitch_offset", "front_overhang", "rear_overhang", "width"}, p)
+        _unknown(tr, {"length", "hitch_offset", "front_overhang", "rear_overhang", "width", "coupling"}, p)
         d.append(_number(tr, "length", p, positive=True))
         a.append(_number(tr, "hitch_offset", p, 0.0))
         front.append(_number(tr, "front_overhang", p, nonneg=True))
@@ -252,8 +269,12 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
         width.append(_number(tr, "width", p, positive=True))
         if front[-1] - back[-1] <= 0:
             raise ScenarioError(p + "front_overhang", "body has zero length")
+        coupling = tr.get("coupling", "drawbar")
+        if coupling not in COUPLINGS:
+            raise ScenarioError(p + "coupling", f"must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
+        fifth_wheel.append(coupling == "fifth_wheel")
     vehicle = Vehicle(tau, max_steer, max_speed, max_art, d0, np.array(a), np.array(d),
-                      np.array(back), np.array(front), np.array(width))
+                      np.array(back), np.array(front), np.array(width), np.array(fifth_wheel, bool))
 
     s = _table(doc, "start", "")
     _unknown(s, {"x", "y", "heading", "steer", "articulation"}, "start.")

@@ -4,6 +4,7 @@ import math
 import tomllib
 import warnings
 
+import numpy as np
 import pytest
 
 from conftest import EXAMPLES
@@ -48,6 +49,10 @@ CASES = [
     (lambda d: d["start"].update(x=-3.0), "start: R0 at (-3, 5) lies outside the workspace"),
     (lambda d: d["vehicle"]["trailers"][0].__setitem__("length", math.inf), "vehicle.trailers[0].length: must be finite, got inf"),
     (lambda d: d["start"].__setitem__("articulation", [0.0, "a"]), "start.articulation[1]: must be a number, got str"),
+    (lambda d: d["vehicle"]["trailers"][0].__setitem__("coupling", "kingpin"),
+     "vehicle.trailers[0].coupling: must be one of drawbar, fifth_wheel, got 'kingpin'"),
+    (lambda d: d["vehicle"]["trailers"][1].__setitem__("coupling", 1),
+     "vehicle.trailers[1].coupling: must be one of drawbar, fifth_wheel, got 1"),
 ]
 
 
@@ -94,6 +99,27 @@ def test_unknown_planner_setting(tmp_path, capsys, doc):
     doc["planner"] = {"nodez": 3}
     code, err = _run_cli(tmp_path, capsys, doc)
     assert code == 2 and err == ["rtplan: error: planner.nodez: unknown planner setting"]
+
+
+@pytest.mark.parametrize("couplings,exempt", [
+    ((None, None), []),                          # no key: drawbars, every pair checked
+    (("drawbar", "drawbar"), []),
+    (("fifth_wheel", None), [(0, 1)]),           # the semi-trailer and the truck that tows it
+    ((None, "fifth_wheel"), [(1, 2)]),           # trailer 2 rides on trailer 1, not on the truck
+    (("fifth_wheel", "fifth_wheel"), [(0, 1), (1, 2)]),
+])
+def test_coupling_exempts_the_trailer_and_the_body_that_tows_it(doc, couplings, exempt):
+    for tr, c in zip(doc["vehicle"]["trailers"], couplings):
+        if c is not None:
+            tr["coupling"] = c
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")            # a known key: no "unknown key" warning
+        v = parse_scenario(doc).vehicle
+    assert v.self_exempt.shape == (3, 3)
+    assert sorted(map(tuple, np.argwhere(np.triu(v.self_exempt)))) == exempt
+    assert np.array_equal(v.self_exempt, v.self_exempt.T)
+    assert list(v.fifth_wheel) == [c == "fifth_wheel" for c in couplings]
+    assert v.truck_only().self_exempt.shape == (1, 1) and not v.truck_only().self_exempt.any()
 
 
 def test_clockwise_obstacles_are_reoriented(doc):
