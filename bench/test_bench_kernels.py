@@ -31,7 +31,7 @@ CASES = {
     "signed distance": (lambda: K.signed_distance(R1, 4, OBST[1], 4), lambda: ref.signed_distance(R1, OBST[1])),
     "collision cost (1 state, 3 bodies, 3 obstacles)": (
         lambda: K.collision_cost(S[None], A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O.centres, O.radii, 0.15, 0.001, 10.0,
-                                 100.0, 1.0, 0.1, np.empty(1)),
+                                 100.0, 1.0, 0.1, np.zeros((3, 3), bool), np.empty(1)),
         lambda: ref.collision_cost(S, A, D, BACK, FRONT, WIDTH, OBST, 0.15, 0.001, 10.0, 100.0, 1.0, 0.1)),
 }
 RESULTS: dict = {}

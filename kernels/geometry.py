@@ -432,16 +432,17 @@ def body_frames_into(s, a, d, back, front, width, out):
 
 @njit(cache=True)
 def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
-                   self_margin, out):
+                   self_margin, exempt, out):
     """Proximity cost q of every sampled state (out[m]): all bodies against all obstacles and each other.
 
     Body-obstacle pairs use `barrier(signed_distance - margin)` (`rect_obstacle_distance` with the
     edge table `edges` of `obstacle_edges`); pairs whose bounding circles, or whose projections on
     one of the body's axes, are farther apart than margin + W2 contribute exactly 0 and cost no
     distance computation.  Body-body pairs (jack-knifing) cost q_inf * (self_margin - signed
-    distance) while closer than self_margin (`rect_rect_distance`, cut off at self_margin), and
-    every articulation beyond art_lim costs q_inf per radian: both hold between the nodes too,
-    where the node bounds do not reach.
+    distance) while closer than self_margin (`rect_rect_distance`, cut off at self_margin), except
+    the pairs with exempt[b, c] set (a fifth-wheel trailer and the body that tows it, which overlap
+    by design), and every articulation beyond art_lim costs q_inf per radian: both hold between
+    the nodes too, where the node bounds do not reach.
     """
     nb = back.shape[0]
     nobs = offs.shape[0] - 1
@@ -462,6 +463,8 @@ def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, ra
                 sd = rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o], reach)
                 q += barrier(sd - margin, W1, W2, q_inf)
             for c in range(b + 1, nb):
+                if exempt[b, c]:
+                    continue
                 sd = rect_rect_distance(cx, cy, ex, ey, hl, hw, fr[c, 0], fr[c, 1], fr[c, 2], fr[c, 3], fr[c, 4],
                                         fr[c, 5], self_margin)
                 if sd < self_margin:
@@ -475,12 +478,12 @@ def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, ra
 
 @njit(cache=True)
 def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf,
-                            art_lim, self_margin, q):
+                            art_lim, self_margin, exempt, q):
     """q[k] = summed `collision_cost` of the sub-step states S[k] of each interval k in `ks`."""
     buf = np.empty(S.shape[1])
     for k in ks:
         collision_cost(S[k], a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
-                       self_margin, buf)
+                       self_margin, exempt, buf)
         q[k] = np.sum(buf)
 
 

@@ -279,7 +279,8 @@ class OCP:
     def _interval_collision(self, S: np.ndarray, ks: np.ndarray, q: np.ndarray) -> None:
         v, o, b = self.vehicle, self.obstacles, self.barrier
         K.interval_collision_cost(S, ks, v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.edges, o.centres, o.radii,
-                                  b.margin, b.W1, b.W2, b.q_inf, b.art_fraction * v.max_articulation, b.self_margin, q)
+                                  b.margin, b.W1, b.W2, b.q_inf, b.art_fraction * v.max_articulation, b.self_margin,
+                                  v.self_exempt, q)
 
     def problem(self, X0: np.ndarray, U0: np.ndarray, T0: float) -> Problem:
         lb, ub = self.bounds()

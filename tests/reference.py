@@ -99,13 +99,18 @@ def signed_distance(A, B):
     return -best
 
 
-def collision_cost(state, a, d, back, front, width, obstacles, margin, W1, W2, q_inf, art_lim, self_margin):
+def collision_cost(state, a, d, back, front, width, obstacles, margin, W1, W2, q_inf, art_lim, self_margin,
+                   rides_over=()):
+    """`rides_over`: indices i of the trailers coupled by fifth wheel; the pair (body i, body i + 1)
+    is not checked against each other (formats.md)."""
     rects = footprints(state, a, d, back, front, width)
     q = 0.0
     for b, r in enumerate(rects):
         for o in obstacles:
             q += barrier(signed_distance(r, o) - margin, W1, W2, q_inf)
         for c in range(b + 1, len(rects)):
+            if c == b + 1 and b in rides_over:
+                continue
             sd = signed_distance(rects[b], rects[c])
             if sd < self_margin:
                 q += q_inf * (self_margin - sd)

@@ -21,6 +21,11 @@ def rect(cx, cy, th, L, W):
                      c - L / 2 * e + W / 2 * n])
 
 
+def drawbars(back):
+    """The self-collision exemption mask of a train on drawbars only: no pair exempt."""
+    return np.zeros((len(back), len(back)), bool)
+
+
 rects = st.builds(rect, coord, coord, st.floats(-4, 4), st.floats(0.5, 8), st.floats(0.5, 4))
 
 
@@ -101,7 +106,7 @@ def test_collision_cost_matches_twin(x, y, th, p1, p2, margin):
     s = np.array([x, y, 0.0, th, p1 * 2.5, p2 * 2.5])
     out = np.empty(1)
     K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001, 10.0, 100.0,
-                     0.9, 0.1, out)
+                     0.9, 0.1, drawbars(back), out)
     expect = ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0, 0.9, 0.1)
     np.testing.assert_allclose(out[0], expect, rtol=1e-9, atol=1e-9)
 
@@ -129,7 +134,7 @@ def test_extreme_states_stay_finite_and_agree():
         o = pack_obstacles(obst)
         out = np.empty(1)
         K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, 0.1, 0.001, 10.0, 100.0,
-                         0.97 * lim, 0.1, out)
+                         0.97 * lim, 0.1, drawbars(back), out)
         assert np.isfinite(out[0])
         np.testing.assert_allclose(out[0], ref.collision_cost(s, a, d, back, front, width, obst, 0.1, 0.001, 10.0, 100.0,
                                                               0.97 * lim, 0.1), rtol=1e-7, atol=1e-7)
@@ -244,7 +249,104 @@ def test_collision_cost_finite_and_equal_to_its_twin_in_degenerate_geometry(x, y
     o = pack_obstacles(obst)
     out = np.empty(1)
     K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001, 10.0,
-                     100.0, 1.0, 0.1, out)
+                     100.0, 1.0, 0.1, drawbars(back), out)
     assert np.isfinite(out[0])
     np.testing.assert_allclose(out[0], ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0,
                                                           1.0, 0.1), rtol=1e-7, atol=1e-7)
+
+
+# ---- fifth-wheel couplings: the semi-trailer and its tractor may overlap -------------------------
+# The tractor and 13.6 m semi-trailer of examples/semi_trailer_forward.toml: kingpin 0.3 m ahead of
+# the rear axle R0 (a0 = -0.3), trailer axle 7.7 m behind the kingpin, its body from 4.4 m behind
+# that axle to 9.2 m ahead of it (1.5 m ahead of the kingpin); tractor body from 0.8 m behind R0 to
+# 4.7 m ahead of it.
+SEMI_A, SEMI_D = np.array([-0.3, 0.0]), np.array([7.7])
+SEMI_BACK, SEMI_FRONT, SEMI_WIDTH = np.array([-0.8, -4.4]), np.array([4.7, 9.2]), np.array([2.5, 2.55])
+NO_OBST = pack_obstacles([])
+
+
+def _semi_cost(s, exempt, art_lim=1.0, self_margin=0.1):
+    out = np.empty(1)
+    K.collision_cost(np.asarray(s, float)[None], SEMI_A, SEMI_D, SEMI_BACK, SEMI_FRONT, SEMI_WIDTH, NO_OBST.V, NO_OBST.offs,
+                     NO_OBST.edges, NO_OBST.centres, NO_OBST.radii, 0.1, 0.001, 10.0, 100.0, art_lim, self_margin,
+                     exempt, out)
+    return out[0]
+
+
+def _straight_semi_by_hand(x, y, th):
+    """The two bodies of the straight tractor-semi as shapely polygons, formats.md's geometry written
+    out for phi_1 = 0 (R1 = R0 - (a0 + d1) e): no footprint code of rtplan or of the twin."""
+    e, n = np.array([math.cos(th), math.sin(th)]), np.array([-math.sin(th), math.cos(th)])
+    r0 = np.array([x, y])
+    r1 = r0 - (-0.3 + 7.7) * e
+
+    def body(r, lo, hi, w):
+        return shapely.Polygon([r + lo * e - w / 2 * n, r + hi * e - w / 2 * n, r + hi * e + w / 2 * n, r + lo * e + w / 2 * n])
+    return body(r0, -0.8, 4.7, 2.5), body(r1, -4.4, 9.2, 2.55)
+
+
+FIFTH = np.array([[False, True], [True, False]])
+
+
+@pytest.mark.parametrize("x,y,th", [(20.0, 7.0, 0.0), (-3.0, 41.5, 2.2), (0.0, 0.0, -math.pi / 2)])
+def test_a_fifth_wheel_pair_costs_nothing_where_the_same_drawbar_pair_pays(x, y, th):
+    tractor, trailer = _straight_semi_by_hand(x, y, th)
+    overlap = tractor.intersection(trailer)
+    assert overlap.area == pytest.approx(2.6 * 2.5)      # 0.8 m behind R0 to 1.8 m ahead, the tractor's width
+    s = [x, y, 0.0, th, 0.0]
+    assert _semi_cost(s, FIFTH) == 0.0
+    # as a drawbar pair: q_inf (self_margin + depth), the depth across (2.5 m) below the 2.6 m along
+    assert _semi_cost(s, drawbars(SEMI_BACK)) == pytest.approx(100.0 * (0.1 + 2.5), rel=1e-9)
+
+
+def test_a_fifth_wheel_pair_keeps_its_articulation_limit():
+    lim = 0.8
+    assert _semi_cost([5.0, 5.0, 0.0, 0.3, lim - 0.05], FIFTH, art_lim=lim) == 0.0
+    assert _semi_cost([5.0, 5.0, 0.0, 0.3, lim + 0.2], FIFTH, art_lim=lim) == pytest.approx(100.0 * 0.2, rel=1e-9)
+    assert _semi_cost([5.0, 5.0, 0.0, 0.3, -(lim + 0.3)], FIFTH, art_lim=lim) == pytest.approx(100.0 * 0.3, rel=1e-9)
+
+
+def _pairs_mask(nb, rides_over):
+    m = np.zeros((nb, nb), bool)
+    for i in rides_over:
+        m[i, i + 1] = m[i + 1, i] = True
+    return m
+
+
+def test_pairs_other_than_the_fifth_wheel_one_still_count():
+    """Tractor, semi-trailer (fifth wheel) and a drawbar trailer folded back onto the semi: the
+    tractor-semi overlap is free, the semi-drawbar overlap (shapely says it is there) is not."""
+    a, d = np.array([-0.3, 1.0, 0.0]), np.array([7.7, 4.0])
+    back, front, width = np.array([-0.8, -4.4, -1.0]), np.array([4.7, 9.2, 4.0]), np.array([2.5, 2.55, 2.5])
+    s = np.array([10.0, 4.0, 0.0, 0.4, 0.1, 2.6])
+    R = ref.footprints(s, a, d, back, front, width)
+    P = [shapely.Polygon(r) for r in R]
+    assert P[0].intersection(P[1]).area > 1.0 and P[1].intersection(P[2]).area > 1.0
+    obst = [rect(30.0, 30.0, 0.0, 2.0, 2.0)]
+    o = pack_obstacles(obst)
+    out = np.empty(1)
+    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, 0.1, 0.001, 10.0, 100.0,
+                     3.0, 0.1, _pairs_mask(3, [0]), out)
+    expect = ref.collision_cost(s, a, d, back, front, width, obst, 0.1, 0.001, 10.0, 100.0, 3.0, 0.1, rides_over=(0,))
+    assert out[0] > 100.0
+    np.testing.assert_allclose(out[0], expect, rtol=1e-9)
+    drawbar = ref.collision_cost(s, a, d, back, front, width, obst, 0.1, 0.001, 10.0, 100.0, 3.0, 0.1)
+    assert expect < drawbar - 100.0                 # the skipped pair was a real overlap
+
+
+@settings(max_examples=80, deadline=None)
+@given(x=st.floats(0, 30), y=st.floats(0, 20), th=st.floats(-3.2, 3.2), arts=st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+       rides_over=st.sets(st.integers(0, 2)), margin=st.floats(0, 0.4))
+def test_collision_cost_with_any_couplings_matches_twin(x, y, th, arts, rides_over, margin):
+    """A truck and three trailers, each on a drawbar or a fifth wheel, folded up to 2.5 rad."""
+    obst = [rect(12, 8, 0.3, 6, 3), rect(25, 4, -0.7, 4, 8)]
+    o = pack_obstacles(obst)
+    a, d = np.array([-0.3, 0.5, 0.0, 0.0]), np.array([4.0, 3.0, 2.6])
+    back, front, width = np.array([-0.8, -1.5, -0.5, -0.5]), np.array([4.7, 5.5, 2.0, 1.6]), np.array([2.5, 2.5, 2.4, 2.0])
+    s = np.array([x, y, 0.0, th] + [p * 2.5 for p in arts])
+    out = np.empty(1)
+    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001, 10.0,
+                     100.0, 0.9, 0.1, _pairs_mask(4, rides_over), out)
+    expect = ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0, 0.9, 0.1,
+                                rides_over=tuple(rides_over))
+    np.testing.assert_allclose(out[0], expect, rtol=1e-9, atol=1e-9)

@@ -80,7 +80,7 @@ def _workloads():
     return {
         "rk4_defects": lambda: K.defects(X, U, 1.0, 4, 2.0, 0.5, a, d, D, S),
         "collision": lambda: K.collision_cost(states, a, d, back, front, width, V, offs, edges, cen, rad, 0.15, 0.001, 10.0,
-                                              100.0, 1.0, 0.1, q),
+                                              100.0, 1.0, 0.1, np.zeros((3, 3), bool), q),
         "dense_lu": lambda: lu_solve(A, b),
     }
 
