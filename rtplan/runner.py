@@ -69,7 +69,7 @@ def precheck(scenario: Scenario) -> str | None:
                 return f"start footprint: the {names[b]} leaves the workspace"
     for i in range(len(polys)):
         for j in range(i + 1, len(polys)):
-            if polys[i].intersection(polys[j]).area > 1e-6:
+            if not v.self_exempt[i, j] and polys[i].intersection(polys[j]).area > 1e-6:
                 return f"start footprint: the {names[i]} and the {names[j]} overlap"
     return None
 

@@ -5,10 +5,11 @@ by fixed-step RK4 of the N-trailer model with steps of at most 5 ms that end on 
 every sample time (`kernels.simulate_at`; it agrees with DOP853 at rtol = atol = 1e-9 to 1e-6 m
 on the paper-like plan and is 200 times faster; the tests keep DOP853 as its reference).
 Every `dt` seconds each body rectangle is checked with exact polygon tests (shapely) against every
-obstacle, the workspace and the other bodies; then the final footprint must lie in the goal area,
-the final heading within tolerance, speed zero at both ends, every bound must hold, and the
-planned nodes may drift at most `max_drift` from the re-simulated motion.  The same rules as
-../shared/tools/verify_plan.py, written against the planner's own data structures.
+obstacle, the workspace and the other bodies (but a fifth-wheel trailer and the body that tows it,
+`Vehicle.self_exempt`, which only the articulation bound limits); then the final footprint must lie
+in the goal area, the final heading within tolerance, speed zero at both ends, every bound must
+hold, and the planned nodes may drift at most `max_drift` from the re-simulated motion.  The same
+rules as ../shared/tools/verify_plan.py, written against the planner's own data structures.
 
 The polygon tests run over chunks of `CHUNK` samples, so memory does not grow with the plan's
 duration, and `should_stop` (see `rtplan.stopping`) is asked between chunks and before the
@@ -135,7 +136,7 @@ def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray
                 t_out = ts[lo + int(np.argmax(out))]
         for i in range(nb):
             for j in range(i + 1, nb):
-                if (i, j) not in t_overlap:
+                if (i, j) not in t_overlap and not v.self_exempt[i, j]:
                     area = shapely.area(shapely.intersection(polys[:, i], polys[:, j]))
                     if np.any(area > 1e-6):
                         t_overlap[(i, j)] = ts[lo + int(np.argmax(area > 1e-6))]

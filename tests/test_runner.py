@@ -143,3 +143,46 @@ def test_cli_solver_option_selects_the_backend(tmp_path, capsys, backend):
     assert doc["status"] == "ok"
     # only our backend reports a stationarity measure: the records show which one ran
     assert all(("stationarity" in p) == (backend == "solnp") for p in doc["phases"] if p["phase"] >= 2)
+
+
+def _semi_doc():
+    return tomllib.loads((EXAMPLES / "semi_trailer_forward.toml").read_text())
+
+
+def _start_bodies(doc):
+    """The start bodies as shapely boxes, from formats.md's geometry for a straight vehicle along x."""
+    import shapely
+    v, s = doc["vehicle"], doc["start"]
+    t = v["truck"]
+    x, y = s["x"], s["y"]
+    boxes = [shapely.box(x - t["rear_overhang"], y - t["width"] / 2, x + t["wheelbase"] + t["front_overhang"],
+                         y + t["width"] / 2)]
+    r = x
+    a = t.get("hitch_offset", 0.0)
+    for tr in v.get("trailers", []):
+        r = r - a - tr["length"]
+        boxes.append(shapely.box(r - tr["rear_overhang"], y - tr["width"] / 2, r + tr["front_overhang"], y + tr["width"] / 2))
+        a = tr.get("hitch_offset", 0.0)
+    return boxes
+
+
+def test_precheck_accepts_a_straight_tractor_and_semi_trailer():
+    doc = _semi_doc()
+    assert doc["start"]["heading"] == 0.0 and doc["start"]["articulation"] == [0.0]
+    tractor, trailer = _start_bodies(doc)
+    assert tractor.intersection(trailer).area > 5.0          # they do overlap: the trailer rides over the tractor
+    assert runner.precheck(parse_scenario(doc)) is None
+    doc["vehicle"]["trailers"][0]["coupling"] = "drawbar"    # the same geometry on a drawbar is a collision
+    assert runner.precheck(parse_scenario(doc)) == "start footprint: the truck and the trailer 1 overlap"
+
+
+def test_precheck_still_refuses_the_pairs_a_fifth_wheel_does_not_exempt():
+    doc = _semi_doc()
+    doc["vehicle"]["trailers"].append({"length": 6.0, "front_overhang": 7.5, "rear_overhang": 1.0, "width": 2.5})
+    doc["start"]["articulation"] = [0.0, 0.0]
+    doc["goal"]["length"] = 30.0
+    doc["start"]["x"] = 32.0
+    boxes = _start_bodies(doc)
+    assert boxes[1].intersection(boxes[2]).area > 1.0        # the drawbar trailer's front under the semi
+    assert boxes[0].intersection(boxes[2]).area == 0.0
+    assert runner.precheck(parse_scenario(doc)) == "start footprint: the trailer 1 and the trailer 2 overlap"

@@ -152,3 +152,34 @@ def test_should_stop_ends_the_dense_check():
         calls.clear()
         with pytest.raises(Stopped, match="^time budget of 1 s exhausted in the dense check$"):
             dense_check(sc, *straight_plan(sc), should_stop=stop_after(n))
+
+
+def _semi(coupling):
+    """SIMPLE's straight drive with a tractor and a fifth-wheel semi-trailer of real size, whose
+    footprints overlap by 2.6 m x 2.5 m (kingpin 0.3 m ahead of R0, trailer front 1.5 m ahead of it)."""
+    d = json.loads(json.dumps(SIMPLE))
+    d["vehicle"]["truck"] = {"wheelbase": 3.8, "hitch_offset": -0.3, "front_overhang": 0.9, "rear_overhang": 0.8,
+                             "width": 2.5}
+    d["vehicle"]["trailers"] = [{"length": 7.7, "front_overhang": 9.2, "rear_overhang": 4.4, "width": 2.55,
+                                 "coupling": coupling}]
+    d["start"]["x"] = 13.0
+    d["workspace"] = {"x": [0.0, 60.0], "y": [0.0, 10.0]}
+    d["goal"] = {"x": 26.0, "y": 5.0, "heading": 0.0, "length": 20.0, "width": 4.0}
+    d["obstacles"] = [{"vertices": [[20.0, 8.0], [24.0, 8.0], [24.0, 10.0], [20.0, 10.0]]}]
+    return d
+
+
+@pytest.mark.parametrize("coupling", ["fifth_wheel", "drawbar"])
+def test_a_fifth_wheel_pair_may_overlap_in_the_dense_check(tmp_path, coupling):
+    d = _semi(coupling)
+    sc = parse_scenario(d)
+    plan = straight_plan(sc, dist=16.0)
+    v = dense_check(sc, *plan)
+    overlap = [p for p in v.problems if "bodies 0 and 1 overlap" in p]
+    if coupling == "fifth_wheel":
+        assert v.passed, v.problems
+    else:
+        assert not v.passed and v.problems == overlap and overlap[0].startswith("t=0.00s")
+    require_verifier()
+    rep = _shared(tmp_path, d, _plan_doc(sc, *plan))
+    assert rep["executable"] == v.passed, rep["problems"]
