@@ -26,13 +26,18 @@ MAX_MAGNITUDE = 1e9     # no length [m], angle, time or setting of a yard comes 
 MAX_DEPTH = 16          # tables and arrays nested deeper than this are not a scenario
 
 
+def one_line(text: str) -> str:
+    """`text` with every line break escaped as in repr: a key of the document may be any string."""
+    return "".join(repr(c)[1:-1] if len(f"a{c}b".splitlines()) > 1 else c for c in text)
+
+
 class ScenarioError(ValueError):
     """A scenario that breaks a rule of the format; str() is one line naming the key."""
 
     def __init__(self, key: str, rule: str):
         self.key = key
         self.rule = rule
-        super().__init__(f"{key}: {rule}")
+        super().__init__(one_line(f"{key}: {rule}"))
 
 
 @dataclass(frozen=True)
@@ -168,7 +173,7 @@ def _angle_bound(doc: dict, key: str, path: str, default=None) -> float:
 def _unknown(doc: dict, known: set[str], path: str) -> None:
     for k in doc:
         if k not in known:
-            warnings.warn(f"{path}{k}: unknown key, ignored", stacklevel=3)
+            warnings.warn(one_line(f"{path}{k}: unknown key, ignored"), stacklevel=3)
 
 
 def _polygon(raw, key: str) -> np.ndarray:

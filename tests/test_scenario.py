@@ -95,6 +95,18 @@ def test_unknown_keys_warn_but_load(doc):
     assert sc.vehicle.n_trailers == 2
 
 
+@pytest.mark.parametrize("brk", ["\n", "\r", "\u2028", "\x85"])
+def test_a_line_break_in_a_key_stays_escaped_on_one_line(tmp_path, capsys, doc, brk):
+    doc["schema"] = {f"a{brk}b": 1e10}                # found by test_robustness's fuzzing
+    code, err = _run_cli(tmp_path, capsys, doc)
+    assert code == 2 and err == [f"rtplan: error: schema.a{repr(brk)[1:-1]}b: must lie within +-1e+09"]
+    doc = tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
+    doc["vehicle"][f"horn{brk}"] = True
+    with pytest.warns(UserWarning) as rec:
+        parse_scenario(doc)
+    assert [str(w.message) for w in rec] == [f"vehicle.horn{repr(brk)[1:-1]}: unknown key, ignored"]
+
+
 def test_unknown_planner_setting(tmp_path, capsys, doc):
     doc["planner"] = {"nodez": 3}
     code, err = _run_cli(tmp_path, capsys, doc)
