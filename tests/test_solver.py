@@ -267,3 +267,57 @@ def test_our_port_matches_pysolnp_on_phase_nlps(phase):
     assert max(ours.eq_residual, ours.ineq_violation) < 1e-5 and max(ref.eq_residual, ref.ineq_violation) < 1e-5
     assert ours.fun <= ref.fun + 1e-3 * abs(ref.fun)
     assert ours.nfev < ref.nfev
+
+
+def test_a_converged_solve_ends_on_its_equalities():
+    """At a loose tolerance SOLNP stops with residuals up to ~tol; the final Gauss-Newton
+    projection puts a converged solve on its equalities (POWELL: three nonlinear ones) without
+    moving the objective beyond the tolerance."""
+    problem, f_star, _ = powell()
+    sol = solve(problem, "solnp", max_major_iter=30, max_minor_iter=10, delta=1e-6, tolerance=1e-3)
+    assert sol.status == 0
+    assert sol.eq_residual < 1e-9
+    assert sol.fun == pytest.approx(f_star, abs=2e-3)
+
+
+def test_restoration_keeps_active_inequalities_on_their_limit():
+    """The projection holds an inequality at its limit: HS071's product constraint is active at
+    the optimum; the solve ends on the sphere and on that limit, feasible to 1e-9."""
+    problem, f_star, _ = hs071()
+    sol = solve(problem, "solnp", max_major_iter=30, max_minor_iter=10, delta=1e-6, tolerance=1e-3)
+    assert sol.status == 0
+    assert sol.eq_residual < 1e-9 and sol.ineq_violation < 1e-9
+    assert sol.fun == pytest.approx(f_star, abs=1e-2)
+
+
+def test_a_diverging_major_iteration_is_undone(monkeypatch):
+    """A subproblem that throws the iterate far away (objective up more than twofold, violation
+    up) is undone: the solve goes back, restarts y and H with a larger penalty, and still ends at
+    HS071's optimum.  Without the safeguard the solve would continue from the thrown point."""
+    import rtplan.solver.solnp as SN
+    real = SN._SOLNP.subproblem
+    calls = {"n": 0}
+
+    def sabotaged(self, p, F, y, H, mu, rho, max_minor):
+        calls["n"] += 1
+        if calls["n"] == 2:                       # the second major iteration "diverges"
+            q = p.copy()
+            q[self.m_in:] = self.p.ub - 1e-3      # far corner of the box: f ~ 5 * 15 + 5, |x|^2 >> 40
+            return q, self.rows(q[self.m_in:]), y, H, mu
+        return real(self, p, F, y, H, mu, rho, max_minor)
+
+    monkeypatch.setattr(SN._SOLNP, "subproblem", sabotaged)
+    problem, f_star, x_star = hs071()
+    sol = solve(problem, "solnp", max_major_iter=100, max_minor_iter=100, delta=1e-7, tolerance=1e-8)
+    assert sol.extra["retreats"] == 1
+    assert sol.fun == pytest.approx(f_star, abs=2e-4, rel=2e-5)
+    np.testing.assert_allclose(sol.x, x_star, atol=2e-3)
+
+
+def test_convergence_needs_consecutive_calm_major_iterations():
+    """A problem the first subproblem already solves still runs CALM_MAJORS major iterations
+    before it says converged (one calm major iteration after a poor one is not enough)."""
+    from rtplan.solver.solnp import CALM_MAJORS
+    sol = solve(_problem(), "solnp", **TIGHT)
+    assert sol.status == 0 and CALM_MAJORS >= 2
+    assert sol.extra["major_iterations"] >= CALM_MAJORS

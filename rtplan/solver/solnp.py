@@ -34,6 +34,18 @@ What we changed against Rsolnp and pysolnp (the numbers are on the paper-like ph
     Hessian of an objective's quadratic terms plus I) instead of I.
   * Warm starts: the `Solution` carries multipliers, Hessian, mu, rho and slacks
     (`extra["warm"]`); a solve of the same shape can start from them.
+  * Feasibility restoration: SOLNP stops once ||c|| and the change of f are below tol, which
+    leaves equality residuals of 1e-6 to 1e-4.  A converged solve ends with one Gauss-Newton
+    projection onto the equalities (the minimum-norm step J dx = -eq from one more grouped
+    Jacobian, `_restore_feasibility`), kept only if it lowers the residual, keeps every bound
+    and inequality and leaves f unchanged to within tol; residuals fall to ~1e-9.
+  * Safeguards against SOLNP's known stalls, chosen on the examples' collision phases (five
+    start perturbations of 1e-7 m per example gave final costs up to 2.4 times the median and
+    one failed plan in six): convergence needs the tolerance met in `CALM_MAJORS` consecutive
+    major iterations, not one; a major iteration that more than doubles the objective while
+    the violation grows (the phase-1 step thrown deep into an obstacle) is undone, with y and
+    H reset and rho raised to max(10 rho, 1); a reduced Hessian that rounding made indefinite
+    restarts BFGS from its diagonal instead of ending the solve.
   * Honest status: "converged" needs the tolerance met; the residuals, a stationarity measure
     and the counts are reported; a NaN from the callback is status 2, not a crash; a deadline or
     cancellation is status 3 with the last accepted iterate.
@@ -53,6 +65,12 @@ from . import BudgetExceeded, Problem, Solution, keep_start_if_diverged
 from .fd import Groups, colour_columns, dense_groups, jacobian
 
 _EPS = np.finfo(float).eps
+# Convergence needs the tolerance met in this many consecutive major iterations: one calm major
+# iteration after a poor subproblem is common on the collision phases (measured below).
+CALM_MAJORS = 2
+# A major iteration that more than doubles the objective while the constraint violation grows is
+# undone, at most this many times per solve (see `_solve`).
+MAX_RETREATS = 3
 
 
 class _NonFinite(Exception):
@@ -60,6 +78,10 @@ class _NonFinite(Exception):
 
 
 class _Singular(Exception):
+    pass
+
+
+class _NotPositiveDefinite(_Singular):
     pass
 
 
@@ -143,6 +165,7 @@ class _SOLNP:
         self.n_el = rows.n_el
         self.nit = 0                     # minor iterations (one Jacobian each)
         self.njac = 0
+        self.hessian_resets = 0
         self.x_last = np.asarray(problem.x0, float)   # the last accepted iterate
 
     # ---- functions of p = [s; x] ------------------------------------------------------------
@@ -236,7 +259,7 @@ class _SOLNP:
             try:
                 cf = la.cho_factor(ZH + mu * ZD, lower=True, check_finite=False)
             except la.LinAlgError:
-                raise _Singular("the reduced Hessian approximation is not positive definite") from None
+                raise _NotPositiveDefinite("the reduced Hessian approximation is not positive definite") from None
             u = -Z @ la.cho_solve(cf, gz, check_finite=False)
             pn = p + u
             if np.min(self.gap(pn)) > 0:
@@ -332,7 +355,15 @@ class _SOLNP:
                     Hs = Hs - np.outer(Hd, Hd) / sHs + np.outer(dg, dg) / sy
                     a, c2 = Z.T @ Hd, Z.T @ dg
                     ZH = ZH - np.outer(a, a) / sHs + np.outer(c2, c2) / sy
-            pn, u, mu, d2 = self.step(p, g, ZH, basis, mu)
+            try:
+                pn, u, mu, d2 = self.step(p, g, ZH, basis, mu)
+            except _NotPositiveDefinite:
+                # rounding in the BFGS updates cost H its positive definiteness: restart it from
+                # its diagonal (SOLNP's own reset when a major iteration fails) and retry once
+                Hs = np.diag(np.maximum(np.abs(np.diag(Hs)), 1e-8 * max(1.0, float(np.max(np.abs(np.diag(Hs)))))))
+                ZH = Z.T @ Hs @ Z
+                self.hessian_resets += 1
+                pn, u, mu, d2 = self.step(p, g, ZH, basis, mu)
             last = (g, Hs, u, mu, d2)
             sx, yg = p, g
             p, F, jn, obn = self.line_search(p, pn, j, st, F)
@@ -346,6 +377,33 @@ class _SOLNP:
             y_new = self.multipliers(basis, *last)
         y_out = sf * y_new / sc if self.m else y_new
         return p, F, y_out, sf * Hs, mu
+
+
+def _restore_feasibility(S: _SOLNP, x: np.ndarray) -> np.ndarray:
+    """x moved by the minimum-norm Gauss-Newton step onto eq(x) = 0 that holds every
+    inequality at or beyond its limit on that limit, if the step lowers max|eq|, stays inside
+    the bounds, leaves the inequalities no further outside their limits than x and changes f by
+    at most tol (1 + |f|); otherwise x itself."""
+    F = S.rows(x)
+    f, eq, ineq = S.split(F)
+    viol = float(np.max(np.abs(eq)))
+    if viol <= 1e-10:
+        return x
+    JF = jacobian(S.rows, x, F, S.groups, S.delta, S.p.lb, S.p.ub, S.entries)
+    ilo, ihi = S.lo[:S.m_in], S.hi[:S.m_in]
+    # inequalities at (or beyond) a limit are held there, so the step does not push them out
+    act = np.flatnonzero(np.minimum(ineq - ilo, ihi - ineq) < 1e-6) if S.m_in else np.zeros(0, int)
+    J = np.vstack([JF[S.n_el:S.n_el + S.m_eq], JF[S.n_el + S.m_eq + act]])
+    rhs = np.concatenate([-eq, np.clip(ineq[act], ilo[act], ihi[act]) - ineq[act]])
+    dx = la.lstsq(J, rhs, lapack_driver="gelsd", check_finite=False)[0]
+    xn = x + dx
+    if np.any(xn < S.p.lb) or np.any(xn > S.p.ub):
+        return x
+    fn, eqn, ineqn = S.split(S.rows(xn))
+    out = lambda v: float(max(0.0, np.max(ilo - v), np.max(v - ihi))) if S.m_in else 0.0
+    if (np.max(np.abs(eqn)) < viol and out(ineqn) <= out(ineq) and abs(fn - f) <= S.tol * (1.0 + abs(f))):
+        return xn
+    return x
 
 
 def _stationarity(S: _SOLNP, x: np.ndarray, y: np.ndarray) -> float:
@@ -400,7 +458,7 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
     tol = tolerance
     status, message = 1, "iteration limit reached before the tolerance was met"
     S.x_last = x0
-    it = 0
+    it = calm = retreats = 0
     p = None
     tt = [0.0, 0.0, 0.0]
     y = np.zeros(S.m)
@@ -425,8 +483,17 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
         j = f
         while it < max_major_iter:
             it += 1
+            before = (p.copy(), F, y, H, mu, S.x_last)
             p, F, y, H, mu = S.subproblem(p, F, y, H, mu, rho, max_minor_iter)
             f, eq, ineq = S.split(F)
+            if S.m and retreats < MAX_RETREATS and f > j + max(1.0, abs(j)):
+                viol = float(np.linalg.norm(np.concatenate([eq, ineq - p[:S.m_in]])))
+                if viol > tt[1]:          # diverged: back to the iterate before, a fresh start
+                    p, F, y, H, mu, S.x_last = before   # of y and H and a penalty of at least 10 rho
+                    y, H = np.zeros_like(y), np.diag(np.diag(H))
+                    rho = max(10.0 * rho, 1.0)
+                    retreats += 1
+                    continue
             tt[0] = (j - f) / max(abs(f), 1.0)
             j = f
             if S.m:
@@ -443,8 +510,12 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
                     y, H = np.zeros_like(y), np.diag(np.diag(H))
                 tt[1] = tt[2]
             if math.hypot(tt[0], tt[1]) <= tol:
-                status, message = 0, "converged"
-                break
+                calm += 1
+                if calm >= CALM_MAJORS:
+                    status, message = 0, "converged"
+                    break
+            else:
+                calm = 0
     except BudgetExceeded as e:
         status, message = 3, str(e)
     except _NonFinite:
@@ -452,6 +523,11 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
     except _Singular as e:
         status, message = 1, f"stopped: {e}"
     x = S.x_last
+    if status == 0 and S.m_eq:
+        try:
+            x = _restore_feasibility(S, x)
+        except (BudgetExceeded, _NonFinite):
+            pass                              # keep the converged iterate
     stationarity = _stationarity(S, x, y) if status in (0, 1) else float("nan")
     seconds = time.perf_counter() - t0
     r = problem.residuals(x)
@@ -460,6 +536,7 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
     sol = Solution(x=x, fun=r["fun"], success=status == 0, status=status, message=message, nit=S.nit,
                    nfev=rows.nfev, seconds=seconds, eq_residual=r["eq"], ineq_violation=max(r["ineq"], r["bounds"]),
                    extra={"major_iterations": it, "jacobians": S.njac, "groups": S.groups.count,
+                          "hessian_resets": S.hessian_resets, "retreats": retreats,
                           "stationarity": stationarity,
                           "warm": WarmStart(y.copy(), H.copy(), mu, rho, p[:S.m_in].copy())
                           if status in (0, 1) and p is not None else None})
