@@ -1,4 +1,4 @@
-"""Command line: `rtplan plan`, `rtplan verify`, `rtplan serve`, `rtplan request`, and
+"""Command line: `rtplan plan`, `rtplan verify`, `rtplan serve`, `rtplan request`, `rtplan import`, and
 `rtplan study`, `rtplan plot`, `rtplan animate`, `rtplan export` (see `add_study_commands`).
 
 Exit codes: 0 ok, 1 infeasible or failed (or a plan the verifier rejects), 2 bad input.
@@ -115,6 +115,24 @@ def cmd_request(args) -> int:
     Path(args.output).write_text(json.dumps(plan, indent=1))
     _say(f"status {plan['status']} -> {args.output}" + (f": {plan['message']}" if plan.get("message") else ""))
     return 0 if plan["status"] == "ok" else 1
+
+
+def cmd_import_tpcap(args) -> int:
+    from .tpcap import convert, dumps_toml
+    doc, notes = convert(args.case)
+    text = dumps_toml(doc, notes)
+    if args.output == "-":
+        sys.stdout.write(text)
+        return 0
+    out = Path(args.output or Path(args.case).with_suffix(".toml").name)
+    try:
+        out.write_text(text)
+    except OSError as e:
+        raise ScenarioError(str(out), f"cannot write file ({e.strerror or e})") from None
+    split = sum(1 for n in notes if "split into" in n)
+    _say(f"{Path(args.case).name} -> {out}: {len(doc['obstacles'])} convex obstacles"
+         + (f" ({split} non-convex TPCAP obstacles split into pieces)" if split else ""))
+    return 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -351,6 +369,13 @@ def build_parser() -> argparse.ArgumentParser:
     rq.add_argument("-o", "--output", default="plan.json")
     rq.add_argument("--budget-s", type=float, default=None)
     rq.set_defaults(func=cmd_request)
+    im = sub.add_parser("import", help="convert a scene of a public benchmark to an rtplan.scenario/1 file")
+    imsub = im.add_subparsers(dest="format", required=True)
+    tp = imsub.add_parser("tpcap", help="a TPCAP case (CaseN.csv, B. Li et al., IEEE T-IV 2023); see rtplan/tpcap.py")
+    tp.add_argument("case", help="TPCAP case file (one line of comma-separated numbers)")
+    tp.add_argument("-o", "--output", help="scenario file to write (default: the case's name with .toml, here; "
+                                           "- for standard output)")
+    tp.set_defaults(func=cmd_import_tpcap)
     add_study_commands(sub)
     return ap
 
