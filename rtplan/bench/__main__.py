@@ -1,5 +1,6 @@
-"""python -m rtplan.bench [--cases DIR|FILE ...] [--repeat K] [--out REPORT.json] [--quick] [--skip-phase 4]
-   python -m rtplan.bench compare REPORT ... [--markdown] [--case NAME] [--estimate NAME=SCORE]
+"""python -m rtplan.bench [--cases DIR|FILE|tpcap ...] [--repeat K] [--budget-s S] [--out REPORT.json] [--quick]
+                         [--skip-phase 4]
+   python -m rtplan.bench compare REPORT ... [--markdown] [--case NAME] [--estimate NAME=SCORE] [--statuses]
    python -m rtplan.bench --robustness [--count 50] [--seed 0] [--jobs 1 | --scheduler tcp://HOST:PORT] [--quick]
                           [--out FILE]
    python -m rtplan.bench score
@@ -8,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -17,13 +19,22 @@ def _say(msg: str) -> None:
 
 
 def _cases(items: list[str] | None) -> list[Path]:
-    from .harness import default_cases
+    """Case files: scenario files (.toml, .json), folders of .toml files, TPCAP scenes (.csv), and
+    `tpcap`, the TPCAP scenes of ../shared/data/tpcap (skipped, saying so, where that is absent)."""
+    from .harness import default_cases, tpcap_cases, tpcap_dir
     if not items:
         return default_cases()
     out: list[Path] = []
     for it in items:
         p = Path(it)
-        if p.is_dir():
+        if it == "tpcap" and not p.exists():
+            folder = tpcap_dir()
+            if folder is None:
+                _say("rtplan.bench: tpcap: skipped, the TPCAP scenes are not here (../shared/data/tpcap beside "
+                     "the checkout or the working folder)")
+                continue
+            out += tpcap_cases(folder)
+        elif p.is_dir():
             out += sorted(p.glob("*.toml"))
         elif p.exists():
             out.append(p)
@@ -34,7 +45,8 @@ def _cases(items: list[str] | None) -> list[Path]:
 
 def main_bench(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="python -m rtplan.bench", description="Benchmark the planner on this machine.")
-    ap.add_argument("--cases", nargs="+", help="case files or folders (default: examples/)")
+    ap.add_argument("--cases", nargs="+", help="case files or folders (default: examples/); TPCAP scenes (.csv) "
+                                               "are converted on the fly, `tpcap` names those of ../shared/data/tpcap")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", help="report file (default bench/reports/<label>-<time>.json)")
     ap.add_argument("--quick", action="store_true", help="smallest settings, one repeat: a smoke check "
@@ -53,13 +65,18 @@ def main_bench(argv: list[str]) -> int:
                          "[planner] solver, else solnp); --robustness takes one")
     ap.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                     help="--robustness on this Dask cluster (the study machinery; rows also to OUT.parquet)")
-    ap.add_argument("--budget-s", type=float, default=180.0, help="--robustness: planner budget per yard [s]")
+    ap.add_argument("--budget-s", type=float, default=None,
+                    help="planner budget per run [s] (default: each scenario's own; --robustness: 180 per yard)")
     a = ap.parse_args(argv)
+    if a.budget_s is not None and not (math.isfinite(a.budget_s) and a.budget_s > 0):
+        _say("rtplan.bench: error: --budget-s must be a positive finite number")
+        return 2
     if a.robustness:
         from .robustness import SMOKE, robustness, robustness_on_dask
-        if a.count < 1 or a.jobs < 1 or not a.budget_s > 0:
-            _say("rtplan.bench: error: --count and --jobs must be at least 1, --budget-s positive")
+        if a.count < 1 or a.jobs < 1:
+            _say("rtplan.bench: error: --count and --jobs must be at least 1")
             return 2
+        budget_s = 180.0 if a.budget_s is None else a.budget_s
         if a.solver and len(a.solver) > 1:
             _say("rtplan.bench: error: --robustness takes one --solver")
             return 2
@@ -70,7 +87,7 @@ def main_bench(argv: list[str]) -> int:
         if a.scheduler:
             try:
                 rep = robustness_on_dask(a.scheduler, out.with_suffix(".parquet"), count=a.count, seed=a.seed,
-                                         budget_s=a.budget_s, planner=planner, progress=sys.stderr.isatty())
+                                         budget_s=budget_s, planner=planner, progress=sys.stderr.isatty())
             except ImportError as e:
                 _say(f"rtplan.bench: error: --scheduler needs the study extra (pip install \"rtplan[study]\"): {e}")
                 return 2
@@ -78,32 +95,53 @@ def main_bench(argv: list[str]) -> int:
                 _say(f"rtplan.bench: error: cannot reach the Dask scheduler at {a.scheduler}: {e}")
                 return 1
         else:
-            rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs, budget_s=a.budget_s, planner=planner)
+            rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs, budget_s=budget_s, planner=planner)
         out.write_text(json.dumps(rep, indent=1))
         s = {k: v for k, v in rep.items() if k != "runs"}
         _say(f"robustness: {s['ok_share']:.0%} ok, {s['verified_share_of_ok']:.0%} of ok verified, median "
              f"{s['median_seconds']:.1f} s, worst {s['worst_seconds']:.1f} s -> {out}"
              if s["verified_share_of_ok"] is not None else f"robustness: {s['ok_share']:.0%} ok -> {out}")
         return 0
-    from .harness import run_bench
+    from .harness import load_case, run_bench
+    from .report import render, status_rows
+    from .robustness import default_verifier
+    from rtplan.scenario import ScenarioError
     gb = None
     if a.geekbench_single or a.geekbench_multi:
         gb = {"single": a.geekbench_single, "multi": a.geekbench_multi}
-    rep = run_bench(_cases(a.cases), repeat=1 if a.quick else a.repeat, quick=a.quick, skip_phase=a.skip_phase,
-                    label=a.label, geekbench=gb, jit=not (a.no_jit or a.quick), solvers=a.solver)
+    if a.repeat < 1:
+        _say("rtplan.bench: error: --repeat must be at least 1")
+        return 2
+    cases = _cases(a.cases)
+    if not cases:
+        _say("rtplan.bench: no cases to plan")
+        return 0
+    try:
+        for c in cases:                 # a bad case file is reported before the warm-up, not after it
+            load_case(c)
+    except ScenarioError as e:
+        _say(f"rtplan.bench: error: {e}")
+        return 2
+    found = default_verifier()
+    rep = run_bench(cases, repeat=1 if a.quick else a.repeat, quick=a.quick, skip_phase=a.skip_phase,
+                    label=a.label, geekbench=gb, jit=not (a.no_jit or a.quick), solvers=a.solver,
+                    budget_s=a.budget_s, verifier=str(found) if found else None)
     out = Path(a.out) if a.out else Path("bench/reports") / f"{rep['label']}-{rep['created'][:19].replace(':', '')}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(rep, indent=1))
+    print(render(*status_rows(rep), left=(0, 6)))
     _say(f"bench: report -> {out}")
     return 0
 
 
 def main_compare(argv: list[str]) -> int:
-    from .report import ReportError, backend_rows, compare_rows, load, mismatches, render
+    from .report import ReportError, backend_rows, compare_rows, load, mismatches, render, status_rows
     ap = argparse.ArgumentParser(prog="python -m rtplan.bench compare", description="Compare bench reports.")
     ap.add_argument("reports", nargs="+")
     ap.add_argument("--case", default="paper_like")
     ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--statuses", action="store_true",
+                    help="per case of each report: status, verdicts, median seconds and the reason of a non-ok status")
     ap.add_argument("--backends", action="store_true",
                     help="per case and phase, rtplan's SOLNP beside pysolnp (reports made with --solver solnp pysolnp)")
     ap.add_argument("--estimate", action="append", default=[], metavar="NAME=SCORE",
@@ -118,6 +156,10 @@ def main_compare(argv: list[str]) -> int:
     except (ReportError, ValueError) as e:
         _say(f"rtplan.bench: error: {e}")
         return 2
+    if a.statuses:
+        for r in reps:
+            print(render(*status_rows(r), markdown=a.markdown, left=(0, 6)))
+        return 0
     if a.backends:
         for r in reps:
             print(render(*backend_rows(r), markdown=a.markdown))

@@ -51,12 +51,25 @@ def _stats(xs: list[float]) -> dict:
     return {"min": round(min(xs), 4), "median": round(statistics.median(xs), 4), "max": round(max(xs), 4)}
 
 
+def load_case(path: Path):
+    """(scenario, scenario_sha256, document) of a case file: an rtplan scenario, or a TPCAP scene
+    (.csv) converted on the fly (the hash is then that of the converted TOML text)."""
+    from rtplan.scenario import load_scenario, parse_scenario
+    if path.suffix.lower() == ".csv":
+        from rtplan.tpcap import convert, dumps_toml
+        doc, notes = convert(path)
+        return parse_scenario(doc), hashlib.sha256(dumps_toml(doc, notes).encode()).hexdigest(), doc
+    sc = load_scenario(path)
+    return sc, hashlib.sha256(path.read_bytes()).hexdigest(), sc.source
+
+
 def bench_case(path: Path, repeat: int, quick: bool, skip: tuple[int, ...], progress,
-               solver: str | None = None) -> dict:
+               solver: str | None = None, budget_s: float | None = None, verifier: str | None = None) -> dict:
+    """Plan one case (a warm-up, then `repeat` runs), each run within `budget_s` (default: the
+    scenario's); an `ok` last run is also checked by the independent `verifier` script, if given."""
     from rtplan import runner
     from rtplan.settings import parse_settings
-    from rtplan.scenario import load_scenario
-    sc = load_scenario(path)
+    sc, sha, doc = load_case(path)
     table = dict(sc.planner, **QUICK) if quick else sc.planner
     settings = parse_settings(table)
     if solver:
@@ -64,7 +77,7 @@ def bench_case(path: Path, repeat: int, quick: bool, skip: tuple[int, ...], prog
     runs = []
     for k in range(repeat + 1):
         t0 = time.perf_counter()
-        res = runner.plan(sc, settings, skip_phases=skip)
+        res = runner.plan(sc, settings, budget_s=budget_s, skip_phases=skip)
         sec = time.perf_counter() - t0
         label = "warm-up" if k == 0 else f"run {k}/{repeat}"
         progress(f"bench {path.stem}{' (skip phase 4)' if skip else ''} [{settings.solver.backend}] {label}: "
@@ -84,14 +97,22 @@ def bench_case(path: Path, repeat: int, quick: bool, skip: tuple[int, ...], prog
                            "objective": r0.get("objective"),
                            "violation": max(r0["eq_residual"], r0["ineq_violation"]) if "eq_residual" in r0 else None})
     last = runs[-1][1]
+    independent = None
+    if last.status == "ok" and verifier:
+        from .robustness import verify_independently
+        ok, problems = verify_independently(doc, runner.plan_document(last), verifier)
+        independent = {"executable": ok, "problems": problems}
+        if not ok:
+            progress(f"bench {path.stem}: the independent verifier rejects the ok plan: {'; '.join(problems)}")
     backend = settings.solver.backend
     variant = ("skip-phase-4" if 4 in skip else "full") + ("" if solver in (None, "solnp") else f"-{backend}")
     return {
         "name": path.stem, "file": str(path), "variant": variant, "solver": backend,
-        "scenario_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "scenario_sha256": sha,
         "planner_settings": _jsonable(dataclasses.asdict(settings)),
         "status": last.status, "message": last.message,
         "verified": bool(last.verdict.passed) if last.verdict is not None else False,
+        "independent_verifier": independent,
         "total_seconds": _stats([s for s, _ in runs]), "phases": out_phases,
         "statuses": [r.status for _, r in runs],
     }
@@ -113,10 +134,29 @@ def _jsonable(obj):
     return obj
 
 
+def tpcap_dir() -> Path | None:
+    """../shared/data/tpcap beside the checkout (from the working folder or from this package), if there."""
+    for base in [Path.cwd()] + list(Path(__file__).resolve().parents):
+        cand = base.parent / "shared" / "data" / "tpcap"
+        if cand.is_dir():
+            return cand
+    return None
+
+
+def tpcap_cases(folder: Path) -> list[Path]:
+    """The TPCAP scenes of a folder (CaseN.csv) in case-number order."""
+    def number(p: Path):
+        digits = "".join(c for c in p.stem if c.isdigit())
+        return (int(digits) if digits else 0, p.name)
+    return sorted(folder.glob("*.csv"), key=number)
+
+
 def run_bench(cases: list[Path], repeat: int = 3, quick: bool = False, skip_phase: int | None = None,
               label: str | None = None, geekbench: dict | None = None, jit: bool = True,
-              progress=lambda s: print(s, file=sys.stderr, flush=True), solvers: list[str] | None = None) -> dict:
-    """Plan every case with each backend in `solvers` (default: the scenarios' own) side by side."""
+              progress=lambda s: print(s, file=sys.stderr, flush=True), solvers: list[str] | None = None,
+              budget_s: float | None = None, verifier: str | None = None) -> dict:
+    """Plan every case with each backend in `solvers` (default: the scenarios' own) side by side,
+    each run within `budget_s` (default: the scenario's); `verifier` checks the ok plans."""
     progress("bench: warming up the JIT cache")
     warm_up()
     jit_fig = jit_seconds() if jit else {"compile_s": None, "cache_load_s": None}
@@ -126,9 +166,9 @@ def run_bench(cases: list[Path], repeat: int = 3, quick: bool = False, skip_phas
     results = []
     for c in cases:
         for solver in solvers or [None]:
-            results.append(bench_case(c, repeat, quick, (), progress, solver))
+            results.append(bench_case(c, repeat, quick, (), progress, solver, budget_s, verifier))
             if skip_phase:
-                results.append(bench_case(c, repeat, quick, (skip_phase,), progress, solver))
+                results.append(bench_case(c, repeat, quick, (skip_phase,), progress, solver, budget_s, verifier))
     facts = machine_facts()
     return {
         "schema": SCHEMA,
@@ -138,7 +178,8 @@ def run_bench(cases: list[Path], repeat: int = 3, quick: bool = False, skip_phas
         "cpu_score": score,
         "geekbench6": geekbench,
         "jit": jit_fig,
-        "settings": {"repeat": repeat, "quick": quick, "skip_phase": skip_phase, "solvers": solvers},
+        "settings": {"repeat": repeat, "quick": quick, "skip_phase": skip_phase, "solvers": solvers,
+                     "budget_s": budget_s, "verifier": verifier},
         "cases": results,
     }
 

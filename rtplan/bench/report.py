@@ -157,6 +157,22 @@ def backend_rows(report: dict) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def status_rows(report: dict) -> tuple[list[str], list[list[str]]]:
+    """One row per case and variant: the last run's status, rtplan's dense verdict, the independent
+    verifier's (for an ok plan, where it ran), the median seconds and why a run was not ok."""
+    header = ["case", "variant", "status", "verified", "independent", "median [s]", "reason"]
+    rows = []
+    for c in report["cases"]:
+        ind = c.get("independent_verifier")
+        ind_s = "-" if ind is None else ("accepted" if ind["executable"] else "REJECTED")
+        reason = c.get("message") or ""
+        if ind is not None and not ind["executable"]:
+            reason = "; ".join(ind["problems"]) or "rejected"
+        rows.append([c["name"], c["variant"], c["status"], "yes" if c["verified"] else "no", ind_s,
+                     f"{c['total_seconds']['median']:.2f}", reason or "-"])
+    return header, rows
+
+
 def mismatches(reports: list[dict], case: str = "paper_like") -> list[str]:
     """Why the columns of a comparison may not be comparable: reports from different commits, or
     whose case was a different scenario file (by its SHA-256)."""
@@ -170,11 +186,14 @@ def mismatches(reports: list[dict], case: str = "paper_like") -> list[str]:
     return notes
 
 
-def render(header: list[str], rows: list[list[str]], markdown: bool = False) -> str:
+def render(header: list[str], rows: list[list[str]], markdown: bool = False, left: tuple[int, ...] = (0,)) -> str:
+    """A plain table (the columns in `left` left-aligned, the others right-aligned) or a Markdown one."""
     if markdown:
-        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        cell = lambda x: str(x).replace("|", "\\|")
+        lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(cell(x) for x in r) + " |" for r in rows]
         return "\n".join(lines)
     widths = [max(len(str(x[i])) for x in [header] + rows) for i in range(len(header))]
-    line = lambda r: "  ".join(str(x).ljust(w) if i == 0 else str(x).rjust(w) for i, (x, w) in enumerate(zip(r, widths)))
+    line = lambda r: "  ".join(str(x).ljust(w) if i in left else str(x).rjust(w)
+                               for i, (x, w) in enumerate(zip(r, widths))).rstrip()
     return "\n".join([line(header), "  ".join("-" * w for w in widths)] + [line(r) for r in rows])
