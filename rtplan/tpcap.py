@@ -28,7 +28,7 @@ conversion, and the choices it makes where TPCAP and rtplan differ:
 - headings are wrapped into (-pi, pi] (TPCAP's may be unwrapped; only their value mod 2 pi counts);
 - obstacles keep their vertices and their order (the loader accepts either orientation), except
   where rtplan cannot take them as they stand.  TPCAP's obstacles are meant to be convex, but the
-  published files are not all so: 10 of the 17 cases here have simple non-convex obstacles (most
+  published files are not all so: 9 of the 17 cases here have simple non-convex obstacles (most
   barely, some plainly: darts, L-shaped walls) and case 19 repeats vertices.  Repeated vertices are
   dropped, and a non-convex obstacle is split into convex pieces with its own vertices whose union
   is exactly the obstacle (`convex_pieces`); a comment in the file says which obstacle became which
