@@ -86,6 +86,57 @@ def _phase_record(phase: int, name: str, seconds: float, nodes: int, sol: Soluti
     return rec
 
 
+@dataclass
+class _Run:
+    """One planning run's clock, cancel flag and record of phases: what every step consults."""
+
+    res: PlanResult
+    budget: float
+    deadline: float
+    cancel: threading.Event | None
+    emit: Progress
+
+    def record(self, rec: dict) -> None:
+        self.res.phases.append(rec)
+        self.emit(rec)
+
+    def cancelled(self) -> bool:
+        return self.cancel is not None and self.cancel.is_set()
+
+    def should_stop(self) -> str | None:
+        """Why to stop now (asked inside Phase 1 and the dense check), or None."""
+        if self.cancelled():
+            return "cancelled"
+        return f"time budget of {self.budget:g} s exhausted" if time.monotonic() > self.deadline else None
+
+    def solver_stop(self) -> Callable[[], str | None] | None:
+        """The solver's own cancel test (it watches the deadline itself)."""
+        return (lambda: "cancelled" if self.cancel.is_set() else None) if self.cancel is not None else None
+
+    def check_budget(self, after: str) -> None:
+        if self.cancelled():
+            raise _Stop("failed", f"cancelled after {after}")
+        if time.monotonic() > self.deadline:
+            raise _Stop("failed", f"time budget of {self.budget:g} s exhausted after {after}")
+
+    def phase(self, phase: int, fn, *args) -> tuple[P.Trajectory, Solution]:
+        """Run one of Phases 2-6, record it, and stop the run if its solve cannot go on."""
+        t0 = time.perf_counter()
+        traj, sol = fn(*args)
+        self.record(_phase_record(phase, PHASE_NAMES[phase], time.perf_counter() - t0, len(traj.X), sol))
+        self.res.trajectory, self.res.cost = traj, float(sol.fun)
+        where = f"phase {phase} ({PHASE_NAMES[phase]})"
+        if sol.status == 2:
+            raise _Stop("failed", f"{where}: {sol.message}")
+        if sol.status == 3:
+            if self.cancelled():
+                raise _Stop("failed", f"cancelled in {where}")
+            raise _Stop("failed", f"{where}: {sol.message} ({self.budget:g} s)")
+        if not np.all(np.isfinite(traj.X)) or not np.all(np.isfinite(traj.U)):
+            raise _Stop("failed", f"{where}: non-finite trajectory")
+        return traj, sol
+
+
 def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: float | None = None,
          progress: Progress | None = None, skip_phases: tuple[int, ...] = (),
          cancel: threading.Event | None = None) -> PlanResult:
@@ -97,110 +148,23 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
     settings = settings or scenario.settings
     budget = settings.budget_s if budget_s is None else budget_s
     t_start = time.monotonic()
-    deadline = t_start + budget
     res = PlanResult("failed", "", scenario)
-    emit = progress or (lambda rec: None)
-
-    def record(rec: dict) -> None:
-        res.phases.append(rec)
-        emit(rec)
-
-    def cancelled() -> bool:
-        return cancel is not None and cancel.is_set()
-
-    def should_stop() -> str | None:      # asked inside Phase 1 and the dense check
-        if cancelled():
-            return "cancelled"
-        return f"time budget of {budget:g} s exhausted" if time.monotonic() > deadline else None
-
-    def check_budget(after: str) -> None:
-        if cancelled():
-            raise _Stop("failed", f"cancelled after {after}")
-        if time.monotonic() > deadline:
-            raise _Stop("failed", f"time budget of {budget:g} s exhausted after {after}")
-
-    def run_phase(phase: int, fn, *args):
-        t0 = time.perf_counter()
-        traj, sol = fn(*args)
-        sec = time.perf_counter() - t0
-        record(_phase_record(phase, PHASE_NAMES[phase], sec, len(traj.X), sol))
-        res.trajectory, res.cost = traj, float(sol.fun)
-        if sol.status == 2:
-            raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): {sol.message}")
-        if sol.status == 3:
-            if cancelled():
-                raise _Stop("failed", f"cancelled in phase {phase} ({PHASE_NAMES[phase]})")
-            raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): {sol.message} ({budget:g} s)")
-        if not np.all(np.isfinite(traj.X)) or not np.all(np.isfinite(traj.U)):
-            raise _Stop("failed", f"phase {phase} ({PHASE_NAMES[phase]}): non-finite trajectory")
-        return traj, sol
-
+    run = _Run(res, budget, t_start + budget, cancel, progress or (lambda rec: None))
     try:
         why = precheck(scenario)
         if why:
             raise _Stop("infeasible", why)
-        t0 = time.perf_counter()
-        try:
-            path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=should_stop)
-        except NoPath as e:
-            record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
-            raise _Stop("infeasible", f"phase 1 (path): {e}") from None
-        record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, len(path.points), None,
-                             length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes))
-        check_budget("phase 1")
-        stop = (lambda: "cancelled" if cancel.is_set() else None) if cancel is not None else None
-        ctx = P.make_context(scenario, settings, path, deadline, stop)
-
-        traj, _ = run_phase(2, P.phase2_total_time, ctx)
-        check_budget("phase 2")
-        traj, _ = run_phase(3, P.phase3_velocity, ctx, traj)
-        check_budget("phase 3")
+        path = _phase1(run, scenario, settings)
+        ctx = P.make_context(scenario, settings, path, run.deadline, run.solver_stop())
+        traj, _ = run.phase(2, P.phase2_total_time, ctx)
+        run.check_budget("phase 2")
+        traj, _ = run.phase(3, P.phase3_velocity, ctx, traj)
+        run.check_budget("phase 3")
         if 4 not in skip_phases:
-            traj, _ = run_phase(4, P.phase4_truck, ctx, traj)
-            check_budget("phase 4")
-        traj, _ = run_phase(5, P.phase5_vehicle, ctx, traj)
-        traj5, cost5 = traj, res.cost
-        # Phase 5's own plan is the fallback of a rejected first refinement; it is dense-checked
-        # only when that is needed
-        fallback = functools.cache(lambda: _candidate(scenario, traj5, cost5, should_stop, phase=5))
-        best = None
-        # Phase 6 runs once; further rounds (more nodes, larger margin) only while nothing has passed
-        margins = settings.margins[1:] or settings.margins
-        for r, n in enumerate(settings.refine_nodes):
-            if r > 0 and fallback() is not None:
-                best = fallback()
-                break
-            if time.monotonic() > deadline or cancelled():
-                break
-            margin = margins[min(r, len(margins) - 1)]
-            try:
-                traj6, sol6 = run_phase(6, P.phase6_refine, ctx, traj, n, margin, r + 1)
-                cand = _candidate(scenario, traj6, float(sol6.fun), should_stop)
-            except (_Stop, Stopped) as stop:   # out of time or cancelled: keep Phase 5's plan if it passes
-                try:
-                    kept = fallback()
-                except Stopped:                # no time left to check that either: say where the run stopped
-                    kept = None
-                if kept is None:
-                    raise stop from None
-                break
-            res.phases[-1].update(margin_m=margin, dense_check="passed" if cand else "rejected")
-            emit({"phase": 6, "name": "dense check", "passed": cand is not None})
-            if cand is not None:
-                best = cand
-                break
-            traj = traj6
-        best = best or fallback()
-        if best is None:
-            v = dense_check(scenario, res.trajectory.t, res.trajectory.X, res.trajectory.U[:, 0], res.trajectory.U[:, 1],
-                            should_stop=should_stop)
-            res.verdict = v
-            last = res.phases[-1]
-            why = "" if last.get("converged", True) else (
-                f"phase {last['phase']} ({last['name']}) did not converge ({last['solver_message']}; "
-                f"violation {max(last['eq_residual'], last['ineq_violation']):.1e}) and ")
-            raise _Stop("failed", why + "dense verification rejected every attempt: " + "; ".join(v.problems[:3]))
-        res.trajectory, res.cost, res.verdict = best
+            traj, _ = run.phase(4, P.phase4_truck, ctx, traj)
+            run.check_budget("phase 4")
+        traj, _ = run.phase(5, P.phase5_vehicle, ctx, traj)
+        res.trajectory, res.cost, res.verdict = _refine(run, ctx, traj, float(res.cost))
         res.status, res.message = "ok", ""
     except _Stop as s:
         res.status, res.message = s.status, s.message
@@ -208,6 +172,68 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
         res.status, res.message = "failed", str(s)
     res.seconds = time.monotonic() - t_start
     return res
+
+
+def _phase1(run: _Run, scenario: Scenario, settings: Settings):
+    """Phase 1, recorded; no path is an `infeasible` scenario."""
+    t0 = time.perf_counter()
+    try:
+        path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=run.should_stop)
+    except NoPath as e:
+        run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
+        raise _Stop("infeasible", f"phase 1 (path): {e}") from None
+    run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, len(path.points), None,
+                             length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes))
+    run.check_budget("phase 1")
+    return path
+
+
+def _refine(run: _Run, ctx: P.Context, traj5: P.Trajectory, cost5: float):
+    """Phase 6 rounds until a plan passes the dense check: (trajectory, cost, verdict).
+
+    Phase 6 runs once; further rounds (more nodes, larger margin) only while nothing has passed.
+    Phase 5's own plan is the fallback of a rejected first refinement and is dense-checked only
+    when that is needed.  Raises _Stop("failed") with the dense check's reasons when nothing
+    passes.
+    """
+    scenario, settings = ctx.scenario, ctx.settings
+    fallback = functools.cache(lambda: _candidate(scenario, traj5, cost5, run.should_stop, phase=5))
+    margins = settings.margins[1:] or settings.margins
+    traj = traj5
+    for r, n in enumerate(settings.refine_nodes):
+        if r > 0 and fallback() is not None:
+            return fallback()
+        if time.monotonic() > run.deadline or run.cancelled():
+            break
+        margin = margins[min(r, len(margins) - 1)]
+        try:
+            traj6, sol6 = run.phase(6, P.phase6_refine, ctx, traj, n, margin, r + 1)
+            cand = _candidate(scenario, traj6, float(sol6.fun), run.should_stop)
+        except (_Stop, Stopped) as stop:   # out of time or cancelled: keep Phase 5's plan if it passes
+            try:
+                kept = fallback()
+            except Stopped:                # no time left to check that either: say where the run stopped
+                kept = None
+            if kept is None:
+                raise stop from None
+            return kept
+        run.res.phases[-1].update(margin_m=margin, dense_check="passed" if cand else "rejected")
+        run.emit({"phase": 6, "name": "dense check", "passed": cand is not None})
+        if cand is not None:
+            return cand
+        traj = traj6
+    best = fallback()
+    if best is not None:
+        return best
+    last_traj = run.res.trajectory
+    v = dense_check(scenario, last_traj.t, last_traj.X, last_traj.U[:, 0], last_traj.U[:, 1],
+                    should_stop=run.should_stop)
+    run.res.verdict = v
+    last = run.res.phases[-1]
+    why = "" if last.get("converged", True) else (
+        f"phase {last['phase']} ({last['name']}) did not converge ({last['solver_message']}; "
+        f"violation {max(last['eq_residual'], last['ineq_violation']):.1e}) and ")
+    raise _Stop("failed", why + "dense verification rejected every attempt: " + "; ".join(v.problems[:3]))
 
 
 def warm_up() -> float:
