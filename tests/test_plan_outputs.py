@@ -13,7 +13,7 @@ import reference as ref
 from conftest import REPO
 import rtplan
 from rtplan import runner
-from rtplan.animate import Animator, animate, render_frame, sample_times
+from rtplan.animate import Animator, animate, sample_times
 from rtplan.cli import main
 from rtplan.export import csv_header
 from rtplan.planfile import read_plan

@@ -23,7 +23,7 @@ from rtplan import runner  # noqa: E402
 from rtplan.cli import main  # noqa: E402
 from rtplan.scenario import parse_scenario  # noqa: E402
 from rtplan.study.execute import run_study  # noqa: E402
-from rtplan.study.spec import RunOptions, SpecError, build_tasks, parse_spec  # noqa: E402
+from rtplan.study.spec import SpecError, build_tasks, parse_spec  # noqa: E402
 
 cloudpickle.register_pickle_by_value(study_fakes)
 

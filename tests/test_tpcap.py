@@ -298,7 +298,7 @@ def test_default_output_and_stdout(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["import", "tpcap", str(src)]) == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"rtplan: Case77.csv -> Case77.toml: 3 convex obstacles (1 non-convex TPCAP obstacles split into pieces)"]
+    assert err == ["rtplan: Case77.csv -> Case77.toml: 3 convex obstacles (1 non-convex TPCAP obstacles split into pieces)"]
     assert main(["import", "tpcap", str(src), "-o", "-"]) == 0
     assert capsys.readouterr().out == (tmp_path / "Case77.toml").read_text()
     assert tomllib.loads((tmp_path / "Case77.toml").read_text())["name"] == "TPCAP Case77"
