@@ -1,7 +1,7 @@
 """python -m rtplan.bench [--cases DIR|FILE ...] [--repeat K] [--out REPORT.json] [--quick] [--skip-phase 4]
    python -m rtplan.bench compare REPORT ... [--markdown] [--case NAME] [--estimate NAME=SCORE]
    python -m rtplan.bench --robustness [--count 50] [--seed 0] [--jobs 1 | --scheduler tcp://HOST:PORT] [--quick]
-                          [--out FILE]
+                          [--family kind|hard|all] [--out FILE]
    python -m rtplan.bench score
 """
 from __future__ import annotations
@@ -54,9 +54,11 @@ def main_bench(argv: list[str]) -> int:
     ap.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                     help="--robustness on this Dask cluster (the study machinery; rows also to OUT.parquet)")
     ap.add_argument("--budget-s", type=float, default=180.0, help="--robustness: planner budget per yard [s]")
+    ap.add_argument("--family", choices=["kind", "hard", "all"], default="kind",
+                    help="--robustness: which random yards (rtplan.scenarios.random, .hard, or both: --count each)")
     a = ap.parse_args(argv)
     if a.robustness:
-        from .robustness import SMOKE, robustness, robustness_on_dask
+        from .robustness import SMOKE, robustness, robustness_on_dask, summary_lines
         if a.count < 1 or a.jobs < 1 or not a.budget_s > 0:
             _say("rtplan.bench: error: --count and --jobs must be at least 1, --budget-s positive")
             return 2
@@ -65,12 +67,14 @@ def main_bench(argv: list[str]) -> int:
             return 2
         solver = a.solver[0] if a.solver else None
         planner = dict(SMOKE if a.quick else {}, **({"solver": solver} if solver else {})) or None
-        out = Path(a.out or f"bench/reports/robustness-seed{a.seed}-n{a.count}{'-' + solver if solver else ''}.json")
+        fam = "" if a.family == "kind" else f"-{a.family}"
+        out = Path(a.out or f"bench/reports/robustness{fam}-seed{a.seed}-n{a.count}{'-' + solver if solver else ''}.json")
         out.parent.mkdir(parents=True, exist_ok=True)
         if a.scheduler:
             try:
                 rep = robustness_on_dask(a.scheduler, out.with_suffix(".parquet"), count=a.count, seed=a.seed,
-                                         budget_s=a.budget_s, planner=planner, progress=sys.stderr.isatty())
+                                         budget_s=a.budget_s, planner=planner, progress=sys.stderr.isatty(),
+                                         family=a.family)
             except ImportError as e:
                 _say(f"rtplan.bench: error: --scheduler needs the study extra (pip install \"rtplan[study]\"): {e}")
                 return 2
@@ -78,12 +82,18 @@ def main_bench(argv: list[str]) -> int:
                 _say(f"rtplan.bench: error: cannot reach the Dask scheduler at {a.scheduler}: {e}")
                 return 1
         else:
-            rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs, budget_s=a.budget_s, planner=planner)
+            rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs, budget_s=a.budget_s, planner=planner,
+                             family=a.family)
         out.write_text(json.dumps(rep, indent=1))
         s = {k: v for k, v in rep.items() if k != "runs"}
-        _say(f"robustness: {s['ok_share']:.0%} ok, {s['verified_share_of_ok']:.0%} of ok verified, median "
-             f"{s['median_seconds']:.1f} s, worst {s['worst_seconds']:.1f} s -> {out}"
-             if s["verified_share_of_ok"] is not None else f"robustness: {s['ok_share']:.0%} ok -> {out}")
+        if s["ok_share"] is None:
+            _say(f"robustness: no yard of known feasibility -> {out}")
+        else:
+            _say(f"robustness: {s['ok_share']:.0%} ok, {s['verified_share_of_ok']:.0%} of ok verified, median "
+                 f"{s['median_seconds']:.1f} s, worst {s['worst_seconds']:.1f} s -> {out}"
+                 if s["verified_share_of_ok"] is not None else f"robustness: {s['ok_share']:.0%} ok -> {out}")
+        for line in summary_lines(rep):
+            _say(line)
         return 0
     from .harness import run_bench
     gb = None

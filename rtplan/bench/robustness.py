@@ -1,6 +1,13 @@
-"""Robustness benchmark: plan many seeded random yards (rtplan.scenarios.random) and report the
-share that plan `ok`, the share of `ok` plans the independent verifier accepts, and the median
-and worst planning time.
+"""Robustness benchmark: plan many seeded random yards and report the share that plan `ok`, the
+share of `ok` plans the independent verifier accepts, and the median and worst planning time,
+overall, by family and by trailer count.
+
+Two families of yards (`family`): "kind" (rtplan.scenarios.random: a walled slot at heading 0,
+rectangles around a corridor, straight starts) and "hard" (rtplan.scenarios.hard: irregular
+polygons, any heading, parallel/perpendicular/angled slots, narrow passages, articulated starts,
+off-axle hitches); "all" plans both, `count` yards each.  A hard yard whose forward feasibility
+the generator could not establish is not planned: its row has status "unknown" and it counts in
+neither the ok nor the failed yards (`unknown_feasibility`).
 
 Two ways to run the same yards: `robustness` plans them in local processes (`--jobs`), and
 `robustness_on_dask` sends them through the study machinery (rtplan.study) to a Dask cluster
@@ -33,11 +40,30 @@ def default_verifier() -> Path | None:
 SMOKE = {"nodes": 6, "refine_nodes": [8], "kg": 2}
 
 
-def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, planner: dict | None = None) -> dict:
+FAMILIES = ("kind", "hard")
+
+
+def yard(family: str, seed: int, n_trailers: int) -> tuple[dict, dict]:
+    """(scenario document, row fields) of one robustness yard; the fields name the family and,
+    for a hard yard, its slot kind and whether it is forward-feasible by construction."""
+    if family == "hard":
+        from rtplan.scenarios.hard import hard_yard
+        y = hard_yard(seed, n_trailers)
+        return y.doc, {"family": "hard", "slot": y.slot, "feasible": y.forward_feasible}
+    if family != "kind":
+        raise ValueError(f"family must be one of {', '.join(FAMILIES)}, got {family!r}")
+    from rtplan.scenarios.random import random_scenario
+    return random_scenario(seed, n_trailers), {"family": "kind"}
+
+
+def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, planner: dict | None = None,
+            family: str = "kind") -> dict:
     from rtplan.runner import plan, plan_document
     from rtplan.scenario import parse_scenario
-    from rtplan.scenarios.random import random_scenario
-    doc = random_scenario(seed, n_trailers)
+    doc, meta = yard(family, seed, n_trailers)
+    if not meta.get("feasible", True):
+        return {"seed": seed, "trailers": n_trailers, "status": "unknown", **meta, "seconds": 0.0,
+                "message": "not planned: the generator could not establish forward feasibility"}
     if planner:
         doc["planner"] = dict(planner)
     sc = parse_scenario(doc)
@@ -46,9 +72,12 @@ def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, p
         res = plan(sc, budget_s=budget_s)
     except Exception as e:          # a bug, not a planning outcome: count it as a failure and say so
         return {"seed": seed, "trailers": n_trailers, "status": "error", "message": f"{type(e).__name__}: {e}",
-                "seconds": round(time.perf_counter() - t0, 3)}
+                "seconds": round(time.perf_counter() - t0, 3), **meta}
     sec = time.perf_counter() - t0
-    out = {"seed": seed, "trailers": n_trailers, "status": res.status, "message": res.message, "seconds": round(sec, 3)}
+    out = {"seed": seed, "trailers": n_trailers, "status": res.status, "message": res.message, "seconds": round(sec, 3),
+           **meta}
+    if res.phases:
+        out["phase"] = res.phases[-1]["phase"]       # where the run ended (a failure's phase)
     if res.status == "ok" and verifier:
         out["verified"], out["verifier_problems"] = verify_independently(doc, plan_document(res), verifier)
     return out
@@ -68,46 +97,119 @@ def verify_independently(scenario_doc: dict, plan_doc: dict, verifier: str) -> t
     return bool(rep.get("executable")), list(rep.get("problems", []))[:3]
 
 
+def families_of(family: str) -> tuple[str, ...]:
+    if family == "all":
+        return FAMILIES
+    if family not in FAMILIES:
+        raise ValueError(f"family must be one of kind, hard, all, got {family!r}")
+    return (family,)
+
+
 def robustness(count: int = 50, seed: int = 0, jobs: int = 1, verifier: str | None = None, budget_s: float = 180.0,
-               progress=lambda s: print(s, file=sys.stderr, flush=True), planner: dict | None = None) -> dict:
+               progress=lambda s: print(s, file=sys.stderr, flush=True), planner: dict | None = None,
+               family: str = "kind") -> dict:
+    """Plan `count` yards of each family in `family` (kind, hard or all) in `jobs` processes."""
+    fams = families_of(family)
     if verifier is None:
         found = default_verifier()
         verifier = str(found) if found else None
-    tasks = [(seed * 100_000 + i, i % 4) for i in range(count)]
+    tasks = [(fam, seed * 100_000 + i, i % 4) for fam in fams for i in range(count)]
     rows = []
     with ProcessPoolExecutor(max_workers=jobs) as ex:
-        futs = [ex.submit(run_one, s, n, verifier, budget_s, planner) for s, n in tasks]
+        futs = [ex.submit(run_one, s, n, verifier, budget_s, planner, fam) for fam, s, n in tasks]
         for f in futs:
             r = f.result()
             rows.append(r)
-            progress(f"robustness {len(rows)}/{count}: seed {r['seed']} ({r['trailers']} trailers) {r['status']}"
+            progress(f"robustness {len(rows)}/{len(tasks)}: {r['family']} seed {r['seed']} ({r['trailers']} trailers"
+                     + (f", {r['slot']} slot" if "slot" in r else "") + f") {r['status']}"
                      f" {r['seconds']:.1f} s" + (f" verified={r['verified']}" if "verified" in r else "")
                      + (f" - {r['message']}" if r["message"] else ""))
-    return summarise(rows, count, seed, verifier is not None, jobs=jobs)
+    return summarise(rows, len(tasks), seed, verifier is not None, jobs=jobs, family=family)
+
+
+def _figures(rows: list[dict]) -> dict:
+    """ok share (of the yards not counted apart), verified share of ok, median and worst seconds."""
+    judged = [r for r in rows if r["status"] != "unknown"]
+    ok = [r for r in judged if r["status"] == "ok"]
+    checked = [r for r in ok if r.get("verified") is not None]
+    secs = np.array([r["seconds"] for r in judged]) if judged else np.zeros(0)
+    return {"count": len(judged), "ok": len(ok), "ok_share": len(ok) / len(judged) if judged else None,
+            "unknown_feasibility": len(rows) - len(judged),
+            "verified": sum(bool(r["verified"]) for r in checked), "rejected": sum(not r["verified"] for r in checked),
+            "verified_share_of_ok": (sum(bool(r["verified"]) for r in checked) / len(checked)) if checked else None,
+            "median_seconds": float(np.median(secs)) if len(secs) else None,
+            "worst_seconds": float(secs.max()) if len(secs) else None}
+
+
+def _by(rows: list[dict], key: str, values) -> dict:
+    out = {}
+    for v in values:
+        sub = [r for r in rows if r.get(key) == v]
+        f = _figures(sub)
+        out[str(v)] = {"ok": f["ok"], "count": f["count"], "ok_share": f["ok_share"],
+                       "unknown_feasibility": f["unknown_feasibility"]}
+    return out
 
 
 def summarise(rows: list[dict], count: int, seed: int, verifier: bool, **extra) -> dict:
     """The rtplan.robustness/1 report of planned yards (rows: seed, trailers, status, message,
-    seconds and, for ok plans the verifier checked, verified)."""
-    ok = [r for r in rows if r["status"] == "ok"]
-    secs = np.array([r["seconds"] for r in rows])
-    checked = [r for r in ok if r.get("verified") is not None]
+    seconds, family (default kind), for hard yards slot and feasible, and, for ok plans the
+    verifier checked, verified).  Rows with status "unknown" (a hard yard whose feasibility is not
+    established) count in no share; `count` is the number of rows."""
+    from rtplan.scenarios.hard import SLOTS
+    for r in rows:
+        r.setdefault("family", "kind")
+    total = _figures(rows)
+    by_family = {}
+    for fam in FAMILIES:
+        sub = [r for r in rows if r["family"] == fam]
+        if sub:
+            by_family[fam] = dict(_figures(sub), by_trailers=_by(sub, "trailers", range(4)))
+            if fam == "hard":
+                by_family[fam]["by_slot"] = _by(sub, "slot", SLOTS)
     return {
         "schema": "rtplan.robustness/1", "count": count, "seed": seed, **extra,
-        "ok_share": len(ok) / count,
-        "verified_share_of_ok": (sum(bool(r["verified"]) for r in checked) / len(checked)) if checked else None,
+        "ok_share": total["ok_share"],
+        "verified_share_of_ok": total["verified_share_of_ok"],
         "verifier": verifier,
-        "median_seconds": float(np.median(secs)), "worst_seconds": float(secs.max()),
+        "median_seconds": total["median_seconds"], "worst_seconds": total["worst_seconds"],
         "by_trailers": {str(n): {"ok": sum(1 for r in rows if r["trailers"] == n and r["status"] == "ok"),
-                                 "count": sum(1 for r in rows if r["trailers"] == n)} for n in range(4)},
+                                 "count": sum(1 for r in rows if r["trailers"] == n and r["status"] != "unknown")}
+                        for n in range(4)},
+        "unknown_feasibility": total["unknown_feasibility"],
+        "by_family": by_family,
         "runs": rows,
     }
 
 
+def summary_lines(rep: dict) -> list[str]:
+    """The printed summary: one line per family, then its ok rate by trailer count (and slot)."""
+    out = []
+    pct = lambda x: "-" if x is None else f"{x:.0%}"
+    for fam, f in rep.get("by_family", {}).items():
+        line = (f"robustness {fam}: {f['ok']}/{f['count']} ok ({pct(f['ok_share'])})")
+        if f["verified_share_of_ok"] is not None:
+            line += f", {f['verified']}/{f['verified'] + f['rejected']} of ok verified"
+        if f["median_seconds"] is not None:
+            line += f", median {f['median_seconds']:.1f} s, worst {f['worst_seconds']:.1f} s"
+        if f["unknown_feasibility"]:
+            line += f"; {f['unknown_feasibility']} yard(s) of unknown feasibility counted apart"
+        out.append(line)
+        line = "  ok by trailers: " + ", ".join(f"{n}: {b['ok']}/{b['count']}" for n, b in f["by_trailers"].items()
+                                              if b["count"])
+        if "by_slot" in f:
+            line += "; by slot: " + ", ".join(f"{k} {b['ok']}/{b['count']}" for k, b in f["by_slot"].items() if b["count"])
+        out.append(line)
+    return out
+
+
 def robustness_on_dask(scheduler: str, table: Path, count: int = 50, seed: int = 0, verifier: str | None = None,
-                       budget_s: float = 180.0, planner: dict | None = None, progress: bool = False) -> dict:
+                       budget_s: float = 180.0, planner: dict | None = None, progress: bool = False,
+                       family: str = "kind") -> dict:
     """The same yards as `robustness`, planned on the Dask cluster at `scheduler` through the
-    study machinery (timeouts, retries, error rows); the rows also go to the Parquet `table`."""
+    study machinery (timeouts, retries, error rows); the rows also go to the Parquet `table`.
+    A hard yard of unknown feasibility is planned there too (the study plans what it is given),
+    but its row is reported as "unknown", like `robustness`'s."""
     import pandas as pd
     from distributed import Client
     from rtplan.study.execute import run_study
@@ -116,7 +218,7 @@ def robustness_on_dask(scheduler: str, table: Path, count: int = 50, seed: int =
         found = default_verifier()
         verifier = str(found) if found else None
     study = parse_spec({"schema": "rtplan.study/1", "name": f"robustness seed {seed}",
-                        "base": {"random": {"count": count, "seed": seed}},
+                        "base": {"random": {"count": count, "seed": seed, "family": family}},
                         "planner": dict(planner or {}, budget_s=budget_s),
                         "run": {"verify": verifier is not None, "timeout_s": budget_s + 60.0}})
     with Client(scheduler, timeout=20) as client:
@@ -125,10 +227,13 @@ def robustness_on_dask(scheduler: str, table: Path, count: int = 50, seed: int =
     rows = []
     for r in df.itertuples(index=False):
         secs = r.total_seconds if pd.notna(r.total_seconds) else r.task_seconds
+        fam = "hard" if str(r.base).startswith("hard:") else "kind"
         row = {"seed": int(r.seed), "trailers": int(r.trailers), "status": r.status, "message": r.message or "",
-               "seconds": round(float(secs), 3)}
-        if r.status == "ok" and pd.notna(r.independent_verified):
+               "seconds": round(float(secs), 3), **yard(fam, int(r.seed), int(r.trailers))[1]}
+        if not row.get("feasible", True):
+            row.update(status="unknown", message="the generator could not establish forward feasibility")
+        elif r.status == "ok" and pd.notna(r.independent_verified):
             row["verified"] = bool(r.independent_verified)
         rows.append(row)
-    return summarise(rows, count, seed, verifier is not None, scheduler=scheduler, workers=out.workers,
-                     table=str(table), tasks_per_minute=out.tasks_per_minute)
+    return summarise(rows, len(rows), seed, verifier is not None, scheduler=scheduler, workers=out.workers,
+                     table=str(table), tasks_per_minute=out.tasks_per_minute, family=family)

@@ -9,6 +9,7 @@ A study is a set of base scenarios times a set of variations::
     scenario = "yard.toml"      #   one scenario file (relative to this file)
     # folder = "yards/"         #   every *.toml and *.json scenario in a folder
     # random = {count = 200, seed = 0, trailers = [0, 1, 2, 3]}   # rtplan.scenarios.random yards
+    #   (family = "hard": rtplan.scenarios.hard's yards instead; "all": both, count yards each)
 
     [planner]                   # optional: merged into every scenario's [planner] table
     nodes = 20
@@ -61,6 +62,8 @@ from ..scenario import ScenarioError, read_document
 
 SCHEMA = "rtplan.study/1"
 SCENARIO_KEYS = ("name", "motion", "vehicle", "start", "goal", "workspace", "obstacles", "planner")
+FAMILIES = ("kind", "hard")                      # random yard families (base.random.family)
+FAMILY_LABEL = {"kind": "random", "hard": "hard"}  # their base labels' prefix
 DEFAULT_TRAILER = {"length": 2.6, "hitch_offset": 0.0, "front_overhang": 1.8, "rear_overhang": 0.5, "width": 1.6}
 
 
@@ -72,10 +75,11 @@ class SpecError(ScenarioError):
 class Base:
     """One base scenario: a document, or a random yard's seed (generated per trailer count)."""
 
-    label: str                          # file name, or "random:<seed>"
+    label: str                          # file name, or "random:<seed>" ("hard:<seed>" for the hard family)
     doc: dict | None = None
     seed: int | None = None
     trailers: int | None = None         # random yards: the family's trailer count for this seed
+    family: str = "kind"                # random yards: "kind" (rtplan.scenarios.random) or "hard"
 
 
 @dataclass(frozen=True)
@@ -200,7 +204,7 @@ def _bases(base: dict, folder: Path) -> list[Base]:
     if kind == "random":
         r = base["random"]
         _expect(isinstance(r, dict), "base.random", "must be a table {count = N, seed = S, trailers = [...]}")
-        unknown = set(r) - {"count", "seed", "trailers"}
+        unknown = set(r) - {"count", "seed", "trailers", "family"}
         _expect(not unknown, f"base.random.{sorted(unknown)[0] if unknown else ''}", "unknown key")
         count, seed = r.get("count"), r.get("seed", 0)
         _expect(isinstance(count, int) and not isinstance(count, bool) and count > 0, "base.random.count",
@@ -211,8 +215,11 @@ def _bases(base: dict, folder: Path) -> list[Base]:
         _expect(isinstance(cyc, list) and cyc and all(isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= 3
                                                       for n in cyc), "base.random.trailers",
                 "must be a non-empty list of trailer counts 0-3")
+        fam = r.get("family", "kind")
+        _expect(fam in FAMILIES + ("all",), "base.random.family", f"must be one of kind, hard, all, got {fam!r}")
         # the robustness bench's seeds: seed * 100000 + i, trailer counts in turn
-        return [Base(f"random:{seed * 100_000 + i}", None, seed * 100_000 + i, cyc[i % len(cyc)]) for i in range(count)]
+        return [Base(f"{FAMILY_LABEL[f]}:{seed * 100_000 + i}", None, seed * 100_000 + i, cyc[i % len(cyc)], f)
+                for f in (FAMILIES if fam == "all" else (fam,)) for i in range(count)]
     val = base[kind]
     _expect(isinstance(val, str) and val != "", f"base.{kind}", "must be a path")
     p = Path(val) if Path(val).is_absolute() else folder / val
@@ -360,10 +367,12 @@ def scenario_for(base: Base, variation: dict[str, Any], planner: dict[str, Any],
                  scaled: frozenset[str] = frozenset()) -> dict[str, Any]:
     """The scenario document of one base under one variation (keys in `scaled` multiply the
     base value); KeyError says why the variation does not apply."""
+    from ..scenarios.hard import hard_scenario
     from ..scenarios.random import random_scenario
     n = variation.get("trailers")
     if base.doc is None:
-        doc = random_scenario(base.seed, int(n) if n is not None else base.trailers)
+        gen = hard_scenario if base.family == "hard" else random_scenario
+        doc = gen(base.seed, int(n) if n is not None else base.trailers)
     else:
         doc = copy.deepcopy(base.doc)
         if n is not None:
