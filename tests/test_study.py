@@ -195,6 +195,23 @@ def test_robustness_bench_through_the_study_machinery(tmp_path, client):
     assert rep["ok_share"] == (df["status"] == "ok").mean()
 
 
+def test_robustness_bench_on_the_hard_family_through_the_study_machinery(tmp_path, client):
+    from rtplan.bench.__main__ import main as bench
+    from rtplan.scenarios.hard import hard_yard
+    out = tmp_path / "rob.json"
+    assert bench(["--robustness", "--family", "hard", "--count", "2", "--quick", "--scheduler",
+                  client.scheduler.address, "--out", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["family"] == "hard" and set(rep["by_family"]) == {"hard"}
+    assert [(r["seed"], r["trailers"], r["family"]) for r in rep["runs"]] == [(0, 0, "hard"), (1, 1, "hard")]
+    assert [r["slot"] for r in rep["runs"]] == [hard_yard(0, 0).slot, hard_yard(1, 1).slot]
+    df = pd.read_parquet(out.with_suffix(".parquet"))
+    for r in df.itertuples():
+        sc = json.loads(r.scenario_json)
+        assert {k: v for k, v in sc.items() if k != "planner"} == hard_yard(int(r.seed), int(r.trailers)).doc
+    assert rep["by_family"]["hard"]["ok"] == (df["status"] == "ok").sum()
+
+
 # ---------------------------------------------------------------------------------------------
 # the spec (no cluster)
 
