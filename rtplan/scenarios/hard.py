@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 import shapely.affinity
+import shapely.geometry
 
 SLOTS = ("perpendicular", "angled", "parallel")
 DT_NODE = 0.1           # witness node spacing [s]
@@ -375,11 +376,11 @@ def _draw(rng: np.random.Generator, n: int, slot: str):
     gpoly = _rect(centre, e, goal["length"], goal["width"])
     if not all(gpoly.buffer(-GOAL_SPARE).contains(b) for b in body_polygons(p, fin)):
         problems.append("the witness's final footprint is not inside the goal")
-    aisle = np.array([math.cos(X_at(w, t_slot)[3]), math.sin(X_at(w, t_slot)[3])])
+    aisle = np.array([math.cos(_state_at(w, t_slot)[3]), math.sin(_state_at(w, t_slot)[3])])
     return v, p, s0, w, goal, gpoly, side, aisle, problems
 
 
-def X_at(w: dict, t: float) -> np.ndarray:
+def _state_at(w: dict, t: float) -> np.ndarray:
     """The witness's state at the node nearest time t."""
     return w["X"][int(np.argmin(np.abs(w["t"] - t)))]
 
