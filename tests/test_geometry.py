@@ -39,6 +39,10 @@ def convex_polygons(draw):
     P = np.array(hull.exterior.coords[:-1])
     e = np.roll(P, -1, 0) - P
     assume(np.all(np.hypot(*e.T) > 1e-3))
+    # strictly convex and simple, as the scenario loader demands (hulls of points with subnormal
+    # coordinates can keep a collinear vertex that folds an edge back over another)
+    turn = e[:, 0] * np.roll(e, -1, 0)[:, 1] - e[:, 1] * np.roll(e, -1, 0)[:, 0]
+    assume(np.all(turn > 1e-9) and shapely.Polygon(P).is_valid)
     return P
 
 
