@@ -321,3 +321,18 @@ def test_convergence_needs_consecutive_calm_major_iterations():
     sol = solve(_problem(), "solnp", **TIGHT)
     assert sol.status == 0 and CALM_MAJORS >= 2
     assert sol.extra["major_iterations"] >= CALM_MAJORS
+
+
+def test_interior_step_recovers_from_a_vanishing_levenberg_parameter():
+    """SOLNP divides mu by ten at every minor iteration; after many calm ones it can reach
+    1e-55 (seen on three_trailers' Phase 3).  The interior step must still find a step that stays
+    inside the bounds when the Newton step would leave them, instead of giving up."""
+    from rtplan.solver.solnp import _Rows, _SOLNP
+    problem = Problem(lambda x: (float(x @ x), np.zeros(0), np.zeros(0)), np.array([0.5, 0.5]),
+                      np.zeros(2), np.ones(2), np.zeros(0), np.zeros(0), 0)
+    S = _SOLNP(problem, _Rows(problem, None, None), 1e-6, 1e-4)
+    p = np.array([0.5, 0.5])
+    g = np.array([100.0, -100.0])                  # the plain Newton step lands far outside [0, 1]^2
+    pn, u, mu, _ = S.step(p, g, np.eye(2), S.null_space(np.zeros((0, 2))), 1e-55)
+    assert np.all(pn > 0) and np.all(pn < 1)
+    assert u[0] < 0 < u[1]                         # still a descent direction

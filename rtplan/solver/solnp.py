@@ -71,6 +71,10 @@ CALM_MAJORS = 2
 # A major iteration that more than doubles the objective while the constraint violation grows is
 # undone, at most this many times per solve (see `_solve`).
 MAX_RETREATS = 3
+# Floor of the Levenberg parameter: SOLNP divides mu by ten at every minor iteration, and after a
+# hundred calm ones (mu ~ 1e-55 was seen) sixty tripling trials can no longer grow it back to a
+# step that stays inside the bounds ("no interior step found" on three_trailers' Phase 3).
+_MU_MIN = 1e-14
 
 
 class _NonFinite(Exception):
@@ -254,7 +258,7 @@ class _SOLNP:
         d2 = 1.0 / (self.gap(p) + math.sqrt(_EPS)) ** 2
         ZD = (Z.T * d2) @ Z
         gz = Z.T @ g
-        mu = mu / 10.0
+        mu = max(mu / 10.0, _MU_MIN)
         for _ in range(60):
             try:
                 cf = la.cho_factor(ZH + mu * ZD, lower=True, check_finite=False)
