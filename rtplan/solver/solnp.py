@@ -492,8 +492,9 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
             f, eq, ineq = S.split(F)
             if S.m and retreats < MAX_RETREATS and f > j + max(1.0, abs(j)):
                 viol = float(np.linalg.norm(np.concatenate([eq, ineq - p[:S.m_in]])))
-                if viol > tt[1]:          # diverged: back to the iterate before, a fresh start
-                    p, F, y, H, mu, S.x_last = before   # of y and H and a penalty of at least 10 rho
+                if viol > tt[1]:
+                    # diverged: back to the iterate before, with fresh y and H and more penalty
+                    p, F, y, H, mu, S.x_last = before
                     y, H = np.zeros_like(y), np.diag(np.diag(H))
                     rho = max(10.0 * rho, 1.0)
                     retreats += 1
