@@ -229,7 +229,8 @@ def _check_numbers(doc: dict) -> None:
 # ---------------------------------------------------------------------------------------------
 
 def parse_scenario(doc: dict[str, Any]) -> Scenario:
-    """Validate a scenario document (the parsed TOML/JSON) and build the `Scenario`."""
+    """Validate a scenario document (the parsed TOML/JSON) and build the `Scenario`: one parser
+    per table, then the checks that tie tables together."""
     if not isinstance(doc, dict):
         raise ScenarioError("<document>", "must be a table")
     _check_numbers(doc)
@@ -242,8 +243,24 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
     motion = doc.get("motion", "forward")
     if motion not in MOTIONS:
         raise ScenarioError("motion", f"must be one of {', '.join(MOTIONS)}, got {motion!r}")
+    vehicle = _parse_vehicle(_table(doc, "vehicle", ""))
+    start = _parse_start(_table(doc, "start", ""), vehicle)
+    goal = _parse_goal(_table(doc, "goal", ""))
+    workspace = _parse_workspace(_table(doc, "workspace", "")) if "workspace" in doc else None
+    _check_fit(vehicle, start, goal, workspace)
+    obstacles = _parse_obstacles(doc.get("obstacles", []))
+    planner = doc.get("planner", {})
+    if not isinstance(planner, dict):
+        raise ScenarioError("planner", "must be a table")
+    try:
+        settings = parse_settings(planner)
+    except SettingsError as e:
+        raise ScenarioError(f"planner.{e.args[0]}", e.args[1]) from None
+    return Scenario(name, motion, vehicle, start, goal, workspace, obstacles, planner, doc, settings)
 
-    v = _table(doc, "vehicle", "")
+
+def _parse_vehicle(v: dict) -> Vehicle:
+    """[vehicle], its [vehicle.truck] and up to three [[vehicle.trailers]]."""
     _unknown(v, {"steer_time_constant", "max_steer", "max_speed", "max_articulation", "truck", "trailers"}, "vehicle.")
     tau = _number(v, "steer_time_constant", "vehicle.", positive=True)
     max_steer = _angle_bound(v, "max_steer", "vehicle.")
@@ -278,53 +295,60 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
         if coupling not in COUPLINGS:
             raise ScenarioError(p + "coupling", f"must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
         fifth_wheel.append(coupling == "fifth_wheel")
-    vehicle = Vehicle(tau, max_steer, max_speed, max_art, d0, np.array(a), np.array(d),
-                      np.array(back), np.array(front), np.array(width), np.array(fifth_wheel, bool))
+    return Vehicle(tau, max_steer, max_speed, max_art, d0, np.array(a), np.array(d),
+                   np.array(back), np.array(front), np.array(width), np.array(fifth_wheel, bool))
 
-    s = _table(doc, "start", "")
+
+def _parse_start(s: dict, vehicle: Vehicle) -> np.ndarray:
+    """[start] as the state [x, y, steer, heading, articulation...] within the vehicle's bounds."""
+    n = vehicle.n_trailers
     _unknown(s, {"x", "y", "heading", "steer", "articulation"}, "start.")
-    art = s.get("articulation", [0.0] * len(d))
+    art = s.get("articulation", [0.0] * n)
     if not isinstance(art, list):
         raise ScenarioError("start.articulation", "must be an array of numbers")
-    if len(art) != len(d):
-        raise ScenarioError("start.articulation", f"needs one angle per trailer ({len(d)}), got {len(art)}")
+    if len(art) != n:
+        raise ScenarioError("start.articulation", f"needs one angle per trailer ({n}), got {len(art)}")
     art_vals = [_number({f"[{i}]": x}, f"[{i}]", "start.articulation") for i, x in enumerate(art)]
     steer = _number(s, "steer", "start.", 0.0)
-    if abs(steer) > max_steer:
-        raise ScenarioError("start.steer", f"|{steer:g}| exceeds vehicle.max_steer {max_steer:g}")
+    if abs(steer) > vehicle.max_steer:
+        raise ScenarioError("start.steer", f"|{steer:g}| exceeds vehicle.max_steer {vehicle.max_steer:g}")
     for i, phi in enumerate(art_vals):
-        if abs(phi) > max_art:
-            raise ScenarioError(f"start.articulation[{i}]", f"|{phi:g}| exceeds vehicle.max_articulation {max_art:g}")
-    start = np.array([_number(s, "x", "start."), _number(s, "y", "start."), steer,
-                      _number(s, "heading", "start.")] + art_vals)
+        if abs(phi) > vehicle.max_articulation:
+            raise ScenarioError(f"start.articulation[{i}]",
+                                f"|{phi:g}| exceeds vehicle.max_articulation {vehicle.max_articulation:g}")
+    return np.array([_number(s, "x", "start."), _number(s, "y", "start."), steer,
+                     _number(s, "heading", "start.")] + art_vals)
 
-    g = _table(doc, "goal", "")
+
+def _parse_goal(g: dict) -> Goal:
     _unknown(g, {"x", "y", "heading", "length", "width", "heading_tolerance"}, "goal.")
     htol = _number(g, "heading_tolerance", "goal.", math.pi / 2, positive=True)
     if htol > math.pi:
         raise ScenarioError("goal.heading_tolerance", f"must be at most pi, got {htol:g}")
-    goal = Goal(_number(g, "x", "goal."), _number(g, "y", "goal."), _number(g, "heading", "goal.", 0.0),
+    return Goal(_number(g, "x", "goal."), _number(g, "y", "goal."), _number(g, "heading", "goal.", 0.0),
                 _number(g, "length", "goal.", positive=True), _number(g, "width", "goal.", positive=True), htol)
 
-    workspace = None
-    if "workspace" in doc:
-        w = _table(doc, "workspace", "")
-        _unknown(w, {"x", "y"}, "workspace.")
-        lim = []
-        for k in ("x", "y"):
-            if k not in w:
-                raise ScenarioError(f"workspace.{k}", "missing required key")
-            r = w[k]
-            if (not isinstance(r, list) or len(r) != 2
-                    or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in r)):
-                raise ScenarioError(f"workspace.{k}", "must be a pair of numbers [min, max]")
-            if not all(math.isfinite(c) for c in r):
-                raise ScenarioError(f"workspace.{k}", "must be finite")
-            if not r[0] < r[1]:
-                raise ScenarioError(f"workspace.{k}", f"min must be below max, got {r}")
-            lim += [float(r[0]), float(r[1])]
-        workspace = tuple(lim)
 
+def _parse_workspace(w: dict) -> tuple[float, float, float, float]:
+    _unknown(w, {"x", "y"}, "workspace.")
+    lim = []
+    for k in ("x", "y"):
+        if k not in w:
+            raise ScenarioError(f"workspace.{k}", "missing required key")
+        r = w[k]
+        if (not isinstance(r, list) or len(r) != 2
+                or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in r)):
+            raise ScenarioError(f"workspace.{k}", "must be a pair of numbers [min, max]")
+        if not all(math.isfinite(c) for c in r):
+            raise ScenarioError(f"workspace.{k}", "must be finite")
+        if not r[0] < r[1]:
+            raise ScenarioError(f"workspace.{k}", f"min must be below max, got {r}")
+        lim += [float(r[0]), float(r[1])]
+    return tuple(lim)
+
+
+def _check_fit(vehicle: Vehicle, start: np.ndarray, goal: Goal, workspace) -> None:
+    """The goal area holds the straightened vehicle and R0 starts inside the workspace."""
     rear, front_ext = vehicle.straight_extent()
     if rear + front_ext >= goal.length:
         raise ScenarioError("goal.length", f"{goal.length:g} m cannot hold the straightened vehicle "
@@ -334,10 +358,11 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
     if workspace is not None and not (workspace[0] < start[0] < workspace[1] and workspace[2] < start[1] < workspace[3]):
         raise ScenarioError("start", f"R0 at ({start[0]:g}, {start[1]:g}) lies outside the workspace")
 
-    obstacles = []
-    obs = doc.get("obstacles", [])
+
+def _parse_obstacles(obs) -> list[np.ndarray]:
     if not isinstance(obs, list):
         raise ScenarioError("obstacles", "must be an array of tables")
+    obstacles = []
     for i, o in enumerate(obs):
         if not isinstance(o, dict):
             raise ScenarioError(f"obstacles[{i}]", "must be a table")
@@ -345,15 +370,7 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
         if "vertices" not in o:
             raise ScenarioError(f"obstacles[{i}].vertices", "missing required key")
         obstacles.append(_polygon(o["vertices"], f"obstacles[{i}].vertices"))
-
-    planner = doc.get("planner", {})
-    if not isinstance(planner, dict):
-        raise ScenarioError("planner", "must be a table")
-    try:
-        settings = parse_settings(planner)
-    except SettingsError as e:
-        raise ScenarioError(f"planner.{e.args[0]}", e.args[1]) from None
-    return Scenario(name, motion, vehicle, start, goal, workspace, obstacles, planner, doc, settings)
+    return obstacles
 
 
 def read_document(path: str | Path) -> dict[str, Any]:
