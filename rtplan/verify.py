@@ -65,20 +65,41 @@ def body_polygons(scenario: Scenario, states: np.ndarray) -> np.ndarray:
 
 def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray, u2: np.ndarray,
                 dt: float = 0.01, max_drift: float = 0.3, should_stop: ShouldStop | None = None) -> Verdict:
-    """Check a plan given by node times t, planned node states X (n, ns) and controls u1, u2.
+    """Check a plan given by node times t, planned node states X (n, ns) and controls u1, u2:
+    its controls, the re-simulated motion (drift, steering, articulation), every body's contacts
+    every `dt` seconds, and the final pose.
 
     Raises `stopping.Stopped` when `should_stop` asks to stop."""
-    v = scenario.vehicle
-    probs: list[str] = []
-    fig: dict = {}
     t = np.asarray(t, float)
     if len(t) < 2 or np.any(np.diff(t) <= 0) or abs(t[0]) > 1e-9:
         return Verdict(False, ["node times must start at 0 and increase"])
     if not (np.all(np.isfinite(X)) and np.all(np.isfinite(u1)) and np.all(np.isfinite(u2))):
         return Verdict(False, ["trajectory holds non-finite numbers"])
+    probs = _control_problems(scenario, X, u1, u2)
+    fig: dict = {}
+    ts = np.arange(0.0, t[-1] + 1e-12, dt)
+    if ts[-1] < t[-1]:
+        ts = np.append(ts, t[-1])
+    all_t = np.union1d(ts, t)
+    S = resimulate(scenario, t, u1, u2, all_t, should_stop)
+    if not np.all(np.isfinite(S)):
+        return Verdict(False, probs + ["re-simulation diverged (non-finite states)"])
+    sim_nodes = S[np.searchsorted(all_t, t)]
+    dense = S[np.searchsorted(all_t, ts)]
+    probs += _motion_problems(scenario, X, sim_nodes, dense, max_drift, fig)
+    contact_probs, last = _contact_problems(scenario, ts, dense, fig, should_stop)
+    probs += contact_probs
+    probs += _final_problems(scenario, dense[-1], last, fig)
+    fig["samples"] = int(len(dense))
+    return Verdict(not probs, probs, fig, ts, dense, sim_nodes)
+
+
+def _control_problems(scenario: Scenario, X: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> list[str]:
+    """The start state, the control bounds, zero end speeds and the motion's direction."""
+    v, tol = scenario.vehicle, 1e-6
+    probs = []
     if np.max(np.abs(X[0] - scenario.start)) > 1e-3:
         probs.append("first node is not the start state")
-    tol = 1e-6
     if np.max(np.abs(u1)) > v.max_speed + tol:
         probs.append(f"speed {np.max(np.abs(u1)):.4f} exceeds {v.max_speed}")
     if np.max(np.abs(u2)) > v.max_steer + tol:
@@ -89,28 +110,33 @@ def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray
         probs.append("motion is 'forward' but the plan reverses")
     if scenario.motion == "reverse" and np.max(u1) > tol:
         probs.append("motion is 'reverse' but the plan drives forward")
+    return probs
 
-    ts = np.arange(0.0, t[-1] + 1e-12, dt)
-    if ts[-1] < t[-1]:
-        ts = np.append(ts, t[-1])
-    all_t = np.union1d(ts, t)
-    S = resimulate(scenario, t, u1, u2, all_t, should_stop)
-    if not np.all(np.isfinite(S)):
-        return Verdict(False, probs + ["re-simulation diverged (non-finite states)"])
-    node_rows = np.searchsorted(all_t, t)
-    sim_nodes = S[node_rows]
+
+def _motion_problems(scenario: Scenario, X: np.ndarray, sim_nodes: np.ndarray, dense: np.ndarray,
+                     max_drift: float, fig: dict) -> list[str]:
+    """Drift of the planned nodes from the re-simulated motion; steering and articulation bounds
+    between the nodes."""
+    v = scenario.vehicle
+    probs = []
     drift = np.hypot(sim_nodes[:, 0] - X[:, 0], sim_nodes[:, 1] - X[:, 1])
     fig["max_node_drift_m"] = float(drift.max())
     if drift.max() > max_drift:
         probs.append(f"re-simulated motion leaves the planned nodes by {drift.max():.3f} m (> {max_drift} m)")
-    dense = S[np.searchsorted(all_t, ts)]
     fig["max_steer"] = float(np.max(np.abs(dense[:, 2])))
     fig["max_articulation"] = float(np.max(np.abs(dense[:, 4:]))) if v.n_trailers else 0.0
     if fig["max_steer"] > v.max_steer + 1e-3:
         probs.append(f"steering reaches {fig['max_steer']:.4f} rad (> {v.max_steer:.4f})")
     if v.n_trailers and fig["max_articulation"] > v.max_articulation + 1e-3:
         probs.append(f"articulation reaches {fig['max_articulation']:.4f} rad (> {v.max_articulation:.4f})")
+    return probs
 
+
+def _contact_problems(scenario: Scenario, ts: np.ndarray, dense: np.ndarray, fig: dict,
+                      should_stop: ShouldStop | None) -> tuple[list[str], np.ndarray]:
+    """Every body against every obstacle, the workspace and the other bodies at every sample, in
+    chunks of CHUNK samples.  Returns the problems and the last sample's body polygons."""
+    v = scenario.vehicle
     m, nb = len(dense), 1 + v.n_trailers
     obst = np.array([shapely.Polygon(o) for o in scenario.obstacles], dtype=object)
     hits: list[str] = []          # the first five body/obstacle contacts, in time order
@@ -142,23 +168,26 @@ def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray
                         t_overlap[(i, j)] = ts[lo + int(np.argmax(area > 1e-6))]
         last = polys[-1]
     fig["min_clearance_m"] = min_clear if len(obst) else None
-    probs += hits
+    probs = hits
     if n_hits > 5:
         probs.append(f"... {n_hits - 5} more body/obstacle contacts")
     if t_out is not None:
         probs.append(f"t={t_out:.2f}s a body leaves the workspace")
     for (i, j), tt in sorted(t_overlap.items()):
         probs.append(f"t={tt:.2f}s bodies {i} and {j} overlap")
+    return probs, last
 
+
+def _final_problems(scenario: Scenario, final: np.ndarray, last_polys: np.ndarray, fig: dict) -> list[str]:
+    """The final footprint inside the goal area and the final heading within its tolerance."""
     g = scenario.goal
+    probs = []
     goal = shapely.Polygon(g.polygon()).buffer(1e-6)
-    final = dense[-1]
-    if not all(goal.contains(p) for p in last):
+    if not all(goal.contains(p) for p in last_polys):
         probs.append("final footprint (re-simulated) is not inside the goal area")
     herr = abs((final[3] - g.heading + math.pi) % (2 * math.pi) - math.pi)
     fig["final_heading_error"] = float(herr)
     if herr > g.heading_tolerance + 1e-6:
         probs.append(f"final heading error {herr:.3f} rad exceeds {g.heading_tolerance:.3f}")
     fig["final_pose"] = {"x": float(final[0]), "y": float(final[1]), "heading": float(final[3])}
-    fig["samples"] = int(m)
-    return Verdict(not probs, probs, fig, ts, dense, sim_nodes)
+    return probs
