@@ -45,6 +45,8 @@ def test_kernel(benchmark, name, impl):
     fn()                                   # compile / warm
     benchmark.group = name
     benchmark(fn)
+    if benchmark.stats is None:            # --benchmark-disable: the call ran once, nothing was timed
+        return
     RESULTS.setdefault(name, {})[impl] = benchmark.stats.stats.min
     if len(RESULTS[name]) == 2:
         r = RESULTS[name]
