@@ -336,3 +336,36 @@ def test_interior_step_recovers_from_a_vanishing_levenberg_parameter():
     pn, u, mu, _ = S.step(p, g, np.eye(2), S.null_space(np.zeros((0, 2))), 1e-55)
     assert np.all(pn > 0) and np.all(pn < 1)
     assert u[0] < 0 < u[1]                         # still a descent direction
+
+
+def test_pinned_solve_is_exact_where_the_reduced_matrix_is_singular_in_floating_point():
+    """A variable 1e-9 from its bound gives a Levenberg weight ~1e17: ZH + Z'diag(w)Z is then
+    singular in double precision, and the interior step solves it by the Woodbury identity with
+    that variable's term apart.  Checked against exact rational arithmetic."""
+    from fractions import Fraction
+    from rtplan.solver.solnp import _pinned_solve
+    rng = np.random.default_rng(3)
+    Z = np.linalg.qr(rng.normal(size=(7, 4)))[0]
+    B = rng.normal(size=(4, 4))
+    ZH = B @ B.T + 0.1 * np.eye(4)
+    w = np.array([1.0, 2.0, 3.7e17, 0.5, 1.0, 4.0, 2.5e16])
+    r = rng.normal(size=4)
+    M = ZH + (Z.T * w) @ Z
+    # exact solve of the same (double-rounded inputs) system by Gaussian elimination in rationals
+    Zf = [[Fraction(x) for x in row] for row in Z]
+    Mf = [[Fraction(ZH[i, j]) + sum(Fraction(w[k]) * Zf[k][i] * Zf[k][j] for k in range(7)) for j in range(4)]
+          for i in range(4)]
+    bf = [Fraction(x) for x in r]
+    for c in range(4):
+        for i in range(c + 1, 4):
+            f = Mf[i][c] / Mf[c][c]
+            Mf[i] = [a - f * b for a, b in zip(Mf[i], Mf[c])]
+            bf[i] -= f * bf[c]
+    xf = [Fraction(0)] * 4
+    for i in reversed(range(4)):
+        xf[i] = (bf[i] - sum(Mf[i][j] * xf[j] for j in range(i + 1, 4))) / Mf[i][i]
+    exact = np.array([float(x) for x in xf])
+    got = _pinned_solve(ZH, Z, w, r)
+    np.testing.assert_allclose(got, exact, rtol=1e-6, atol=1e-12 * np.max(np.abs(exact)))
+    naive = np.linalg.solve(M, r)                      # what a plain solve makes of it
+    assert not np.allclose(naive, exact, rtol=1e-6)

@@ -251,7 +251,9 @@ class _SOLNP:
 
         Solved in the null space of A (u = Z w), with the reduced Hessian ZH = Z'HZ kept by the
         caller: each mu trial factors only the (N - m)-square ZH + mu Z'D^2Z; Rsolnp factors the
-        full N-square matrix and solves with all m constraints in every trial.
+        full N-square matrix and solves with all m constraints in every trial.  When a variable
+        sits within ~1e-9 of its bound, mu D^2 ~ 1e17 makes that sum singular in floating point;
+        the trial is then solved with those variables' terms apart (`_pinned_solve`).
         Returns (p + u, u, mu, D^2) (the last three for `multipliers`).
         """
         Z = basis[0]
@@ -262,9 +264,9 @@ class _SOLNP:
         for _ in range(60):
             try:
                 cf = la.cho_factor(ZH + mu * ZD, lower=True, check_finite=False)
+                u = -Z @ la.cho_solve(cf, gz, check_finite=False)
             except la.LinAlgError:
-                raise _NotPositiveDefinite("the reduced Hessian approximation is not positive definite") from None
-            u = -Z @ la.cho_solve(cf, gz, check_finite=False)
+                u = -Z @ _pinned_solve(ZH, Z, mu * d2, gz)
             pn = p + u
             if np.min(self.gap(pn)) > 0:
                 return pn, u, mu, d2
@@ -425,6 +427,28 @@ def _stationarity(S: _SOLNP, x: np.ndarray, y: np.ndarray) -> float:
     free = np.minimum(x - lb, ub - x) > 1e-3 * np.maximum(1.0, ub - lb)     # SOLNP stays strictly inside
     scale = max(1.0, float(np.max(np.abs(g)))) if g.size else 1.0
     return float(np.max(np.abs(r[free])) / scale) if free.any() else 0.0
+
+
+def _pinned_solve(ZH: np.ndarray, Z: np.ndarray, w: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """(ZH + Z' diag(w) Z)^-1 r when a few weights w (the pinned variables P: those near their
+    bounds, w > 1e8) are so large that the reduced matrix is singular in floating point.
+
+    By the Woodbury identity with M0 = ZH + Z_F' diag(w_F) Z_F over the other variables F and
+    Z_P the pinned rows of Z:  M^-1 r = M0^-1 r - X (diag(1/w_P) + Z_P X)^-1 Z_P M0^-1 r,
+    X = M0^-1 Z_P'.  Only well-scaled matrices are factored; the huge weights enter as 1/w_P.
+    """
+    P = w > 1e8
+    if not P.any():
+        raise _NotPositiveDefinite("the reduced Hessian approximation is not positive definite")
+    ZF, ZP = Z[~P], Z[P]
+    try:
+        cf = la.cho_factor(ZH + (ZF.T * w[~P]) @ ZF, lower=True, check_finite=False)
+        X = la.cho_solve(cf, ZP.T, check_finite=False)
+        v = la.cho_solve(cf, r, check_finite=False)
+        C = np.diag(1.0 / w[P]) + ZP @ X
+        return v - X @ la.solve(C, ZP @ v, assume_a="pos", check_finite=False)
+    except la.LinAlgError:
+        raise _NotPositiveDefinite("the reduced Hessian approximation is not positive definite") from None
 
 
 def _least_squares(G: np.ndarray, rhs: np.ndarray, B: np.ndarray) -> np.ndarray:
