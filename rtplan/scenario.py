@@ -39,6 +39,9 @@ class ScenarioError(ValueError):
         self.rule = rule
         super().__init__(one_line(f"{key}: {rule}"))
 
+    def __reduce__(self):          # picklable, so it can cross a process pool
+        return (ScenarioError, (self.key, self.rule))
+
 
 @dataclass(frozen=True)
 class Vehicle:

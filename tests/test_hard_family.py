@@ -191,3 +191,20 @@ def test_a_few_hard_yards_plan_with_a_status_and_ok_plans_verify(tmp_path):
         if r["status"] == "ok" and VERIFIER.exists():
             assert r["verified"] is True, r.get("verifier_problems")
     assert rep["by_family"]["hard"]["ok"] == sum(r["status"] == "ok" for r in rep["runs"])
+
+
+@pytest.mark.parametrize("seed,n_trailers", [(141, 1), (190, 2)])
+def test_rounded_obstacles_stay_convex(seed, n_trailers):
+    """Rounding vertices to the millimetre once made an obstacle reflex at a vertex (these two of
+    the bench's 200 yards): every yard must load."""
+    from rtplan.bench.robustness import yard
+    from rtplan.scenario import parse_scenario
+    parse_scenario(yard("hard", seed, n_trailers)[0])
+
+
+def test_a_scenario_error_crosses_a_process_boundary():
+    """A worker's ScenarioError must unpickle in the parent (it broke the whole process pool)."""
+    import pickle
+    from rtplan.scenario import ScenarioError
+    e = pickle.loads(pickle.dumps(ScenarioError("obstacles[5].vertices", "must be convex")))
+    assert isinstance(e, ScenarioError) and str(e) == "obstacles[5].vertices: must be convex"

@@ -59,14 +59,18 @@ def yard(family: str, seed: int, n_trailers: int) -> tuple[dict, dict]:
 def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, planner: dict | None = None,
             family: str = "kind") -> dict:
     from rtplan.runner import plan, plan_document
-    from rtplan.scenario import parse_scenario
+    from rtplan.scenario import ScenarioError, parse_scenario
     doc, meta = yard(family, seed, n_trailers)
     if not meta.get("feasible", True):
         return {"seed": seed, "trailers": n_trailers, "status": "unknown", **meta, "seconds": 0.0,
                 "message": "not planned: the generator could not establish forward feasibility"}
     if planner:
         doc["planner"] = dict(planner)
-    sc = parse_scenario(doc)
+    try:
+        sc = parse_scenario(doc)
+    except ScenarioError as e:      # a generator bug, not a planning outcome: say so, keep going
+        return {"seed": seed, "trailers": n_trailers, "status": "error", "message": f"invalid yard: {e}",
+                "seconds": 0.0, **meta}
     t0 = time.perf_counter()
     try:
         res = plan(sc, budget_s=budget_s)

@@ -349,9 +349,15 @@ def _slot_obstacles(rng, slot: str, side: float, goal: dict, aisle_dir, keep, gw
 
 
 def _orient(poly: shapely.Polygon) -> list[list[float]]:
-    """Vertices counter-clockwise, rounded to mm, without the closing repeat."""
+    """Vertices counter-clockwise, rounded to mm, without the closing repeat.
+
+    The hull is taken again after rounding: moving two close vertices by half a millimetre can
+    make a convex polygon reflex at one of them (seeds 141 and 190 of the bench's yards were
+    refused by the loader as non-convex)."""
     poly = shapely.geometry.polygon.orient(shapely.Polygon(poly.exterior.coords).simplify(1e-6), 1.0)
-    return [[round(x, 3), round(y, 3)] for x, y in poly.exterior.coords[:-1]]
+    pts = [(round(x, 3), round(y, 3)) for x, y in poly.exterior.coords[:-1]]
+    hull = shapely.geometry.polygon.orient(shapely.convex_hull(shapely.MultiPoint(pts)), 1.0)
+    return [[x, y] for x, y in hull.exterior.coords[:-1]]
 
 
 # ---------------------------------------------------------------------------------------------
