@@ -446,7 +446,9 @@ def _pinned_solve(ZH: np.ndarray, Z: np.ndarray, w: np.ndarray, r: np.ndarray) -
         X = la.cho_solve(cf, ZP.T, check_finite=False)
         v = la.cho_solve(cf, r, check_finite=False)
         C = np.diag(1.0 / w[P]) + ZP @ X
-        return v - X @ la.solve(C, ZP @ v, assume_a="pos", check_finite=False)
+        # C is positive definite but nearly singular when several pinned rows of Z are nearly
+        # dependent; its least-squares solution is then the limit in which they do not move
+        return v - X @ la.lstsq(C, ZP @ v, lapack_driver="gelsd", check_finite=False)[0]
     except la.LinAlgError:
         raise _NotPositiveDefinite("the reduced Hessian approximation is not positive definite") from None
 
