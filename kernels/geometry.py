@@ -504,3 +504,22 @@ def goal_coordinates(rects, cx, cy, heading):
             out[4 * b + k, 0] = px * ex + py * ey
             out[4 * b + k, 1] = -px * ey + py * ex
     return out
+
+
+@njit(cache=True)
+def nearest_approach(states, a, d, back, front, width, V, offs, edges):
+    """(distance, sample, body, obstacle) of the closest body-obstacle pair over all sampled
+    states: the smallest `rect_obstacle_distance` (negative inside), to find where a plan comes
+    nearest so that an exact polygon test can measure it there."""
+    nb = back.shape[0]
+    fr = np.empty((nb, 6))
+    best, bm, bb, bo = np.inf, -1, -1, -1
+    for m in range(states.shape[0]):
+        body_frames_into(states[m], a, d, back, front, width, fr)
+        for b in range(nb):
+            for o in range(offs.shape[0] - 1):
+                sd = rect_obstacle_distance(fr[b, 0], fr[b, 1], fr[b, 2], fr[b, 3], fr[b, 4], fr[b, 5], V, edges,
+                                            offs[o], offs[o + 1] - offs[o], best)
+                if sd < best:
+                    best, bm, bb, bo = sd, m, b, o
+    return best, bm, bb, bo

@@ -24,7 +24,7 @@ import numpy as np
 import shapely
 
 from . import kernels as K
-from .scenario import Scenario
+from .scenario import Scenario, pack_obstacles
 from .stopping import ShouldStop, check
 
 CHUNK = 2000              # dense samples per batch of polygon tests
@@ -140,7 +140,7 @@ def _contact_problems(scenario: Scenario, ts: np.ndarray, dense: np.ndarray, fig
     m, nb = len(dense), 1 + v.n_trailers
     obst = np.array([shapely.Polygon(o) for o in scenario.obstacles], dtype=object)
     hits: list[str] = []          # the first five body/obstacle contacts, in time order
-    n_hits, min_clear, t_out = 0, math.inf, None
+    n_hits, t_out = 0, None
     t_overlap: dict[tuple[int, int], float] = {}
     for lo in range(0, m, CHUNK):
         check(should_stop, WHERE)
@@ -149,8 +149,6 @@ def _contact_problems(scenario: Scenario, ts: np.ndarray, dense: np.ndarray, fig
         if len(obst):
             flat = polys.ravel()
             hit = shapely.intersects(flat[:, None], obst[None, :]).reshape(k, nb, len(obst))
-            dist = shapely.distance(flat[:, None], obst[None, :]).reshape(k, nb, len(obst))
-            min_clear = min(min_clear, float(dist.min()))
             for i, b, o in np.argwhere(hit)[:5 - len(hits)]:
                 hits.append(f"t={ts[lo + i]:.2f}s body {b} hits obstacle {o}")
             n_hits += int(hit.sum())
@@ -167,7 +165,7 @@ def _contact_problems(scenario: Scenario, ts: np.ndarray, dense: np.ndarray, fig
                     if np.any(area > 1e-6):
                         t_overlap[(i, j)] = ts[lo + int(np.argmax(area > 1e-6))]
         last = polys[-1]
-    fig["min_clearance_m"] = min_clear if len(obst) else None
+    fig["min_clearance_m"] = _min_clearance(scenario, dense) if len(obst) else None
     probs = hits
     if n_hits > 5:
         probs.append(f"... {n_hits - 5} more body/obstacle contacts")
@@ -176,6 +174,16 @@ def _contact_problems(scenario: Scenario, ts: np.ndarray, dense: np.ndarray, fig
     for (i, j), tt in sorted(t_overlap.items()):
         probs.append(f"t={tt:.2f}s bodies {i} and {j} overlap")
     return probs, last
+
+
+def _min_clearance(scenario: Scenario, dense: np.ndarray) -> float:
+    """The smallest body-obstacle distance over the samples (0 where they touch): the kernels find
+    the nearest pair (`kernels.nearest_approach`), shapely measures it exactly."""
+    v = scenario.vehicle
+    o = pack_obstacles(scenario.obstacles)
+    _, m, b, i = K.nearest_approach(np.ascontiguousarray(dense), v.a, v.d, v.back, v.front, v.width, o.V, o.offs,
+                                    o.edges)
+    return float(shapely.distance(body_polygons(scenario, dense[m:m + 1])[0][b], shapely.Polygon(scenario.obstacles[i])))
 
 
 def _final_problems(scenario: Scenario, final: np.ndarray, last_polys: np.ndarray, fig: dict) -> list[str]:

@@ -183,3 +183,24 @@ def test_a_fifth_wheel_pair_may_overlap_in_the_dense_check(tmp_path, coupling):
     require_verifier()
     rep = _shared(tmp_path, d, _plan_doc(sc, *plan))
     assert rep["executable"] == v.passed, rep["problems"]
+
+
+def test_min_clearance_is_the_brute_force_shapely_minimum(paper_like):
+    """The dense check's clearance figure (the kernels find the nearest pair, shapely measures it)
+    equals shapely's distance minimised over every body, obstacle and sample."""
+    import shapely
+    from rtplan.verify import _min_clearance, body_polygons
+    rng = np.random.default_rng(5)
+    sc = paper_like
+    states = np.tile(sc.start, (300, 1))
+    states[:, 0] = rng.uniform(2, 48, 300)
+    states[:, 1] = rng.uniform(2, 38, 300)
+    states[:, 3] = rng.uniform(-np.pi, np.pi, 300)
+    states[:, 4:] = rng.uniform(-0.8, 0.8, (300, sc.vehicle.n_trailers))
+    polys = body_polygons(sc, states).ravel()
+    obst = np.array([shapely.Polygon(o) for o in sc.obstacles], dtype=object)
+    brute = float(shapely.distance(polys[:, None], obst[None, :]).min())
+    assert _min_clearance(sc, states) == pytest.approx(brute, abs=1e-9)
+    apart = states[[int(np.argmax(shapely.distance(polys.reshape(300, -1)[:, :1], obst[None, :]).min(axis=1)))]]
+    far = float(shapely.distance(body_polygons(sc, apart).ravel()[:, None], obst[None, :]).min())
+    assert _min_clearance(sc, apart) == pytest.approx(far, abs=1e-9)
