@@ -26,6 +26,16 @@ from numba import njit
 
 
 @njit(cache=True)
+def _towed_axle(rx, ry, th, a_prev, d, phi):
+    """Axle midpoint and heading of the body towed by the one at (rx, ry, th):
+    hitch Q = R - a_prev e(th);  theta' = th - phi;  R' = Q - d e(theta')."""
+    qx = rx - a_prev * math.cos(th)
+    qy = ry - a_prev * math.sin(th)
+    th = th - phi
+    return qx - d * math.cos(th), qy - d * math.sin(th), th
+
+
+@njit(cache=True)
 def footprints_into(s, a, d, back, front, width, out):
     """Rectangles of the truck and each trailer for state s = [x, y, phi0, theta0, phi_1..].
 
@@ -38,11 +48,7 @@ def footprints_into(s, a, d, back, front, width, out):
     th = s[3]
     for i in range(nb):
         if i > 0:
-            qx = rx - a[i - 1] * math.cos(th)
-            qy = ry - a[i - 1] * math.sin(th)
-            th = th - s[3 + i]
-            rx = qx - d[i - 1] * math.cos(th)
-            ry = qy - d[i - 1] * math.sin(th)
+            rx, ry, th = _towed_axle(rx, ry, th, a[i - 1], d[i - 1], s[3 + i])
         ex = math.cos(th)
         ey = math.sin(th)
         hw = 0.5 * width[i]
@@ -414,11 +420,7 @@ def body_frames_into(s, a, d, back, front, width, out):
     th = s[3]
     for i in range(back.shape[0]):
         if i > 0:
-            qx = rx - a[i - 1] * math.cos(th)
-            qy = ry - a[i - 1] * math.sin(th)
-            th = th - s[3 + i]
-            rx = qx - d[i - 1] * math.cos(th)
-            ry = qy - d[i - 1] * math.sin(th)
+            rx, ry, th = _towed_axle(rx, ry, th, a[i - 1], d[i - 1], s[3 + i])
         ex = math.cos(th)
         ey = math.sin(th)
         mid = 0.5 * (back[i] + front[i])

@@ -46,12 +46,19 @@ def convex_polygons(draw):
     return P
 
 
+def _vehicle_state(s, n):
+    """A state from seven numbers in [-1, 1] and the geometry (a, d, back, front, width) of a
+    truck with n trailers, off-axle hitches included."""
+    state = np.array([s[0] * 20, s[1] * 20, s[2], s[3] * 7] + s[4:4 + n])
+    return state, (np.array([0.3, 0.2, 0.0, 0.1])[:n + 1], np.array([2.6, 3.1, 2.0])[:n],
+                   -np.array([0.5, 0.6, 0.5, 0.4])[:n + 1], np.array([2.6, 1.8, 1.6, 1.2])[:n + 1],
+                   np.array([1.6, 1.7, 1.5, 1.6])[:n + 1])
+
+
 @settings(max_examples=100, deadline=None)
 @given(s=st.lists(st.floats(-1, 1), min_size=7, max_size=7), n=st.integers(0, 3))
 def test_footprints_match_twin(s, n):
-    s = np.array([s[0] * 20, s[1] * 20, s[2], s[3] * 7] + s[4:4 + n])
-    a, d = np.array([0.3, 0.2, 0.0, 0.1])[:n + 1], np.array([2.6, 3.1, 2.0])[:n]
-    back, front, width = -np.array([0.5, 0.6, 0.5, 0.4])[:n + 1], np.array([2.6, 1.8, 1.6, 1.2])[:n + 1], np.array([1.6, 1.7, 1.5, 1.6])[:n + 1]
+    s, (a, d, back, front, width) = _vehicle_state(s, n)
     np.testing.assert_allclose(K.footprints(s, a, d, back, front, width), ref.footprints(s, a, d, back, front, width),
                                atol=1e-12)
 
@@ -201,9 +208,7 @@ def test_rect_rect_distance_matches_shapely(A, B, cap):
 @given(s=st.lists(st.floats(-1, 1), min_size=7, max_size=7), n=st.integers(0, 3))
 def test_body_frames_describe_the_footprints(s, n):
     """Centre, axis and half sizes of each body rebuild the rectangles of the NumPy twin."""
-    s = np.array([s[0] * 20, s[1] * 20, s[2], s[3] * 7] + s[4:4 + n])
-    a, d = np.array([0.3, 0.2, 0.0, 0.1])[:n + 1], np.array([2.6, 3.1, 2.0])[:n]
-    back, front, width = -np.array([0.5, 0.6, 0.5, 0.4])[:n + 1], np.array([2.6, 1.8, 1.6, 1.2])[:n + 1], np.array([1.6, 1.7, 1.5, 1.6])[:n + 1]
+    s, (a, d, back, front, width) = _vehicle_state(s, n)
     fr = np.empty((n + 1, 6))
     K.body_frames_into(s, a, d, back, front, width, fr)
     for f, R in zip(fr, ref.footprints(s, a, d, back, front, width)):
