@@ -229,6 +229,7 @@ class OCP:
         K.objective_elements(X, U, T, q, self._track, self._ref_xy, self._w, e)
         ineq = np.empty(self._n_ineq)
         fp = self.final_points(X[-1]).ravel()
+        assert fp.size + (self.heading_window is not None) == self._n_ineq
         ineq[:fp.size] = fp
         if self.heading_window is not None:
             ineq[-1] = X[-1, 3]

@@ -369,3 +369,13 @@ def test_pinned_solve_is_exact_where_the_reduced_matrix_is_singular_in_floating_
     np.testing.assert_allclose(got, exact, rtol=1e-6, atol=1e-12 * np.max(np.abs(exact)))
     naive = np.linalg.solve(M, r)                      # what a plain solve makes of it
     assert not np.allclose(naive, exact, rtol=1e-6)
+
+
+def test_a_calm_last_major_iteration_converges():
+    """With a cap of one major iteration, a solve that meets the tolerance in it converges (two
+    calm iterations are asked for only where the cap allows them)."""
+    ev = lambda x: ((x[0] - 1) ** 2 + (x[1] - 2) ** 2, np.array([x[0] + x[1] - 1]), np.zeros(0))
+    problem = Problem(ev, np.array([0.0, 1.0]), np.full(2, -5.0), np.full(2, 5.0), np.zeros(0), np.zeros(0), 1)
+    sol = solve(problem, "solnp", max_major_iter=1, max_minor_iter=50, delta=1e-7, tolerance=1e-6)
+    assert sol.status == 0 and sol.extra["major_iterations"] == 1
+    np.testing.assert_allclose(sol.x, [0.0, 1.0], atol=1e-4)

@@ -387,21 +387,25 @@ class _SOLNP:
 
 def _restore_feasibility(S: _SOLNP, x: np.ndarray) -> np.ndarray:
     """x moved by the minimum-norm Gauss-Newton step onto eq(x) = 0 that holds every
-    inequality at or beyond its limit on that limit, if the step lowers max|eq|, stays inside
-    the bounds, leaves the inequalities no further outside their limits than x and changes f by
-    at most tol (1 + |f|); otherwise x itself."""
+    inequality at or beyond its limit on that limit and every variable at a bound on it, if the
+    step lowers max|eq|, stays inside the bounds, leaves the inequalities no further outside
+    their limits than x and changes f by at most tol (1 + |f|); otherwise x itself."""
     F = S.rows(x)
     f, eq, ineq = S.split(F)
     viol = float(np.max(np.abs(eq)))
     if viol <= 1e-10:
         return x
     JF = jacobian(S.rows, x, F, S.groups, S.delta, S.p.lb, S.p.ub, S.entries)
+    S.njac += 1
     ilo, ihi = S.lo[:S.m_in], S.hi[:S.m_in]
     # inequalities at (or beyond) a limit are held there, so the step does not push them out
     act = np.flatnonzero(np.minimum(ineq - ilo, ihi - ineq) < 1e-6) if S.m_in else np.zeros(0, int)
     J = np.vstack([JF[S.n_el:S.n_el + S.m_eq], JF[S.n_el + S.m_eq + act]])
     rhs = np.concatenate([-eq, np.clip(ineq[act], ilo[act], ihi[act]) - ineq[act]])
-    dx = la.lstsq(J, rhs, lapack_driver="gelsd", check_finite=False)[0]
+    # variables at a bound (a steering or speed limit) are held there; the others move
+    free = np.minimum(x - S.p.lb, S.p.ub - x) > 1e-8 * np.maximum(1.0, S.p.ub - S.p.lb)
+    dx = np.zeros_like(x)
+    dx[free] = la.lstsq(J[:, free], rhs, lapack_driver="gelsd", check_finite=False)[0]
     xn = x + dx
     if np.any(xn < S.p.lb) or np.any(xn > S.p.ub):
         return x
@@ -431,13 +435,13 @@ def _stationarity(S: _SOLNP, x: np.ndarray, y: np.ndarray) -> float:
 
 def _pinned_solve(ZH: np.ndarray, Z: np.ndarray, w: np.ndarray, r: np.ndarray) -> np.ndarray:
     """(ZH + Z' diag(w) Z)^-1 r when a few weights w (the pinned variables P: those near their
-    bounds, w > 1e8) are so large that the reduced matrix is singular in floating point.
+    bounds, w > 1e8 max|diag ZH|) are so large that the reduced matrix is singular in floating point.
 
     By the Woodbury identity with M0 = ZH + Z_F' diag(w_F) Z_F over the other variables F and
     Z_P the pinned rows of Z:  M^-1 r = M0^-1 r - X (diag(1/w_P) + Z_P X)^-1 Z_P M0^-1 r,
     X = M0^-1 Z_P'.  Only well-scaled matrices are factored; the huge weights enter as 1/w_P.
     """
-    P = w > 1e8
+    P = w > 1e8 * max(float(np.max(np.abs(np.diag(ZH)))), 1e-300)
     if not P.any():
         raise _NotPositiveDefinite("the reduced Hessian approximation is not positive definite")
     ZF, ZP = Z[~P], Z[P]
@@ -517,13 +521,15 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
             p, F, y, H, mu = S.subproblem(p, F, y, H, mu, rho, max_minor_iter)
             f, eq, ineq = S.split(F)
             if S.m and retreats < MAX_RETREATS and f > j + max(1.0, abs(j)):
-                viol = float(np.linalg.norm(np.concatenate([eq, ineq - p[:S.m_in]])))
-                if viol > tt[1]:
+                inside = S.m_in and np.all(np.minimum(ineq - ilo, ihi - ineq) > 0)
+                viol = float(np.linalg.norm(np.concatenate([eq, ineq - (ineq if inside else p[:S.m_in])])))
+                if viol > tt[1]:                  # (measured as tt[2] is below)
                     # diverged: back to the iterate before, with fresh y and H and more penalty
                     p, F, y, H, mu, S.x_last = before
                     y, H = np.zeros_like(y), np.diag(np.diag(H))
                     rho = max(10.0 * rho, 1.0)
                     retreats += 1
+                    calm = 0
                     continue
             tt[0] = (j - f) / max(abs(f), 1.0)
             j = f
@@ -542,7 +548,7 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
                 tt[1] = tt[2]
             if math.hypot(tt[0], tt[1]) <= tol:
                 calm += 1
-                if calm >= CALM_MAJORS:
+                if calm >= CALM_MAJORS or it >= max_major_iter:    # a calm last iteration counts
                     status, message = 0, "converged"
                     break
             else:
