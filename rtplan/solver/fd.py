@@ -14,6 +14,7 @@ differences.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -28,8 +29,10 @@ class Groups:
     cols: list[np.ndarray]          # and their columns (the one perturbed column of each row)
     shape: tuple[int, int]
 
+    @cached_property
     def entries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(group, row, column) of every Jacobian entry, flat: the scatter `jacobian` does once."""
+        """(group, row, column) of every Jacobian entry, flat: the scatter `jacobian` does once
+        (computed on first use and kept)."""
         if not self.columns:
             e = np.zeros(0, np.int64)
             return e, e, e
@@ -79,11 +82,10 @@ def dense_groups(m: int, n: int) -> Groups:
 
 
 def jacobian(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: float,
-             lb: np.ndarray, ub: np.ndarray, entries=None) -> np.ndarray:
+             lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
     """Dense Jacobian dF/dx at x by one probe per group (`rows_at(x)` returns the row vector F).
 
     Each column steps by +delta, or by -delta where +delta would leave its upper bound.
-    `entries` may pass `groups.entries()` computed once for many Jacobians.
     """
     m, n = groups.shape
     step = np.where(x + delta <= ub, delta, -delta)
@@ -94,7 +96,7 @@ def jacobian(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: floa
         xp[cols] += step[cols]
         dF[i] = rows_at(xp)
     dF -= F0
-    g, r, c = groups.entries() if entries is None else entries
+    g, r, c = groups.entries
     J = np.zeros((m, n))
     J[r, c] = dF[g, r] / step[c]
     return J

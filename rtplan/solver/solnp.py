@@ -86,7 +86,8 @@ class _Singular(Exception):
 
 
 class _NotPositiveDefinite(_Singular):
-    pass
+    def __init__(self):
+        super().__init__("the reduced Hessian approximation is not positive definite")
 
 
 @dataclass
@@ -165,7 +166,6 @@ class _SOLNP:
         self.lo = np.concatenate([problem.ineq_lb, problem.lb]).astype(float)
         self.hi = np.concatenate([problem.ineq_ub, problem.ub]).astype(float)
         self.groups = rows.groups()
-        self.entries = self.groups.entries()
         self.n_el = rows.n_el
         self.nit = 0                     # minor iterations (one Jacobian each)
         self.njac = 0
@@ -193,7 +193,7 @@ class _SOLNP:
     def derivatives(self, p: np.ndarray, F: np.ndarray, sf: float, sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(grad f, dc/dp), both over p = [s; x] and scaled, from one grouped Jacobian at p."""
         x = p[self.m_in:]
-        JF = jacobian(self.rows, x, F, self.groups, self.delta, self.p.lb, self.p.ub, self.entries)
+        JF = jacobian(self.rows, x, F, self.groups, self.delta, self.p.lb, self.p.ub)
         self.njac += 1
         e, mi = self.n_el, self.m_in
         g = np.zeros(self.N)
@@ -202,6 +202,17 @@ class _SOLNP:
         A[:, mi:] = JF[e:] / sc[:, None]
         A[self.m_eq:, :mi] -= np.eye(mi)
         return g, A
+
+    def slacks(self, ineq: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """The inequalities' own values as their slacks when all lie strictly inside their
+        limits (Rsolnp's rule), else s."""
+        lo, hi = self.lo[:self.m_in], self.hi[:self.m_in]
+        return ineq.copy() if self.m_in and np.all(np.minimum(ineq - lo, hi - ineq) > 0) else s
+
+    @staticmethod
+    def violation(eq: np.ndarray, ineq: np.ndarray, s: np.ndarray) -> float:
+        """||[eq; ineq - s]||: the constraint norm that SOLNP's penalty rules and the retreat compare."""
+        return float(np.linalg.norm(np.concatenate([eq, ineq - s])))
 
     def gap(self, p: np.ndarray) -> np.ndarray:
         return np.minimum(p - self.lo, self.hi - p)
@@ -395,7 +406,7 @@ def _restore_feasibility(S: _SOLNP, x: np.ndarray) -> np.ndarray:
     viol = float(np.max(np.abs(eq)))
     if viol <= 1e-10:
         return x
-    JF = jacobian(S.rows, x, F, S.groups, S.delta, S.p.lb, S.p.ub, S.entries)
+    JF = jacobian(S.rows, x, F, S.groups, S.delta, S.p.lb, S.p.ub)
     S.njac += 1
     ilo, ihi = S.lo[:S.m_in], S.hi[:S.m_in]
     # inequalities at (or beyond) a limit are held there, so the step does not push them out
@@ -443,7 +454,7 @@ def _pinned_solve(ZH: np.ndarray, Z: np.ndarray, w: np.ndarray, r: np.ndarray) -
     """
     P = w > 1e8 * max(float(np.max(np.abs(np.diag(ZH)))), 1e-300)
     if not P.any():
-        raise _NotPositiveDefinite("the reduced Hessian approximation is not positive definite")
+        raise _NotPositiveDefinite()
     ZF, ZP = Z[~P], Z[P]
     try:
         cf = la.cho_factor(ZH + (ZF.T * w[~P]) @ ZF, lower=True, check_finite=False)
@@ -454,7 +465,7 @@ def _pinned_solve(ZH: np.ndarray, Z: np.ndarray, w: np.ndarray, r: np.ndarray) -
         # dependent; its least-squares solution is then the limit in which they do not move
         return v - X @ la.lstsq(C, ZP @ v, lapack_driver="gelsd", check_finite=False)[0]
     except la.LinAlgError:
-        raise _NotPositiveDefinite("the reduced Hessian approximation is not positive definite") from None
+        raise _NotPositiveDefinite() from None
 
 
 def _least_squares(G: np.ndarray, rhs: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -500,13 +511,11 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
         F = rows(x0)
         f, eq, ineq = S.split(F)
         ilo, ihi = S.lo[:S.m_in], S.hi[:S.m_in]
-        s = 0.5 * (ilo + ihi)
-        if S.m_in and np.all(np.minimum(ineq - ilo, ihi - ineq) > 0):
-            s = ineq.copy()
+        s = S.slacks(ineq, 0.5 * (ilo + ihi))
         if warm is not None and warm.s.shape == s.shape and np.all(np.minimum(warm.s - ilo, ihi - warm.s) > 0):
             s = warm.s.copy()
         p = np.concatenate([s, x0])
-        tt[1] = float(np.linalg.norm(np.concatenate([eq, ineq - s])))
+        tt[1] = S.violation(eq, ineq, s)
         if max(tt[1] - 10 * tol, S.m_in) <= 0:
             rho = 0.0
         H, mu = np.eye(S.N), float(S.n)
@@ -521,9 +530,7 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
             p, F, y, H, mu = S.subproblem(p, F, y, H, mu, rho, max_minor_iter)
             f, eq, ineq = S.split(F)
             if S.m and retreats < MAX_RETREATS and f > j + max(1.0, abs(j)):
-                inside = S.m_in and np.all(np.minimum(ineq - ilo, ihi - ineq) > 0)
-                viol = float(np.linalg.norm(np.concatenate([eq, ineq - (ineq if inside else p[:S.m_in])])))
-                if viol > tt[1]:                  # (measured as tt[2] is below)
+                if S.violation(eq, ineq, S.slacks(ineq, p[:S.m_in])) > tt[1]:
                     # diverged: back to the iterate before, with fresh y and H and more penalty
                     p, F, y, H, mu, S.x_last = before
                     y, H = np.zeros_like(y), np.diag(np.diag(H))
@@ -534,9 +541,8 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
             tt[0] = (j - f) / max(abs(f), 1.0)
             j = f
             if S.m:
-                if S.m_in and np.all(np.minimum(ineq - ilo, ihi - ineq) > 0):
-                    p[:S.m_in] = ineq
-                tt[2] = float(np.linalg.norm(np.concatenate([eq, ineq - p[:S.m_in]])))
+                p[:S.m_in] = S.slacks(ineq, p[:S.m_in])
+                tt[2] = S.violation(eq, ineq, p[:S.m_in])
                 if tt[2] < 10 * tol:
                     rho, mu = 0.0, min(mu, tol)
                 if tt[2] < 5 * tt[1]:
