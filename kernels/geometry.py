@@ -207,22 +207,6 @@ def penetration_depth(A, na, B, nb):
 
 
 @njit(cache=True)
-def rect_penetration_depth(R, B, nb):
-    """`penetration_depth` for a rectangle R (4, 2) against a convex polygon: a rectangle's four
-    edge normals are two axes, so two of its four tests are skipped."""
-    best = np.inf
-    for i in range(2):
-        best = _axis_overlap(R, 4, B, nb, R, 4, i, best)
-        if best <= 0.0:
-            return 0.0
-    for i in range(nb):
-        best = _axis_overlap(R, 4, B, nb, B, nb, i, best)
-        if best <= 0.0:
-            return 0.0
-    return best
-
-
-@njit(cache=True)
 def signed_distance(A, na, B, nb):
     """Distance between convex polygons when apart, minus the penetration depth when they overlap
     (one separating-axis pass decides which, and gives the depth)."""
@@ -230,15 +214,6 @@ def signed_distance(A, na, B, nb):
     if depth > 0.0:
         return -depth
     return boundary_distance(A, na, B, nb)
-
-
-@njit(cache=True)
-def rect_signed_distance(R, B, nb):
-    """`signed_distance` of a body rectangle R (4, 2) and a convex polygon."""
-    depth = rect_penetration_depth(R, B, nb)
-    if depth > 0.0:
-        return -depth
-    return boundary_distance(R, 4, B, nb)
 
 
 @njit(cache=True)
