@@ -36,11 +36,32 @@ class NoPath(Exception):
 
 @dataclass(frozen=True)
 class Path:
+    """Phase 1's result: a polyline of R0 from the start to the goal area.
+
+    The grid search gives points only, driven in the scenario's one direction.  A search over
+    the whole vehicle (`rtplan.hybrid_astar`) also gives the vehicle's state at every point and
+    the sign of motion of every piece; a change of sign is a cusp (the vehicle stops there).
+    """
+
     points: np.ndarray   # (k, 2) polyline of R0 from the start to the R0 target
     length: float
     target: np.ndarray   # R0 target in the goal area
     grid_nodes: int
     free_nodes: int
+    states: np.ndarray | None = None      # (k, ns) whole-vehicle states at the points, or None
+    direction: np.ndarray | None = None   # (k - 1,) +1 / -1 per piece, or None: the scenario's sign
+
+    def directions(self, sign: float) -> np.ndarray:
+        """(k - 1,) sign of motion of every piece (`sign` everywhere when the path has none)."""
+        k = len(self.points)
+        return np.full(k - 1, float(sign)) if self.direction is None else np.asarray(self.direction, float)
+
+    def segments(self, sign: float) -> list[tuple[int, int, float]]:
+        """(first point, last point, sign) of every stretch of one direction, in order; the last
+        point of one segment is the first of the next (the cusp)."""
+        dirs = self.directions(sign)
+        cuts = [0] + [i + 1 for i in range(len(dirs) - 1) if dirs[i + 1] != dirs[i]] + [len(dirs)]
+        return [(cuts[j], cuts[j + 1], float(dirs[cuts[j]])) for j in range(len(cuts) - 1)]
 
     def resample(self, n: int) -> np.ndarray:
         """n points equally spaced by arc length along the polyline (the C_n of Eqs. 15, 21)."""
