@@ -50,6 +50,7 @@ class Path:
     free_nodes: int
     states: np.ndarray | None = None      # (k, ns) whole-vehicle states at the points, or None
     direction: np.ndarray | None = None   # (k - 1,) +1 / -1 per piece, or None: the scenario's sign
+    reached: bool = True                  # False: a search's best attempt when its budget ran out
 
     def directions(self, sign: float) -> np.ndarray:
         """(k - 1,) sign of motion of every piece (`sign` everywhere when the path has none)."""
