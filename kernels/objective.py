@@ -58,11 +58,11 @@ def objective_elements(X, U, T, q, track, ref_xy, w, out):
 
 
 @njit(cache=True)
-def probe_intervals(ref_z, n_refs, z, k_lo, k_hi, i_T, moved, ks):
+def probe_intervals(ref_z, n_refs, z, k_lo, k_hi, moved, ks):
     """Choose, among the cached points ref_z[:n_refs], the one z differs from in the fewest
     coordinates, and list in ks the intervals that must be re-integrated from it: those whose
-    start state or inputs changed (variable j moves intervals k_lo[j] and k_hi[j]; slot
-    n_intervals means "none"); a changed free time i_T moves them all.
+    start state, inputs or duration changed (variable j moves intervals k_lo[j]..k_hi[j]; slot
+    n_intervals means "none"; a free segment duration moves every interval of its segment).
 
     Returns (index of the chosen point or -1, number of intervals in ks).  `moved` is a work
     array of n_intervals + 1 booleans.
@@ -83,11 +83,8 @@ def probe_intervals(ref_z, n_refs, z, k_lo, k_hi, i_T, moved, ks):
     moved[:] = False
     for j in range(z.shape[0]):
         if z[j] != ref_z[best, j]:
-            if j == i_T:
-                moved[:] = True
-                break
-            moved[k_lo[j]] = True
-            moved[k_hi[j]] = True
+            for k in range(k_lo[j], k_hi[j] + 1):
+                moved[k] = True
     m = 0
     for k in range(n_int):
         if moved[k]:

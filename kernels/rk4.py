@@ -68,11 +68,14 @@ def rk4_interval(x0, ua, ub, h, nsub, d0, tau, a, d, out, subs):
 @njit(cache=True)
 def ends_at(X, U, h, nsub, d0, tau, a, d, ks, E, S):
     """Eq. (9)'s prediction on the intervals in `ks`: E[k] = the RK4 end state from X[k] under
-    inputs U[k] -> U[k+1], S[k] its sub-step states.  The defect of Eq. (10) is X[k+1] - E[k]:
-    it depends on X[k+1] only through that difference, which the planner uses to skip
-    re-integrating an interval whose start and inputs did not change."""
+    inputs U[k] -> U[k+1] over h[k] seconds, S[k] its sub-step states.  The defect of Eq. (10)
+    is X[k+1] - E[k]: it depends on X[k+1] only through that difference, which the planner uses
+    to skip re-integrating an interval whose start and inputs did not change.
+
+    What we changed: h is one step per interval (the paper's h = T/(N-1) everywhere), so that
+    the segments of a manoeuvre with cusps can each have their own duration."""
     for k in ks:
-        rk4_interval(X[k], U[k], U[k + 1], h, nsub, d0, tau, a, d, E[k], S[k])
+        rk4_interval(X[k], U[k], U[k + 1], h[k], nsub, d0, tau, a, d, E[k], S[k])
 
 
 @njit(cache=True)

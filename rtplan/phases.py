@@ -10,6 +10,11 @@ phase's OCP (`transcription.OCP`), warm-starts it from the previous result and r
     5  whole vehicle  full N-trailer model, every body's barrier, every body in the goal (Eqs. 26-29)
     6  refinement     more nodes, spline warm start from Phase 5, cost Eq. (32); repeated with more
                       nodes and a larger obstacle margin until the dense check passes
+
+What we added: a Phase-1 path with cusps (a search over the whole vehicle for motion = "reverse"
+or "any") splits every phase's horizon into `Segments`; each segment gets nodes in proportion to
+its length (Phase 2) or duration (Phase 6), is driven in its own direction, and comes to rest at
+its cusps.  A path without cusps gives today's single-segment phases, unchanged.
 """
 from __future__ import annotations
 
@@ -25,20 +30,38 @@ from .path import Path, motion_sign
 from .scenario import ObstacleArrays, Scenario, pack_obstacles, workspace_walls
 from .settings import Settings
 from .solver import Solution, solve
-from .transcription import OCP, Barrier, Weights, substeps
+from .transcription import OCP, Barrier, Segments, Weights, substeps
 
 
 @dataclass
 class Trajectory:
-    """Nodes of one phase's result: X (n, ns), U (n, 2) = [u1, u2], horizon T."""
+    """Nodes of one phase's result: X (n, ns), U (n, 2) = [u1, u2], horizon T, and the segments
+    between cusps (None: one segment with equal steps)."""
 
     X: np.ndarray
     U: np.ndarray
     T: float
+    segments: Segments | None = None
 
     @property
     def t(self) -> np.ndarray:
-        return np.linspace(0.0, self.T, len(self.X))
+        if self.segments is None:
+            return np.linspace(0.0, self.T, len(self.X))
+        return self.segments.times(self.T)
+
+
+def allocate(weights, total: int, least: int = 3) -> tuple[int, ...]:
+    """`total` intervals shared out in proportion to `weights` (largest remainder), at least
+    `least` each (more in all when total is too small for that)."""
+    w = np.maximum(np.asarray(weights, float), 1e-9)
+    total = max(total, least * len(w))
+    m = np.full(len(w), least)
+    spare = total - m.sum()
+    share = spare * w / w.sum()
+    m += np.floor(share).astype(int)
+    rest = total - m.sum()
+    m[np.argsort(-(share - np.floor(share)), kind="stable")[:rest]] += 1
+    return tuple(int(x) for x in m)
 
 
 @dataclass
@@ -58,7 +81,38 @@ class Context:
     def sign(self) -> float:
         return motion_sign(self.scenario)
 
+    def path_segments(self) -> list[tuple[int, int, float]]:
+        """The Phase-1 path's stretches of one direction: (first point, last point, sign)."""
+        return self.path.segments(self.sign)
+
+    def segments(self, n: int) -> Segments | None:
+        """Phase 2's segments on about n nodes (each segment's share of the path's length), or
+        None for a path driven in one direction only (the phases' single segment)."""
+        if self.path.direction is None:
+            return None
+        pts = self.path.points
+        lengths = [float(np.sum(np.hypot(*np.diff(pts[i:j + 1], axis=0).T))) for i, j, _ in self.path_segments()]
+        total = sum(lengths)
+        return Segments(allocate(lengths, n - 1), tuple(sg for _, _, sg in self.path_segments()),
+                        tuple(L / total for L in lengths))
+
+    def resampled_path(self, segments: Segments | None, n: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """The path at the nodes: points equally spaced by arc length within each segment (the
+        C_n of Eqs. 15, 21), and the search's whole-vehicle states there (None for a grid path)."""
+        if segments is None:
+            return self.path.resample(n), None if self.path.states is None else _at_arclength(
+                self.path.points, self.path.states, np.linspace(0.0, 1.0, n))
+        C, S = [], []
+        for (i, j, _), m in zip(self.path_segments(), segments.intervals):
+            q = np.linspace(0.0, 1.0, m + 1)[(1 if C else 0):]
+            piece = self.path.points[i:j + 1]
+            C.append(_at_arclength(piece, piece, q))
+            if self.path.states is not None:
+                S.append(_at_arclength(piece, self.path.states[i:j + 1], q))
+        return np.vstack(C), (np.vstack(S) if S else None)
+
     def speed_bounds(self) -> tuple[float, float]:
+        """The scenario's bounds on u1; with segments, each node also keeps its segment's sign."""
         vmax = self.scenario.vehicle.max_speed
         m = self.scenario.motion
         return (0.0, vmax) if m == "forward" else (-vmax, 0.0) if m == "reverse" else (-vmax, vmax)
@@ -106,11 +160,22 @@ def make_context(scenario: Scenario, settings: Settings, path: Path, deadline: f
     from .path import bounds_of
     obstacles = pack_obstacles(scenario.obstacles + workspace_walls(scenario.workspace))
     # the goal heading, wrapped to the turn the path makes (theta is continuous from the start)
-    d = np.diff(path.points[-2:], axis=0)[0]
-    th_end = math.atan2(d[1], d[0]) if motion_sign(scenario) > 0 else math.atan2(-d[1], -d[0])
-    th_end = _unwrap_near(th_end, scenario.start[3] + _turning(path, scenario))
+    if path.states is not None:
+        th_end = float(path.states[-1, 3])
+    else:
+        d = np.diff(path.points[-2:], axis=0)[0]
+        th_end = math.atan2(d[1], d[0]) if motion_sign(scenario) > 0 else math.atan2(-d[1], -d[0])
+        th_end = _unwrap_near(th_end, scenario.start[3] + _turning(path, scenario))
     target = _unwrap_near(scenario.goal.heading, th_end)
     return Context(scenario, settings, path, obstacles, target, bounds_of(scenario), deadline, should_stop)
+
+
+def _at_arclength(points: np.ndarray, values: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """`values` (one row per point of the polyline `points`) at the fractions q of its length."""
+    seg = np.hypot(*np.diff(points, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    at = q * s[-1]
+    return np.column_stack([np.interp(at, s, values[:, j]) for j in range(values.shape[1])])
 
 
 def _unwrap_near(angle: float, ref: float) -> float:
@@ -135,16 +200,17 @@ def _run(ctx: Context, phase: int, ocp: OCP, X0, U0, T0, effort: int = 1) -> tup
     sol = solve(ocp.problem(X0, U0, T0), s.backend, max_major_iter=major * effort, max_minor_iter=minor,
                 delta=s.delta, tolerance=s.tolerance, deadline=ctx.deadline, should_stop=ctx.should_stop)
     X, U, T = ocp.unpack(sol.x)
-    return Trajectory(X.copy(), U.copy(), T), sol
+    return Trajectory(X.copy(), U.copy(), T, ocp.segments_at(sol.x) if ocp.segments is not None else None), sol
 
 
-def _ocp(ctx: Context, n: int, T: float, *, truck_only: bool, **kw) -> OCP:
+def _ocp(ctx: Context, n: int, T: float, *, truck_only: bool, segments: Segments | None = None, **kw) -> OCP:
     """The OCP of one phase: the scenario's bounds, goal frame and heading window, on the truck
     alone (Phases 2-4, the reduced model of Eq. 18) or on the whole vehicle (Phases 5-6)."""
     veh = ctx.scenario.vehicle.truck_only() if truck_only else ctx.scenario.vehicle
+    h = T / (n - 1) if segments is None else float(np.max(segments.steps(T)))
     return OCP(vehicle=veh, start=ctx.scenario.start[:veh.n_states].copy(), nodes=n, T=T,
-               nsub=substeps(T / (n - 1), veh.tau), speed_bounds=ctx.speed_bounds(), xy_bounds=ctx.xy_bounds,
-               goal_frame=ctx.goal_frame(), heading_window=ctx.heading_window(), **kw)
+               nsub=substeps(h, veh.tau), speed_bounds=ctx.speed_bounds(), xy_bounds=ctx.xy_bounds,
+               goal_frame=ctx.goal_frame(), heading_window=ctx.heading_window(), segments=segments, **kw)
 
 
 def _truck_ocp(ctx: Context, n: int, T: float, **kw) -> OCP:
@@ -169,62 +235,87 @@ def phase2_duration_bounds(path_length: float, max_speed: float) -> tuple[float,
 
 
 def phase2_initial_guess(ctx: Context, n: int) -> Trajectory:
-    """States along the Phase-1 path at Phase 2's speed: heading from the tangent, steering from curvature."""
-    C = ctx.path.resample(n)
-    sgn = ctx.sign
-    d = np.gradient(C, axis=0)
-    th = np.arctan2(d[:, 1], d[:, 0]) + (0.0 if sgn > 0 else math.pi)
-    th = np.unwrap(np.concatenate([[ctx.scenario.start[3]], th[1:]]))
-    ds = ctx.path.length / (n - 1)
-    kappa = np.gradient(th) / ds
+    """States along the Phase-1 path at Phase 2's speed: from the search's states where the path
+    has them, else heading from the tangent and steering from curvature."""
+    seg = ctx.segments(n)
+    n = n if seg is None else seg.nodes
+    C, S = ctx.resampled_path(seg, n)
     v = ctx.scenario.vehicle
-    phi = np.clip(np.arctan(v.d0 * kappa * sgn), -0.9 * v.max_steer, 0.9 * v.max_steer)
+    u1 = abs(ctx.phase2_speed())
+    sgn = np.full(n, ctx.sign) if seg is None else seg.node_signs()
+    if S is not None:
+        th, phi = S[:, 3], np.clip(S[:, 2], -0.9 * v.max_steer, 0.9 * v.max_steer)
+    else:
+        d = np.gradient(C, axis=0)
+        th = np.arctan2(d[:, 1], d[:, 0]) + (0.0 if ctx.sign > 0 else math.pi)
+        th = np.unwrap(np.concatenate([[ctx.scenario.start[3]], th[1:]]))
+        kappa = np.gradient(th) / (ctx.path.length / (n - 1))
+        phi = np.clip(np.arctan(v.d0 * kappa * ctx.sign), -0.9 * v.max_steer, 0.9 * v.max_steer)
     X = np.column_stack([C, phi, th])
     X[0] = ctx.scenario.start[:4]
-    u1 = ctx.phase2_speed()
-    U = np.column_stack([np.full(n, u1), phi])
-    return Trajectory(X, U, ctx.path.length / abs(u1))
+    U = np.column_stack([u1 * sgn, phi])
+    return Trajectory(X, U, ctx.path.length / u1, seg)
 
 
 def phase2_total_time(ctx: Context) -> tuple[Trajectory, Solution]:
-    n = ctx.settings.nodes
-    guess = phase2_initial_guess(ctx, n)
-    ocp = _truck_ocp(ctx, n, guess.T, free_time=True, fixed_speed=ctx.phase2_speed(), track=ctx.path.resample(n),
+    guess = phase2_initial_guess(ctx, ctx.settings.nodes)
+    n = len(guess.X)
+    track, _ = ctx.resampled_path(guess.segments, n)
+    ocp = _truck_ocp(ctx, n, guess.T, free_time=True, fixed_speed=ctx.phase2_speed(), track=track,
                      weights=Weights(track=50.0, time=1.0), goal_mode="r0_box", goal_box=ctx.r0_box(),
-                     T_bounds=phase2_duration_bounds(ctx.path.length, ctx.scenario.vehicle.max_speed))
+                     T_bounds=phase2_duration_bounds(ctx.path.length, ctx.scenario.vehicle.max_speed),
+                     segments=guess.segments)
     return _run(ctx, 2, ocp, guess.X, guess.U, guess.T)
 
 
-def retime(traj: Trajectory, T: float, sign: float, ramp: float = 0.2) -> Trajectory:
-    """Phase-3 warm start: the same path driven in time T with a trapezoidal speed profile that
-    starts and ends at rest (Eq. 19); states are interpolated by arc length."""
-    n = len(traj.X)
-    seg = np.hypot(*np.diff(traj.X[:, :2], axis=0).T)
-    s_old = np.concatenate([[0.0], np.cumsum(seg)])
-    L = s_old[-1]
-    t = np.linspace(0.0, T, n)
-    ta = ramp * T
-    vpk = L / (T - ta)
-    v = vpk * np.minimum(1.0, np.minimum(t / ta, (T - t) / ta))
-    s_new = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
-    s_new *= L / s_new[-1]
-    X = np.column_stack([np.interp(s_new, s_old, traj.X[:, j]) for j in range(traj.X.shape[1])])
-    u2 = np.interp(s_new, s_old, traj.U[:, 1])
+def _segment_nodes(traj: Trajectory):
+    """(first node, last node, sign, duration) of every segment of `traj`."""
+    seg = traj.segments
+    if seg is None:
+        return [(0, len(traj.X) - 1, 0.0, traj.T)]
+    ends = np.concatenate([[0], np.cumsum(seg.intervals)])
+    return [(int(ends[i]), int(ends[i + 1]), seg.signs[i], float(D))
+            for i, D in enumerate(seg.durations(traj.T))]
+
+
+def retime(traj: Trajectory, sign: float, ramp: float = 0.2) -> Trajectory:
+    """Phase-3 warm start: the same path driven in the same time with a trapezoidal speed profile
+    that starts and ends at rest in every segment (Eq. 19, and at every cusp); states are
+    interpolated by arc length within each segment.  `sign` is the direction of a trajectory
+    without segments."""
+    X = traj.X.copy()
+    U = traj.U.copy()
+    for i, j, sg, D in _segment_nodes(traj):
+        sg = sg or sign
+        Xs = traj.X[i:j + 1]
+        m = j - i
+        s_old = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(Xs[:, :2], axis=0).T))])
+        L = s_old[-1]
+        t = np.linspace(0.0, D, m + 1)
+        ta = ramp * D
+        v = L / (D - ta) * np.minimum(1.0, np.minimum(t / ta, (D - t) / ta))
+        s_new = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+        s_new *= L / max(s_new[-1], 1e-12)
+        X[i:j + 1] = np.column_stack([np.interp(s_new, s_old, Xs[:, c]) for c in range(X.shape[1])])
+        U[i:j + 1, 1] = np.interp(s_new, s_old, traj.U[i:j + 1, 1])
+        U[i:j + 1, 0] = sg * v
     X[0] = traj.X[0]
-    return Trajectory(X, np.column_stack([sign * v, u2]), T)
+    return Trajectory(X, U, traj.T, traj.segments)
 
 
 def phase3_velocity(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
-    n = ctx.settings.nodes
-    guess = retime(prev, prev.T, ctx.sign)
-    ocp = _truck_ocp(ctx, n, prev.T, zero_end_speed=True, track=ctx.path.resample(n),
+    n = len(prev.X)
+    guess = retime(prev, ctx.sign)
+    track, _ = ctx.resampled_path(prev.segments, n)
+    ocp = _truck_ocp(ctx, n, prev.T, zero_end_speed=True, track=track, segments=prev.segments,
                      weights=Weights(track=1.0, du1=100.0, du2=10.0), goal_mode="r0_box", goal_box=ctx.r0_box())
     return _run(ctx, 3, ocp, guess.X, guess.U, guess.T)
 
 
 def phase4_truck(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
-    n = ctx.settings.nodes
+    n = len(prev.X)
     ocp = _truck_ocp(ctx, n, prev.T, zero_end_speed=True, weights=Weights(du1=10.0, du2=10.0, length=1.0),
+                     segments=prev.segments,
                      obstacles=ctx.obstacles,
                      barrier=ctx.barrier(ctx.settings.margins[0] + (ctx.settings.truck_margin if ctx.scenario.vehicle.n_trailers else 0.0)),
                      goal_mode="bodies", goal_box=ctx.body_box(1, truck_only=True))
@@ -241,40 +332,55 @@ def with_trailers(ctx: Context, truck: Trajectory) -> Trajectory:
     """Phase-5 warm start: the full model driven by the truck's controls from the start (the trailer
     angles follow; the truck's own states are those the controls produce)."""
     v = ctx.scenario.vehicle
-    n = len(truck.X)
-    h = truck.T / (n - 1)
-    X = K.simulate(ctx.scenario.start.copy(), np.ascontiguousarray(truck.U), h, substeps(h, v.tau), v.d0, v.tau, v.a, v.d)
+    X = np.empty((len(truck.X), v.n_states))
+    X[0] = ctx.scenario.start
+    for i, j, _, D in _segment_nodes(truck):      # each segment has equal steps
+        h = D / (j - i)
+        X[i:j + 1] = K.simulate(X[i].copy(), np.ascontiguousarray(truck.U[i:j + 1]), h, substeps(h, v.tau),
+                                v.d0, v.tau, v.a, v.d)
     lim = 0.98 * v.max_articulation
     X[:, 4:] = np.clip(X[:, 4:], -lim, lim)
-    return Trajectory(X, truck.U.copy(), truck.T)
+    return Trajectory(X, truck.U.copy(), truck.T, truck.segments)
 
 
 def phase5_vehicle(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
     n = len(prev.X)
     guess = with_trailers(ctx, prev)
-    ocp = _full_ocp(ctx, n, prev.T, ctx.settings.margins[0], weights=Weights(du1=10.0, du2=10.0, length=1.0))
+    ocp = _full_ocp(ctx, n, prev.T, ctx.settings.margins[0], weights=Weights(du1=10.0, du2=10.0, length=1.0),
+                    segments=prev.segments)
     return _run(ctx, 5, ocp, guess.X, guess.U, guess.T)
 
 
 def resample(traj: Trajectory, n: int) -> Trajectory:
     """Phase-6 warm start: cubic splines through the previous nodes, evaluated at n nodes
-    (shape-preserving PCHIP for the speed so the end speeds stay zero and the sign is kept)."""
+    (shape-preserving PCHIP for the speed so the end speeds stay zero and the sign is kept).
+    With segments, each keeps its duration and gets nodes in proportion to it; the cusps stay
+    nodes."""
     t_old = traj.t
-    t = np.linspace(0.0, traj.T, n)
+    seg = traj.segments
+    if seg is not None:
+        seg = Segments(allocate(seg.durations(traj.T), n - 1), seg.signs, seg.fractions)
+        n = seg.nodes
+        t = seg.times(traj.T)
+    else:
+        t = np.linspace(0.0, traj.T, n)
     X = CubicSpline(t_old, traj.X, axis=0)(t)
     u1 = PchipInterpolator(t_old, traj.U[:, 0])(t)
     u2 = CubicSpline(t_old, traj.U[:, 1])(t)
     X[0] = traj.X[0]
-    return Trajectory(X, np.column_stack([u1, u2]), traj.T)
+    if seg is not None:
+        u1[seg.cusps()] = 0.0
+    return Trajectory(X, np.column_stack([u1, u2]), traj.T, seg)
 
 
 def phase6_refine(ctx: Context, prev: Trajectory, n: int, margin: float, effort: int = 1) -> tuple[Trajectory, Solution]:
     guess = resample(prev, n)
+    n = len(guess.X)
     v = ctx.scenario.vehicle
     guess.U[:, 1] = np.clip(guess.U[:, 1], -v.max_steer, v.max_steer)
     guess.X[:, 2] = np.clip(guess.X[:, 2], -v.max_steer, v.max_steer)
     lim = 0.98 * v.max_articulation
     guess.X[:, 4:] = np.clip(guess.X[:, 4:], -lim, lim)
     ocp = _full_ocp(ctx, n, prev.T, margin, weights=Weights(du1=10.0, du2=10.0, length=1.0, ref=1.0),
-                    ref_xy=guess.X[:, :2].copy())
+                    ref_xy=guess.X[:, :2].copy(), segments=guess.segments)
     return _run(ctx, 6, ocp, guess.X, guess.U, guess.T, effort)

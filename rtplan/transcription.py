@@ -1,12 +1,18 @@
 """Direct transcription of one phase's optimal-control problem into an NLP (Section 2.2, Eqs. 3-11).
 
 Decision vector z = [X_1..X_{n-1} (states of the free nodes), u2_0..u2_{n-1}, u1 (free nodes),
-T (Phase 2 only)].  Node 0 is the start and the end speeds of Phases 3-6 are zero: those boundary
-equalities (Eqs. 13, 19-20, 23) are imposed by elimination - they are not decision variables -
-which is exact and gives SOLNP fewer variables and constraints.  The remaining equalities are
-the RK4 defects of Eq. (10) over the whole horizon; the step is h = T / (n - 1), with T a
-decision variable in Phase 2 (the time scaling of Eq. 12, written with one T instead of a state
-x_T with x_T' = 0) and fixed afterwards.
+T_1..T_S (segment durations, Phase 2 only)].  Node 0 is the start and the end speeds of Phases
+3-6 are zero: those boundary equalities (Eqs. 13, 19-20, 23) are imposed by elimination - they
+are not decision variables - which is exact and gives SOLNP fewer variables and constraints.
+The remaining equalities are the RK4 defects of Eq. (10) over the whole horizon; the step is
+h = T / (n - 1), with T a decision variable in Phase 2 (the time scaling of Eq. 12, written
+with one T instead of a state x_T with x_T' = 0) and fixed afterwards.
+
+What we added: a manoeuvre with cusps is a sequence of `Segments`, each driven in one direction
+over its own intervals with its own step T_s / m_s.  The speed at a cusp is zero (eliminated
+like the end speeds), the speed of every other node keeps its segment's sign, and the states
+(the steering servo included) are continuous across a cusp.  Phase 2 frees every segment's
+duration; later phases keep them.
 
 Cost terms (each phase picks its weights; see `phases`):
     track   sum_n |R0_n - C_n|                       (Eqs. 15, 21: distance to the Phase-1 path)
@@ -55,6 +61,68 @@ class Barrier:
     art_fraction: float = 0.97   # articulation beyond this fraction of its bound is penalised
 
 
+@dataclass(frozen=True)
+class Segments:
+    """The horizon as stretches of one direction of motion, split at cusps: the number of
+    intervals, the sign of motion (+1 forward, -1 reverse) and the share of the horizon of each
+    segment.  Neighbouring segments have opposite signs; the node between them is a cusp."""
+
+    intervals: tuple[int, ...]
+    signs: tuple[float, ...]
+    fractions: tuple[float, ...]
+
+    @staticmethod
+    def single(n_nodes: int, sign: float) -> "Segments":
+        return Segments((n_nodes - 1,), (float(sign),), (1.0,))
+
+    def __post_init__(self):
+        if not (len(self.intervals) == len(self.signs) == len(self.fractions)) or min(self.intervals) < 1:
+            raise ValueError(f"inconsistent segments {self}")
+        if any(a == b for a, b in zip(self.signs, self.signs[1:])):
+            raise ValueError(f"neighbouring segments must change direction: {self.signs}")
+
+    @property
+    def count(self) -> int:
+        return len(self.intervals)
+
+    @property
+    def nodes(self) -> int:
+        return sum(self.intervals) + 1
+
+    def cusps(self) -> np.ndarray:
+        """Node indices of the cusps (where one segment ends and the next begins)."""
+        return np.cumsum(self.intervals)[:-1]
+
+    def of_interval(self) -> np.ndarray:
+        """The segment of every interval."""
+        return np.repeat(np.arange(self.count), self.intervals)
+
+    def interval_signs(self) -> np.ndarray:
+        return np.asarray(self.signs)[self.of_interval()]
+
+    def node_signs(self) -> np.ndarray:
+        """Sign of the speed at every node: its segment's, 0 at a cusp (the ends take their
+        segment's sign; whether their speed is zero is the phase's choice)."""
+        s = np.concatenate([self.interval_signs(), [self.signs[-1]]])
+        s[self.cusps()] = 0.0
+        return s
+
+    def durations(self, T: float) -> np.ndarray:
+        return T * np.asarray(self.fractions)
+
+    def steps(self, T: float) -> np.ndarray:
+        """Step h of every interval for a horizon of T seconds."""
+        return (self.durations(T) / np.asarray(self.intervals))[self.of_interval()]
+
+    def times(self, T: float) -> np.ndarray:
+        """Time of every node."""
+        return np.concatenate([[0.0], np.cumsum(self.steps(T))])
+
+    def with_durations(self, durations) -> "Segments":
+        d = np.asarray(durations, float)
+        return Segments(self.intervals, self.signs, tuple((d / d.sum()).tolist()))
+
+
 @dataclass
 class OCP:
     """Everything one phase's NLP needs: data in, `problem()` out."""
@@ -67,8 +135,8 @@ class OCP:
     weights: Weights
     speed_bounds: tuple[float, float]
     xy_bounds: tuple[float, float, float, float]
-    free_time: bool = False
-    fixed_speed: float | None = None
+    free_time: bool = False                  # every segment's duration a decision variable (Phase 2)
+    fixed_speed: float | None = None         # speed of every node (Phase 2); with `segments`, its magnitude
     zero_end_speed: bool = False
     track: np.ndarray | None = None          # (n, 2) path points C_n
     ref_xy: np.ndarray | None = None         # (n, 2) warm-start R0 positions (Eq. 32)
@@ -78,24 +146,36 @@ class OCP:
     goal_frame: tuple[float, float, float] = (0.0, 0.0, 0.0)   # cx, cy, heading
     goal_box: np.ndarray | None = None       # (n_points, 2, 2): [along lo, hi], [across lo, hi] per checked point
     heading_window: tuple[float, float] | None = None
-    T_bounds: tuple[float, float] = (1.0, 1e3)
+    T_bounds: tuple[float, float] = (1.0, 1e3)   # on the whole horizon; a segment's are its share of them
+    segments: Segments | None = None         # None: one segment, the speed's sign left to speed_bounds
 
     # ---- layout -------------------------------------------------------------------------------
     def __post_init__(self):
         n, ns = self.nodes, self.vehicle.n_states
         self.ns = ns
         self.nx = (n - 1) * ns
-        self.u1_nodes = (np.arange(0) if self.fixed_speed is not None
-                         else np.arange(1, n - 1) if self.zero_end_speed else np.arange(n))
+        signed = self.segments is not None
+        seg = self.segments if signed else Segments.single(n, 1.0)
+        if seg.nodes != n:
+            raise ValueError(f"segments cover {seg.nodes} nodes, the OCP has {n}")
+        self._seg = seg
+        self._node_sign = seg.node_signs() if signed else np.ones(n)
+        free_u1 = (self._node_sign != 0.0) if signed else np.ones(n, bool)
+        if self.zero_end_speed:
+            free_u1[[0, -1]] = False
+        self.u1_nodes = np.arange(0) if self.fixed_speed is not None else np.flatnonzero(free_u1)
         self.i_u2 = self.nx
         self.i_u1 = self.nx + n
         self.i_T = self.i_u1 + len(self.u1_nodes)
-        self.size = self.i_T + (1 if self.free_time else 0)
+        self.n_T = seg.count if self.free_time else 0
+        self.size = self.i_T + self.n_T
         self._X = np.empty((n, ns))
         self._X[0] = self.start
         self._U = np.zeros((n, 2))
         if self.fixed_speed is not None:
-            self._U[:, 0] = self.fixed_speed
+            self._U[:, 0] = abs(self.fixed_speed) * self._node_sign if signed else self.fixed_speed
+        self._h = seg.steps(self.T)
+        self._of_interval = seg.of_interval()
         # Per-interval results (RK4 end states E, collision cost q) of the last few fully
         # evaluated points; a point near one of them (a finite-difference probe) recomputes only
         # the intervals whose start state or inputs differ.
@@ -112,14 +192,16 @@ class OCP:
         # starts interval k = node (the defect of k - 1 sees it only as X[k] - E[k-1]); its inputs
         # enter intervals node - 1 and node; T enters all
         node = np.concatenate([np.repeat(np.arange(1, n), ns), np.arange(n), self.u1_nodes,
-                               np.array([-1] * (1 if self.free_time else 0), int)])
+                               np.full(self.n_T, -1)])
         self._node = node
         is_state = np.arange(self.size) < self.nx
         self._k_lo = np.where(is_state, node, np.maximum(node - 1, 0))
         self._k_hi = np.minimum(node, n - 2)
         last = is_state & (node > n - 2)                  # the last node's state starts no interval:
         self._k_lo[last] = self._k_hi[last] = n - 1       # slot n - 1 means "none"
-        self._i_T = self.i_T if self.free_time else -1
+        ends = np.cumsum(seg.intervals)                   # a segment's duration moves its intervals
+        self._k_lo[self.i_T:] = (ends - np.asarray(seg.intervals))[:self.n_T]
+        self._k_hi[self.i_T:] = (ends - 1)[:self.n_T]
         w = self.weights
         self._w = np.array([w.track, w.time * abs(self.fixed_speed or 1.0), w.du1, w.du2, w.length, w.ref])
         self._track = self.track if self.track is not None else np.zeros((n, 2))
@@ -133,18 +215,25 @@ class OCP:
         z[:self.nx] = X[1:].ravel()
         z[self.i_u2:self.i_u1] = U[:, 1]
         z[self.i_u1:self.i_T] = U[self.u1_nodes, 0]
-        if self.free_time:
-            z[self.i_T] = T
+        z[self.i_T:] = self._seg.durations(T)[:self.n_T]
         return z
 
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """(X, U, T) views of z; X and U are work arrays overwritten by the next call."""
+        """(X, U, T) views of z; X and U are work arrays overwritten by the next call.  The
+        intervals' steps go to `self._h` (with free durations, from z's T_1..T_S)."""
         X, U = self._X, self._U
         X[1:] = z[:self.nx].reshape(-1, self.ns)
         U[:, 1] = z[self.i_u2:self.i_u1]
         U[self.u1_nodes, 0] = z[self.i_u1:self.i_T]
-        T = float(z[self.i_T]) if self.free_time else self.T
-        return X, U, T
+        if self.free_time:
+            Ts = z[self.i_T:]
+            self._h = (Ts / np.asarray(self._seg.intervals))[self._of_interval]
+            return X, U, float(np.sum(Ts))
+        return X, U, self.T
+
+    def segments_at(self, z: np.ndarray) -> Segments:
+        """The segments with the durations z holds (Phase 2) or the OCP's own."""
+        return self._seg.with_durations(z[self.i_T:]) if self.free_time else self._seg
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         v = self.vehicle
@@ -157,9 +246,13 @@ class OCP:
         lb[:self.nx] = np.tile(lo_s, self.nodes - 1)
         ub[:self.nx] = np.tile(hi_s, self.nodes - 1)
         lb[self.i_u2:self.i_u1], ub[self.i_u2:self.i_u1] = -v.max_steer, v.max_steer
-        lb[self.i_u1:self.i_T], ub[self.i_u1:self.i_T] = self.speed_bounds
+        lo, hi = self.speed_bounds
+        sgn = self._node_sign[self.u1_nodes] if self.segments is not None else np.zeros(len(self.u1_nodes))
+        lb[self.i_u1:self.i_T] = np.where(sgn > 0, max(lo, 0.0), lo)
+        ub[self.i_u1:self.i_T] = np.where(sgn < 0, min(hi, 0.0), hi)
         if self.free_time:
-            lb[self.i_T], ub[self.i_T] = self.T_bounds
+            share = np.asarray(self._seg.fractions)
+            lb[self.i_T:], ub[self.i_T:] = self.T_bounds[0] * share, self.T_bounds[1] * share
         return lb, ub
 
     # ---- evaluation ---------------------------------------------------------------------------
@@ -182,9 +275,8 @@ class OCP:
         interval's end state and cost are those a full evaluation computes)."""
         X, U, T = self.unpack(z)
         v = self.vehicle
-        h = T / (self.nodes - 1)
-        r, m = K.probe_intervals(self._ref_z, self._n_refs, z, self._k_lo, self._k_hi, self._i_T, self._moved_buf,
-                                 self._ks)
+        h = self._h
+        r, m = K.probe_intervals(self._ref_z, self._n_refs, z, self._k_lo, self._k_hi, self._moved_buf, self._ks)
         if r >= 0 and m < self.nodes - 1:
             E, q = self._ref_E[r].copy(), self._ref_q[r].copy()
             self.partial_evaluations += 1
@@ -237,19 +329,22 @@ class OCP:
 
     def pattern(self) -> sp.csr_matrix:
         """Which variables each row of `elements` depends on: element and defect k on nodes k and
-        k+1 (and T when it is free), the time element on T, the inequalities on the last state."""
+        k+1 (and on its segment's duration when that is free), the time element on every
+        duration, the inequalities on the last state."""
         n, ns = self.nodes, self.ns
         node = self._node
         n_in = len(self.ineq_bounds()[0])
         rows, cols = [], []
         for k in range(n - 1):
-            c = np.flatnonzero((node == k) | (node == k + 1) | (node == -1))
+            c = np.flatnonzero((node == k) | (node == k + 1))
+            if self.free_time:
+                c = np.append(c, self.i_T + self._of_interval[k])
             for r in [k] + [n + k * ns + i for i in range(ns)]:
                 rows.append(np.full(c.size, r))
                 cols.append(c)
         if self.free_time:
-            rows.append(np.array([n - 1]))
-            cols.append(np.array([self.i_T]))
+            rows.append(np.full(self.n_T, n - 1))
+            cols.append(np.arange(self.i_T, self.size))
         last = np.arange((n - 2) * ns, (n - 1) * ns)
         for i in range(n_in):
             rows.append(np.full(ns, n + (n - 1) * ns + i))
