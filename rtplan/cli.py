@@ -67,7 +67,9 @@ def cmd_plan(args) -> int:
     _say(line)
     if args.plot and res.trajectory is not None:
         from .plot import plot_plan
-        plot_plan(sc, doc, args.plot, res.verdict.dense_states if res.verdict is not None else None)
+        v = res.verdict
+        plot_plan(sc, doc, args.plot, v.dense_states if v is not None else None,
+                  dense_t=v.dense_t if v is not None else None)
         _say(f"plot -> {args.plot}")
     return 0 if res.status == "ok" else 1
 
@@ -220,11 +222,12 @@ def cmd_plot_plan(args) -> int:
     from .plot import plot_plan
     from .verify import resimulate
     sc, pl = _scenario_and_plan(args.scenario, args.plan)
+    t_dense = np.arange(0.0, pl.t[-1], 0.05)
     try:                       # draw the trajectories the controls produce, as `rtplan plan --plot` does
-        dense = resimulate(sc, pl.t, pl.speed, pl.steer_command, np.arange(0.0, pl.t[-1], 0.05))
+        dense = resimulate(sc, pl.t, pl.speed, pl.steer_command, t_dense)
     except RuntimeError:
         dense = None
-    plot_plan(sc, pl.doc, args.output, dense)
+    plot_plan(sc, pl.doc, args.output, dense, dense_t=t_dense)
     _say(f"plot -> {args.output}")
     return 0
 

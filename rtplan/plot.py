@@ -1,17 +1,21 @@
 """Plot a plan as the paper's Figures 5 and 7 do: the yard with every body's trajectory and
-footprints at intervals (left), speed and steering against time (right)."""
+footprints at intervals (left), speed and steering against time (right).
+
+What we added: stretches driven in reverse are dashed, forward ones solid, and every cusp (a
+stop where the direction changes) is marked."""
 from __future__ import annotations
 
 import numpy as np
 
 from . import kernels as K
 from .scenario import Scenario
+from .verify import cusp_nodes
 
 COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
 
 
 def plot_plan(scenario: Scenario, doc: dict, path: str, dense_states: np.ndarray | None = None,
-              footprints_every: int = 4) -> None:
+              footprints_every: int = 4, dense_t: np.ndarray | None = None) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -25,11 +29,25 @@ def plot_plan(scenario: Scenario, doc: dict, path: str, dense_states: np.ndarray
     gs = fig.add_gridspec(2, 2, width_ratios=[1.7, 1])
     ax = fig.add_subplot(gs[:, 0])
     draw_yard(ax, scenario)
-    S = dense_states if dense_states is not None else X
+    S, tS = (dense_states, dense_t) if dense_states is not None and dense_t is not None else (X, t)
     axles = np.stack([_axles(s, v) for s in S])          # (m, n_bodies, 2)
     names = ["truck"] + [f"trailer {i + 1}" for i in range(v.n_trailers)]
+    speed = np.asarray(tr["speed"], float)
+    cusps = cusp_nodes(speed)
+    # direction of every piece between samples: the sign of the speed at its middle
+    mid = np.interp(0.5 * (tS[1:] + tS[:-1]), t, speed)
+    reverse = mid < 0
     for b in range(axles.shape[1]):
-        ax.plot(axles[:, b, 0], axles[:, b, 1], color=COLOURS[b], lw=1.5, label=f"trajectory of {names[b]}")
+        for sel, style, what in ((~reverse, "-", ""), (reverse, "--", " (reverse)")):
+            if not sel.any():
+                continue
+            xy = np.full((len(sel), 2, 2), np.nan)
+            xy[sel, 0], xy[sel, 1] = axles[:-1, b][sel], axles[1:, b][sel]
+            line = np.concatenate([xy, np.full((len(sel), 1, 2), np.nan)], axis=1).reshape(-1, 2)
+            ax.plot(line[:, 0], line[:, 1], style, color=COLOURS[b], lw=1.5,
+                    label=f"trajectory of {names[b]}{what}" if (b == 0 or not what) else None)
+    if cusps.size:
+        ax.plot(X[cusps, 0], X[cusps, 1], "D", color="black", ms=7, mfc="yellow", label=f"cusps ({cusps.size})")
     for k in list(range(0, len(X), footprints_every)) + [len(X) - 1]:
         rects = K.footprints(X[k], v.a, v.d, v.back, v.front, v.width)
         for b, r in enumerate(rects):
@@ -42,7 +60,10 @@ def plot_plan(scenario: Scenario, doc: dict, path: str, dense_states: np.ndarray
     ax.legend(loc="lower right", fontsize=8)
     a1 = fig.add_subplot(gs[0, 1])
     a1.plot(t, tr["speed"], "o-", ms=3)
-    a1.set_ylabel("u1 [m/s]")
+    if cusps.size:
+        a1.plot(t[cusps], speed[cusps], "D", color="black", mfc="yellow", ms=6)
+    a1.axhline(0.0, color="0.5", lw=0.8)
+    a1.set_ylabel("u1 [m/s]  (< 0: reverse)")
     a1.grid(alpha=0.3)
     a2 = fig.add_subplot(gs[1, 1], sharex=a1)
     a2.plot(t, tr["steer"], "o-", ms=3, label="steering x3")

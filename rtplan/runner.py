@@ -269,6 +269,8 @@ def metrics(res: PlanResult) -> dict:
     if v is not None:
         m["min_clearance_m"] = v.figures.get("min_clearance_m")
         m["max_articulation_rad"] = v.figures.get("max_articulation")
+        m["cusps"] = v.figures.get("cusps")
+        m["reverse_distance_m"] = v.figures.get("reverse_distance_m")
     m["phase_seconds"] = {str(p["phase"]) if p["phase"] != 6 else f"6.{i}": p["seconds"]
                           for i, p in enumerate(res.phases)}
     return m

@@ -90,8 +90,32 @@ def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray
     contact_probs, last = _contact_problems(scenario, ts, dense, fig, should_stop)
     probs += contact_probs
     probs += _final_problems(scenario, dense[-1], last, fig)
+    fig.update(direction_figures(t, u1, ts, dense))
     fig["samples"] = int(len(dense))
     return Verdict(not probs, probs, fig, ts, dense, sim_nodes)
+
+
+def cusp_nodes(speed: np.ndarray) -> np.ndarray:
+    """Nodes where a plan stops and changes direction: between a stretch of one sign of speed and
+    a stretch of the other, the first node of the zero-speed run that separates them."""
+    sg = np.sign(np.where(np.abs(speed) < 1e-9, 0.0, speed))
+    out, last, first_zero = [], 0.0, -1
+    for k, s in enumerate(sg):
+        if s == 0.0:
+            first_zero = k if first_zero < 0 else first_zero
+            continue
+        if last != 0.0 and s != last:
+            out.append(first_zero if first_zero >= 0 else k)
+        last, first_zero = s, -1
+    return np.array(out, int)
+
+
+def direction_figures(t: np.ndarray, u1: np.ndarray, ts: np.ndarray, dense: np.ndarray) -> dict:
+    """Cusps and the distance R0 drives in reverse (along the re-simulated motion: a piece
+    between samples counts as reverse where the speed at its middle is negative)."""
+    mid = np.interp(0.5 * (ts[1:] + ts[:-1]), t, u1)
+    step = np.hypot(*np.diff(dense[:, :2], axis=0).T)
+    return {"cusps": int(cusp_nodes(np.asarray(u1, float)).size), "reverse_distance_m": float(np.sum(step[mid < 0]))}
 
 
 def _control_problems(scenario: Scenario, X: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> list[str]:

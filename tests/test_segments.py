@@ -171,3 +171,25 @@ def test_phase3_retiming_rests_at_every_cusp():
     assert np.all(out.U[tr.segments.cusps(), 0] == 0.0) and out.U[0, 0] == 0.0 and out.U[-1, 0] == 0.0
     assert np.all(out.U[s > 0, 0] >= 0.0) and np.all(out.U[s < 0, 0] <= 0.0)
     np.testing.assert_allclose(out.X[tr.segments.cusps()], tr.X[tr.segments.cusps()], atol=1e-12)
+
+
+def test_cusp_nodes_finds_each_change_of_direction_once():
+    from rtplan.verify import cusp_nodes
+    speed = np.array([0.0, 1.0, 1.0, 0.0, -1.0, -1.0, 0.0, 0.0, 1.0, 0.0])
+    assert list(cusp_nodes(speed)) == [3, 6]
+    assert cusp_nodes(np.array([0.0, 1.0, 2.0, 0.0])).size == 0
+    assert list(cusp_nodes(np.array([0.0, -1.0, 1.0, 0.0]))) == [2]       # a sign change without a stop node
+
+
+def test_reverse_distance_of_straight_motion_is_the_distance_backed_up():
+    """Straight along x with u1 = 1 for 4 s, then -1 for 3 s (first-order hold through zero at the
+    cusp): x(t) is the integral of u1, so R0 backs up by the reverse part of that integral."""
+    from rtplan.verify import direction_figures
+    t = np.array([0.0, 1.0, 4.0, 5.0, 7.0, 8.0])
+    u1 = np.array([0.0, 1.0, 1.0, 0.0, -1.0, 0.0])
+    ts = np.linspace(0.0, 8.0, 8001)
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (np.interp(ts[1:], t, u1) + np.interp(ts[:-1], t, u1)) * np.diff(ts))])
+    dense = np.column_stack([x, np.zeros_like(x)])
+    fig = direction_figures(t, u1, ts, dense)
+    assert fig["cusps"] == 1
+    assert fig["reverse_distance_m"] == pytest.approx(1.0 + 0.5, abs=1e-6)     # the ramp to -1 m/s and back to rest
