@@ -330,14 +330,28 @@ def _full_ocp(ctx: Context, n: int, T: float, margin: float, **kw) -> OCP:
 
 def with_trailers(ctx: Context, truck: Trajectory) -> Trajectory:
     """Phase-5 warm start: the full model driven by the truck's controls from the start (the trailer
-    angles follow; the truck's own states are those the controls produce)."""
+    angles follow; the truck's own states are those the controls produce).
+
+    Reversing with trailers is open-loop unstable, so a simulation from the controls jackknifes:
+    when the plan reverses and Phase 1 searched the whole vehicle, the truck keeps Phase 4's
+    states and the trailers take the search's articulation at the same share of each segment's
+    length (the defects of the trailer rows are then Phase 5's to close)."""
     v = ctx.scenario.vehicle
     X = np.empty((len(truck.X), v.n_states))
     X[0] = ctx.scenario.start
-    for i, j, _, D in _segment_nodes(truck):      # each segment has equal steps
-        h = D / (j - i)
-        X[i:j + 1] = K.simulate(X[i].copy(), np.ascontiguousarray(truck.U[i:j + 1]), h, substeps(h, v.tau),
-                                v.d0, v.tau, v.a, v.d)
+    nodes = _segment_nodes(truck)
+    if v.n_trailers and ctx.path.states is not None and any(sg < 0 for _, _, sg, _ in nodes):
+        X[:, :4] = truck.X[:, :4]
+        for (i, j, _, _), (pi, pj, _) in zip(nodes, ctx.path_segments()):
+            d = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(truck.X[i:j + 1, :2], axis=0).T))])
+            piece = ctx.path.points[pi:pj + 1]
+            X[i:j + 1, 4:] = _at_arclength(piece, ctx.path.states[pi:pj + 1, 4:], d / max(d[-1], 1e-12))
+        X[0] = ctx.scenario.start
+    else:
+        for i, j, _, D in nodes:                  # each segment has equal steps
+            h = D / (j - i)
+            X[i:j + 1] = K.simulate(X[i].copy(), np.ascontiguousarray(truck.U[i:j + 1]), h, substeps(h, v.tau),
+                                    v.d0, v.tau, v.a, v.d)
     lim = 0.98 * v.max_articulation
     X[:, 4:] = np.clip(X[:, 4:], -lim, lim)
     return Trajectory(X, truck.U.copy(), truck.T, truck.segments)

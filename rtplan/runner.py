@@ -175,15 +175,24 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
 
 
 def _phase1(run: _Run, scenario: Scenario, settings: Settings):
-    """Phase 1, recorded; no path is an `infeasible` scenario."""
+    """Phase 1, recorded: the grid path for forward motion, the hybrid A* over the whole vehicle
+    (forward and reverse primitives, cusps) for motion "reverse" or "any".  No path is an
+    `infeasible` scenario; a search that ran out of its budget hands on its best attempt."""
     t0 = time.perf_counter()
     try:
-        path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=run.should_stop)
+        if scenario.motion == "forward":
+            path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=run.should_stop)
+        else:
+            from .hybrid_astar import hybrid_astar
+            budget = min(settings.search_budget_s, max(0.0, run.deadline - time.monotonic()))
+            path = hybrid_astar(scenario, budget_s=budget, should_stop=run.should_stop)
     except NoPath as e:
         run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
         raise _Stop("infeasible", f"phase 1 (path): {e}") from None
-    run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, len(path.points), None,
-                             length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes))
+    extra = dict(length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes)
+    if path.direction is not None:
+        extra.update(cusps=len(path.segments(1.0)) - 1, reached=path.reached)
+    run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, len(path.points), None, **extra))
     run.check_budget("phase 1")
     return path
 

@@ -63,6 +63,7 @@ class Settings:
     W2: float = 10.0
     q_inf: float = 100.0
     budget_s: float = 300.0          # wall-clock budget of the whole run
+    search_budget_s: float = 10.0    # wall-clock budget of the Phase 1 search over the whole vehicle
     solver: SolverSettings = SolverSettings()
     phase_solver: dict[int, SolverSettings] = field(default_factory=dict)
 
@@ -79,7 +80,7 @@ class Settings:
 
 _RANGES = {  # key: (lowest, highest) accepted value
     "kg": (0.5, 20.0), "path_margin": (0.0, 5.0), "nodes": (4, 200), "truck_margin": (0.0, 3.0),
-    "goal_margin": (0.0, 1.0), "W1": (0.0, 1e3), "W2": (1e-3, 1e3), "q_inf": (1e-3, 1e9), "budget_s": (1e-3, 1e6),
+    "goal_margin": (0.0, 1.0), "W1": (0.0, 1e3), "W2": (1e-3, 1e3), "q_inf": (1e-3, 1e9), "budget_s": (1e-3, 1e6), "search_budget_s": (1e-3, 1e5),
     "max_major_iter": (1, 10_000), "max_minor_iter": (1, 10_000), "delta": (1e-12, 1.0), "tolerance": (1e-14, 1.0),
 }
 _LISTS = {"refine_nodes": (int, 4, 400), "margins": (float, 0.0, 3.0)}
