@@ -5,7 +5,8 @@ Element k (k = 0..n-2) holds every cost term that depends on nodes k and k+1 onl
 the terms of node 0 and of T; SOLNP's grouped differences need exactly that partial
 separability (see `rtplan.transcription.OCP.pattern`).  Weights w = (track, time, du1, du2,
 length, ref), with `time` already multiplied by the reference speed (Eq. 15's time term in
-metres, the dimensionally consistent reading).
+metres, the dimensionally consistent reading); w_art (n-1,) weighs the articulation changes of
+each interval (our addition: non-zero on the reverse segments, where trailers are unstable).
 """
 from __future__ import annotations
 
@@ -15,19 +16,26 @@ from numba import njit
 
 
 @njit(cache=True)
-def objective_elements(X, U, T, q, track, ref_xy, w, out):
+def objective_elements(X, U, T, q, track, ref_xy, w, w_art, out):
     """out[k] = q[k] + the tracking (Eqs. 15, 21), smoothness (Eqs. 21, 25, 32), length
-    (Eqs. 25, 32) and warm-start reference (Eq. 32) terms of interval k and node k+1;
+    (Eqs. 25, 32) and warm-start reference (Eq. 32) terms of interval k and node k+1, and the
+    articulation-change term w_art[k] (1/N) sum_i (phi_i,k+1 - phi_i,k)^2;
     out[n-1] = the node-0 terms and the time term u1_ref * T.
 
     Smoothness: (1/N) (u_k - u_{k+1})^2 per interval, halved on the first and the last (N = n);
     reference: (1/N) |R0_n - R0ref_n|^2 per node.  `track` and `ref_xy` are read only where their
-    weight is non-zero; q may be empty (no collision cost).
+    weight is non-zero; q and w_art may be empty (no collision cost, no articulation term).
     """
     n = X.shape[0]
     w_track, w_time, w_du1, w_du2, w_len, w_ref = w[0], w[1], w[2], w[3], w[4], w[5]
     for k in range(n - 1):
         e = q[k] if q.shape[0] else 0.0
+        if w_art.shape[0] and w_art[k] != 0.0:
+            a = 0.0
+            for i in range(4, X.shape[1]):
+                dphi = X[k + 1, i] - X[k, i]
+                a += dphi * dphi
+            e += w_art[k] * a / n
         if w_track != 0.0:
             e += w_track * math.hypot(X[k + 1, 0] - track[k + 1, 0], X[k + 1, 1] - track[k + 1, 1])
         half = 0.5 if k == 0 or k == n - 2 else 1.0

@@ -328,6 +328,9 @@ def _full_ocp(ctx: Context, n: int, T: float, margin: float, **kw) -> OCP:
                 goal_mode="bodies", goal_box=ctx.body_box(1 + ctx.scenario.vehicle.n_trailers, truck_only=False), **kw)
 
 
+ART_REVERSE = 10.0    # Phases 5-6: weight of articulation changes on reverse segments (as du1, du2)
+
+
 def with_trailers(ctx: Context, truck: Trajectory) -> Trajectory:
     """Phase-5 warm start: the full model driven by the truck's controls from the start (the trailer
     angles follow; the truck's own states are those the controls produce).
@@ -360,8 +363,8 @@ def with_trailers(ctx: Context, truck: Trajectory) -> Trajectory:
 def phase5_vehicle(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
     n = len(prev.X)
     guess = with_trailers(ctx, prev)
-    ocp = _full_ocp(ctx, n, prev.T, ctx.settings.margins[0], weights=Weights(du1=10.0, du2=10.0, length=1.0),
-                    segments=prev.segments)
+    ocp = _full_ocp(ctx, n, prev.T, ctx.settings.margins[0],
+                    weights=Weights(du1=10.0, du2=10.0, length=1.0, art_reverse=ART_REVERSE), segments=prev.segments)
     return _run(ctx, 5, ocp, guess.X, guess.U, guess.T)
 
 
@@ -395,6 +398,7 @@ def phase6_refine(ctx: Context, prev: Trajectory, n: int, margin: float, effort:
     guess.X[:, 2] = np.clip(guess.X[:, 2], -v.max_steer, v.max_steer)
     lim = 0.98 * v.max_articulation
     guess.X[:, 4:] = np.clip(guess.X[:, 4:], -lim, lim)
-    ocp = _full_ocp(ctx, n, prev.T, margin, weights=Weights(du1=10.0, du2=10.0, length=1.0, ref=1.0),
+    ocp = _full_ocp(ctx, n, prev.T, margin, weights=Weights(du1=10.0, du2=10.0, length=1.0, ref=1.0,
+                                                            art_reverse=ART_REVERSE),
                     ref_xy=guess.X[:, :2].copy(), segments=guess.segments)
     return _run(ctx, 6, ocp, guess.X, guess.U, guess.T, effort)

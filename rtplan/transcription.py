@@ -21,6 +21,7 @@ Cost terms (each phase picks its weights; see `phases`):
     length  sum_n |R0_{n+1} - R0_n|                  (Eqs. 25, 32)
     q       proximity barrier of every sampled body/obstacle pair   (Algorithm 3; Eqs. 25, 32)
     ref     (1/N) sum_n |R0_n - R0ref_n|^2            (Eq. 32's z_w-weighted difference to the warm start)
+    art_reverse (1/N) sum over reverse intervals of |phi_{k+1} - phi_k|^2 (ours: reversing trailers)
 Inequalities: the goal-area containment of Eq. (14) (R0 in its box), Eq. (24) (truck vertices)
 or Eqs. (28)-(29) (every vertex of every body), plus the final-heading window.
 """
@@ -49,6 +50,7 @@ class Weights:
     du2: float = 0.0
     length: float = 0.0
     ref: float = 0.0
+    art_reverse: float = 0.0     # articulation changes on reverse segments (our addition, for trailers)
 
 
 @dataclass(frozen=True)
@@ -204,6 +206,9 @@ class OCP:
         self._k_hi[self.i_T:] = (ends - 1)[:self.n_T]
         w = self.weights
         self._w = np.array([w.track, w.time * abs(self.fixed_speed or 1.0), w.du1, w.du2, w.length, w.ref])
+        reverse = (seg.interval_signs() < 0) if signed else np.zeros(n - 1, bool)
+        self._w_art = (w.art_reverse * reverse).astype(float) if (w.art_reverse and ns > 4 and reverse.any()) \
+            else np.zeros(0)
         self._track = self.track if self.track is not None else np.zeros((n, 2))
         self._ref_xy = self.ref_xy if self.ref_xy is not None else np.zeros((n, 2))
         self._n_ineq = len(self.ineq_bounds()[0])
@@ -318,7 +323,7 @@ class OCP:
         """
         X, U, T, D, q = self._intervals_at(z)
         e = np.empty(self.nodes)
-        K.objective_elements(X, U, T, q, self._track, self._ref_xy, self._w, e)
+        K.objective_elements(X, U, T, q, self._track, self._ref_xy, self._w, self._w_art, e)
         ineq = np.empty(self._n_ineq)
         fp = self.final_points(X[-1]).ravel()
         assert fp.size + (self.heading_window is not None) == self._n_ineq
@@ -387,6 +392,15 @@ class OCP:
         if w.ref:
             xy = (np.arange(1, n)[:, None] - 1) * self.ns + np.array([0, 1])
             H[xy.ravel(), xy.ravel()] += w.ref * 2.0 / n
+        for k in np.flatnonzero(self._w_art):          # node k's state sits at (k - 1) ns; node 0 is fixed
+            c = self._w_art[k] * 2.0 / n
+            for i in range(4, self.ns):
+                a, b = (k - 1) * self.ns + i, k * self.ns + i
+                H[b, b] += c
+                if k > 0:
+                    H[a, a] += c
+                    H[a, b] -= c
+                    H[b, a] -= c
         return H
 
     def ineq_bounds(self) -> tuple[np.ndarray, np.ndarray]:

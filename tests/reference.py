@@ -119,12 +119,14 @@ def collision_cost(state, a, d, back, front, width, obstacles, margin, W1, W2, q
     return q
 
 
-def objective_elements(X, U, T, q, track, ref_xy, w):
+def objective_elements(X, U, T, q, track, ref_xy, w, w_art=None):
     """Twin of `kernels.objective_elements`, written from the module doc's formulas with NumPy."""
     n = len(X)
     w_track, w_time, w_du1, w_du2, w_len, w_ref = w
     e = np.zeros(n)
     e[:-1] += q
+    if w_art is not None and len(w_art):
+        e[:-1] += np.asarray(w_art) * np.sum(np.diff(X[:, 4:], axis=0) ** 2, axis=1) / n
     if w_track:
         e[:-1] += w_track * np.hypot(X[1:, 0] - track[1:, 0], X[1:, 1] - track[1:, 1])
         e[-1] += w_track * np.hypot(X[0, 0] - track[0, 0], X[0, 1] - track[0, 1])

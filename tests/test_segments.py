@@ -193,3 +193,25 @@ def test_reverse_distance_of_straight_motion_is_the_distance_backed_up():
     fig = direction_figures(t, u1, ts, dense)
     assert fig["cusps"] == 1
     assert fig["reverse_distance_m"] == pytest.approx(1.0 + 0.5, abs=1e-6)     # the ramp to -1 m/s and back to rest
+
+
+def test_hessian0_holds_the_reverse_articulation_term_exactly(ctx):
+    """Only the articulation term weighted: hessian0 - I is the objective's Hessian in the trailer
+    angles (central second differences are exact for a quadratic); forward intervals add none."""
+    ocp = P._full_ocp(ctx, SEG.nodes, 30.0, 0.15, weights=P.Weights(art_reverse=7.0), segments=SEG)
+    ocp.obstacles = None
+    z = _random_z(ocp, np.random.default_rng(4))
+    f = lambda v: float(np.sum(ocp.elements(v)[0]))
+    h = 1e-3
+    ns = ocp.ns
+    idx = [(k - 1) * ns + i for k in range(1, SEG.nodes) for i in (4, 5)]
+    H0 = ocp.hessian0()
+    for a in idx:
+        for b in idx:
+            za, zb = np.zeros_like(z), np.zeros_like(z)
+            za[a], zb[b] = h, h
+            d2 = (f(z + za + zb) - f(z + za - zb) - f(z - za + zb) + f(z - za - zb)) / (4 * h * h)
+            assert d2 == pytest.approx(H0[a, b] - (a == b), abs=1e-6), (a, b)
+    rev_nodes = set(range(4, 8))                       # the reverse segment's nodes (interval 4..6)
+    touched = {k for k in range(1, SEG.nodes) if H0[(k - 1) * ns + 4, (k - 1) * ns + 4] > 1.0}
+    assert touched == rev_nodes

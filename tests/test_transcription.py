@@ -35,20 +35,22 @@ def test_smoothness_is_eq21_trapezoid():
     U = np.column_stack([u, np.zeros(N)])
     e = np.empty(N)
     K.objective_elements(np.zeros((N, 4)), U, 0.0, np.zeros(N - 1), np.zeros((N, 2)), np.zeros((N, 2)),
-                         np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), e)
+                         np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), np.zeros(0), e)
     assert e.sum() == pytest.approx(expect)
 
 
 @settings(max_examples=100, deadline=None)
-@given(n=st.integers(2, 12), seed=st.integers(0, 2**32 - 1), w=st.lists(st.floats(0, 10), min_size=6, max_size=6))
-def test_objective_elements_match_numpy_twin(n, seed, w):
+@given(n=st.integers(2, 12), seed=st.integers(0, 2**32 - 1), w=st.lists(st.floats(0, 10), min_size=6, max_size=6),
+       art=st.booleans())
+def test_objective_elements_match_numpy_twin(n, seed, w, art):
     rng = np.random.default_rng(seed)
     X, U = rng.normal(size=(n, 6)) * 5, rng.normal(size=(n, 2))
     q, track, ref_xy = rng.uniform(0, 3, n - 1), rng.normal(size=(n, 2)) * 5, rng.normal(size=(n, 2)) * 5
+    w_art = rng.uniform(0, 10, n - 1) * (rng.uniform(size=n - 1) < 0.5) if art else np.zeros(0)
     T = float(rng.uniform(1, 60))
     e = np.empty(n)
-    K.objective_elements(X, U, T, q, track, ref_xy, np.array(w), e)
-    np.testing.assert_allclose(e, ref.objective_elements(X, U, T, q, track, ref_xy, w), rtol=1e-12, atol=1e-12)
+    K.objective_elements(X, U, T, q, track, ref_xy, np.array(w), w_art, e)
+    np.testing.assert_allclose(e, ref.objective_elements(X, U, T, q, track, ref_xy, w, w_art), rtol=1e-12, atol=1e-12)
 
 
 def test_pack_unpack_round_trip(ctx):
