@@ -155,16 +155,16 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
         if why:
             raise _Stop("infeasible", why)
         path = _phase1(run, scenario, settings)
-        ctx = P.make_context(scenario, settings, path, run.deadline, run.solver_stop())
-        traj, _ = run.phase(2, P.phase2_total_time, ctx)
-        run.check_budget("phase 2")
-        traj, _ = run.phase(3, P.phase3_velocity, ctx, traj)
-        run.check_budget("phase 3")
-        if 4 not in skip_phases:
-            traj, _ = run.phase(4, P.phase4_truck, ctx, traj)
-            run.check_budget("phase 4")
-        traj, _ = run.phase(5, P.phase5_vehicle, ctx, traj)
-        res.trajectory, res.cost, res.verdict = _refine(run, ctx, traj, float(res.cost))
+        try:
+            _optimise(run, scenario, settings, path, skip_phases)
+        except _Stop as first:
+            path = _second_path(run, scenario, settings, path, first)
+            if path is None:
+                raise
+            try:
+                _optimise(run, scenario, settings, path, skip_phases)
+            except _Stop as second:
+                raise _Stop(second.status, f"{second.message} (with the grid path before: {first.message})") from None
         res.status, res.message = "ok", ""
     except _Stop as s:
         res.status, res.message = s.status, s.message
@@ -172,6 +172,44 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
         res.status, res.message = "failed", str(s)
     res.seconds = time.monotonic() - t_start
     return res
+
+
+def _optimise(run: _Run, scenario: Scenario, settings: Settings, path, skip_phases: tuple[int, ...]) -> None:
+    """Phases 2-6 from the Phase-1 path; the result goes to run.res, a failure raises _Stop."""
+    res = run.res
+    ctx = P.make_context(scenario, settings, path, run.deadline, run.solver_stop())
+    traj, _ = run.phase(2, P.phase2_total_time, ctx)
+    run.check_budget("phase 2")
+    traj, _ = run.phase(3, P.phase3_velocity, ctx, traj)
+    run.check_budget("phase 3")
+    if 4 not in skip_phases:
+        traj, _ = run.phase(4, P.phase4_truck, ctx, traj)
+        run.check_budget("phase 4")
+    traj, _ = run.phase(5, P.phase5_vehicle, ctx, traj)
+    res.trajectory, res.cost, res.verdict = _refine(run, ctx, traj, float(res.cost))
+
+
+SECOND_PATH_MIN_S = 5.0     # a second Phase 1 is tried only with at least this much budget left
+
+
+def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failure: _Stop):
+    """After a failed forward plan from the grid path: the hybrid A*'s path (forward primitives,
+    the whole vehicle checked against every obstacle), which may take another way around the
+    obstacles (another homotopy class) and comes with trailer angles that fit.  None when that
+    does not apply: not a failure of the optimisation, a path that was already the search's, or
+    too little budget left."""
+    left = run.deadline - time.monotonic()
+    if failure.status != "failed" or run.cancelled() or path.states is not None or left < SECOND_PATH_MIN_S:
+        return None
+    from .hybrid_astar import hybrid_astar
+    t0 = time.perf_counter()
+    try:
+        second = hybrid_astar(scenario, budget_s=min(settings.search_budget_s, 0.5 * left), should_stop=run.should_stop)
+    except NoPath:
+        return None
+    run.record(_phase_record(1, "path (hybrid A*, after the grid path's plan failed)", time.perf_counter() - t0,
+                             len(second.points), None, length_m=round(second.length, 3), reached=second.reached))
+    return second if second.reached else None
 
 
 def _phase1(run: _Run, scenario: Scenario, settings: Settings):
