@@ -1,0 +1,640 @@
+"""Phase 1 with direction: a hybrid A* search for the whole vehicle (truck and N trailers).
+
+Dolgov, Thrun, Montemerlo & Diebel (2008), "Practical search techniques in path planning for
+autonomous driving" (hybrid A*): an A* over cells of (x, y, heading), whose nodes are not the
+cells' centres but continuous states reached by driving short motion primitives; a cell is
+closed once a node in it has been expanded.  From time to time the search tries an analytic
+expansion: the obstacle-free shortest curve from the node to the goal, kept when it is free.
+The curves: Reeds & Shepp (1990) when the vehicle may reverse and change direction
+(`rtplan.reeds_shepp`), Dubins (1957) driven forwards or backwards when it moves in one
+direction only (`rtplan.dubins`).
+
+What this search does, top to bottom (`search`):
+
+* state and cells: the scenario's whole-vehicle state [x, y, phi0, theta0, phi_1..phi_N]; a
+  cell is x, y (`xy_bin` m), heading (`heading_bin`), each articulation (`art_bin`, coarser),
+  the direction of the last move, and whether the current run is long enough to turn back.
+* primitives: `n_steer` steering angles from -max to +max (a fraction `steer_fraction` of
+  vehicle.max_steer), each driven `step_length` metres of R0 arc forwards and / or backwards
+  as `scenario.motion` allows, with the exact N-trailer kinematics (`kernels.search.drive`).
+  Reversing trailers jackknife under a held steering angle, so a backwards primitive of a
+  vehicle with trailers is closed loop: it holds the steady turn of its steering angle and
+  steers by an LQR gain (computed here, on the reversing model linearised about that turn)
+  against the articulations' deviation from the turn's equilibrium.
+* collision: every sample (at most `check_spacing` metres of body motion apart) is tested
+  exactly, every body against every obstacle and the workspace inflated by `margin`, the
+  articulation bound (`art_fraction` of it), self-collision but for fifth-wheel pairs.
+* cost: metres of R0 arc, times `reverse_factor` backwards (motion "any"), times
+  (1 + `steer_penalty` |steering| / max), plus `steer_change_penalty` per unit of steering
+  change and `switch_penalty` per change of direction.  The analytic expansion is charged by
+  the same rule (`_piece_cost`), piece by piece: a known trap of public trackers is to rank
+  expansions by their length alone, which lets one long reversing curve beat every penalty.
+* runs: a change of direction needs the run before it to be at least `min_segment` long, and
+  so does the last run of a path with a cusp (no dithering back and forth at the goal); the
+  first run may be short.  An expansion is at most `max_shot` long, with no reversing run
+  longer than `max_reverse_shot` (motion "any"): long blind reverse curves are a known trap.
+* heuristic: the larger of the obstacle-free curve length to the R0 target and a 2-D Dijkstra
+  distance from the target over a grid with obstacles inflated by the radius R0 surely keeps
+  (the truck's half width, or less where an overhang is shorter, plus the margin), weighted by
+  `h_weight`.
+* goal: every body inside the goal rectangle shrunk by `goal_margin`, the heading within
+  goal.heading_tolerance, every articulation within `art_goal_tol` (the straightened vehicle
+  then fits; Phases 2-6 fix the residue).  The expansion aims at `rtplan.path.r0_target`,
+  heading goal.heading, optionally after a straight `runway` so that trailers straighten.
+* budget: `budget_s` seconds of wall clock and `max_expansions`; `should_stop` is asked every
+  `STOP_EVERY` expansions.  Out of budget: the path to the node nearest the goal by the
+  heuristic, `reached=False`.  Open set exhausted: `NoPath` (the goal cannot be reached).
+"""
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+from scipy.linalg import solve_continuous_are
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from . import dubins, reeds_shepp
+from . import kernels as K
+from .path import NoPath, Path, _Clearance, bounds_of, r0_target
+from .scenario import Scenario, pack_obstacles
+from .stopping import ShouldStop, check
+
+WHERE = "phase 1 (hybrid A*)"
+STOP_EVERY = 64            # expansions between should_stop() calls (and clock reads)
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """The search's settings; None means "scaled with the vehicle" (see `_resolve`)."""
+
+    xy_bin: float = 0.5                      # cell size in x and y [m]
+    heading_bin: float = math.radians(5.0)   # cell size in heading [rad]
+    art_bin: float = math.radians(12.0)      # cell size in each articulation [rad]
+    n_steer: int = 5                         # steering angles per direction
+    steer_fraction: float = 0.9              # of vehicle.max_steer
+    step_length: float | None = None         # primitive arc length [m]; None: 1-2 m by wheelbase
+    reverse_factor: float = 2.0              # cost per metre backwards (motion "any")
+    switch_penalty: float = 4.0              # cost of a change of direction [m]
+    steer_penalty: float = 0.1               # relative extra cost of full steering
+    steer_change_penalty: float = 0.3        # per change of steering from -max to +max... / max
+    min_segment: float | None = None         # shortest run before a cusp [m]; None: by truck length
+    max_shot: float | None = None            # longest analytic expansion [m]
+    max_reverse_shot: float | None = None    # longest reversing run of an expansion [m]
+    shot_every: int = 4                      # far from the goal, try an expansion every k-th node
+    shot_tries: int = 4                      # candidate curves simulated per try (cheapest first)
+    runway: float | None = None              # straight final leg of an expansion [m] (trailers)
+    h_weight: float = 1.5                    # heuristic weight (1: admissible A*)
+    max_expansions: int = 300_000
+    check_spacing: float = 0.15              # largest motion of a body point between tests [m]
+    sample_spacing: float = 0.35             # spacing of the returned points [m]
+    grid_resolution: float = 0.25            # of the 2-D distance map [m]
+    goal_margin: float = 0.1                 # the goal rectangle shrinks by this [m]
+    art_goal_tol: float = 0.1                # |articulation| at the goal [rad]
+    art_fraction: float = 0.95               # of vehicle.max_articulation, along the path
+    self_margin: float = 0.05                # between bodies (fifth-wheel pairs exempt) [m]
+    eq_art_fraction: float = 0.7             # reversing turns hold |articulation| below this share
+    lqr_weight: float = 1.0                  # R of the reversing LQR (Q = identity)
+    settle_after_goal: int = 500             # expansions to look for a cheaper goal after the first
+
+
+@dataclass
+class Stats:
+    """What a search did: for the report and the tests."""
+
+    expansions: int = 0
+    nodes: int = 0
+    seconds: float = 0.0
+    shots: int = 0                 # expansion curves simulated
+    outcome: str = ""              # "reached", "budget", "expansions"
+    cost: float = math.inf         # of the returned path
+    shot_runs: list = field(default_factory=list)   # (sign, length) runs of the winning expansion
+    tuning: Tuning | None = None
+
+
+def hybrid_astar(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
+                 should_stop: ShouldStop | None = None, **tuning) -> Path:
+    """Phase 1 for motion with cusps: a path of whole-vehicle states from the start into the
+    goal area (see the module docstring).  `tuning` takes the fields of `Tuning`.
+
+    Returns a `Path` with states and directions (`reached=False`: the budget ran out, the
+    path ends at the node nearest the goal); raises `NoPath` when the goal cannot be reached and
+    `stopping.Stopped` when `should_stop` asks to stop."""
+    return search(scenario, margin=margin, budget_s=budget_s, should_stop=should_stop, **tuning)[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# set-up: settings scaled with the vehicle, the arrays of the kernels, the primitives
+
+def _resolve(scenario: Scenario, tuning: dict) -> Tuning:
+    unknown = set(tuning) - {f.name for f in fields(Tuning)}
+    if unknown:
+        raise TypeError(f"hybrid_astar: unknown tuning {', '.join(sorted(unknown))}")
+    t = replace(Tuning(), **tuning)
+    v = scenario.vehicle
+    rear, front = v.straight_extent()
+    total = rear + front                                  # straightened vehicle length
+    truck = v.front[0] - v.back[0]                        # truck body length
+    scaled = {
+        "step_length": min(2.0, max(1.0, 0.5 * v.d0)),
+        "min_segment": min(2.0, max(1.0, 0.4 * truck)),
+        "max_shot": max(20.0, 2.5 * total),
+        "max_reverse_shot": max(8.0, 1.5 * total),
+        "runway": float(np.sum(v.d)) + (v.d0 if v.n_trailers else 0.0),
+    }
+    return replace(t, **{k: val for k, val in scaled.items() if getattr(t, k) is None})
+
+
+@dataclass
+class _World:
+    """Everything the kernels take, packed once."""
+
+    d0: float
+    a: np.ndarray
+    d: np.ndarray
+    back: np.ndarray
+    front: np.ndarray
+    width: np.ndarray
+    exempt: np.ndarray
+    V: np.ndarray
+    offs: np.ndarray
+    edges: np.ndarray
+    centres: np.ndarray
+    radii: np.ndarray
+    ws: np.ndarray
+    margin: float
+    art_lim: float
+    self_margin: float
+
+    def geometry(self):
+        return (self.back, self.front, self.width, self.V, self.offs, self.edges, self.centres, self.radii, self.ws,
+                self.margin, self.art_lim, self.self_margin, self.exempt)
+
+    def free(self, s) -> bool:
+        fr = np.empty((len(self.back), 6))
+        return bool(K.vehicle_free(np.asarray(s, float), self.a, self.d, *self.geometry(), fr))
+
+
+def _world(scenario: Scenario, margin: float, t: Tuning) -> _World:
+    v = scenario.vehicle
+    o = pack_obstacles(scenario.obstacles)
+    ws = np.array(scenario.workspace if scenario.workspace is not None else (-np.inf, np.inf, -np.inf, np.inf), float)
+    return _World(float(v.d0), v.a.astype(float), v.d.astype(float), v.back.astype(float), v.front.astype(float),
+                  v.width.astype(float), np.ascontiguousarray(v.self_exempt), o.V, o.offs, o.edges, o.centres, o.radii,
+                  ws, float(margin), t.art_fraction * v.max_articulation, t.self_margin)
+
+
+def _point_speed(v, kappa: float) -> float:
+    """Bound on the speed of any point of any body per unit speed of R0 at truck curvature kappa:
+    body i turns at most as fast as its hitch moves over its length, a point at lever l moves at
+    most (hitch speed + turn rate * l)."""
+    omega = abs(kappa)
+    vq = 1.0
+    best = 0.0
+    for i in range(v.n_trailers + 1):
+        lever = max(abs(v.back[i]), abs(v.front[i])) + 0.5 * v.width[i]
+        best = max(best, vq + omega * lever)
+        if i < v.n_trailers:
+            vq = vq + omega * abs(v.a[i])
+            omega = vq / v.d[i]
+    return best
+
+
+@dataclass
+class _Primitives:
+    sgns: np.ndarray       # (P,) +1 / -1
+    deltas: np.ndarray     # (P,) steering (closed loop: of the held steady turn)
+    closed: np.ndarray     # (P,) bool
+    gains: np.ndarray      # (P, N)
+    phi_eqs: np.ndarray    # (P, N)
+    length: float
+    n_steps: int
+    n_out: int
+
+
+def _steady_turn(v, delta: float) -> np.ndarray:
+    """Articulations of the steady turn at truck steering delta (NaN where the chain cannot
+    turn that tightly)."""
+    if abs(delta) < 1e-12:
+        return np.zeros(v.n_trailers)
+    with np.errstate(invalid="ignore"):
+        return np.asarray(K.steady_articulation(v.d0 / math.tan(delta), v.d0, v.a, v.d), float)
+
+
+def _reverse_gain(v, delta: float, phi_eq: np.ndarray, r_weight: float) -> np.ndarray | None:
+    """LQR gain K (N,) of the reversing N-trailer model linearised about the steady turn
+    (phi_eq, delta), with arc length as time: steering = delta + K (phi_eq - phi).  None when the
+    Riccati equation has no stabilising solution."""
+    n = v.n_trailers
+
+    def f(phi, dl):
+        s = np.concatenate([[0.0, 0.0, dl, 0.0], phi])
+        return K.rhs(s, -1.0, dl, v.d0, 1.0, v.a, v.d)[4:]
+
+    eps = 1e-6
+    A = np.column_stack([(f(phi_eq + eps * e, delta) - f(phi_eq - eps * e, delta)) / (2 * eps) for e in np.eye(n)])
+    B = ((f(phi_eq, delta + eps) - f(phi_eq, delta - eps)) / (2 * eps)).reshape(n, 1)
+    try:
+        P = solve_continuous_are(A, B, np.eye(n), np.array([[r_weight]]))
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    gain = (B.T @ P / r_weight).ravel()
+    if np.max(np.linalg.eigvals(A - B @ gain.reshape(1, n)).real) >= 0:
+        return None
+    return gain
+
+
+def _primitives(scenario: Scenario, t: Tuning, dmax: float) -> _Primitives:
+    v = scenario.vehicle
+    n = v.n_trailers
+    signs = {"forward": [1.0], "reverse": [-1.0], "any": [1.0, -1.0]}[scenario.motion]
+    sgns, deltas, closed, gains, eqs = [], [], [], [], []
+    for sg in signs:
+        if sg > 0 or n == 0:
+            for dl in np.linspace(-dmax, dmax, t.n_steer):
+                sgns.append(sg), deltas.append(dl), closed.append(False)
+                gains.append(np.zeros(n)), eqs.append(np.zeros(n))
+            continue
+        # reversing with trailers: the tightest steady turn whose articulations stay inside
+        lim = t.eq_art_fraction * v.max_articulation
+        grid = np.linspace(0.0, dmax, 201)
+        ok = [bool(np.all(np.isfinite(p)) and np.all(np.abs(p) <= lim)) for p in (_steady_turn(v, x) for x in grid)]
+        dm = grid[np.argmin(ok)] if not all(ok) else dmax
+        dm = grid[max(0, int(np.argmin(ok)) - 1)] if not all(ok) else dmax
+        for dl in np.linspace(-dm, dm, t.n_steer):
+            eq = _steady_turn(v, dl)
+            g = _reverse_gain(v, dl, eq, t.lqr_weight)
+            sgns.append(sg), deltas.append(dl), closed.append(g is not None)
+            gains.append(g if g is not None else np.zeros(n)), eqs.append(eq)
+    speed = _point_speed(v, math.tan(dmax) / v.d0)
+    n_out = max(1, round(t.step_length / t.sample_spacing))
+    per = max(1, math.ceil(t.step_length / n_out / (t.check_spacing / speed)))
+    return _Primitives(np.array(sgns), np.array(deltas), np.array(closed), np.array(gains).reshape(len(sgns), n),
+                       np.array(eqs).reshape(len(sgns), n), float(t.step_length), n_out * per, n_out)
+
+
+# ---------------------------------------------------------------------------------------------
+# heuristic
+
+@dataclass
+class _DistanceMap:
+    """2-D Dijkstra distance from the R0 target over a grid (inf where R0 cannot be)."""
+
+    dist: np.ndarray
+    x0: float
+    y0: float
+    res: float
+    nodes: int
+    free: int
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        i = np.clip(np.rint((xy[:, 0] - self.x0) / self.res).astype(np.int64), 0, self.dist.shape[0] - 1)
+        j = np.clip(np.rint((xy[:, 1] - self.y0) / self.res).astype(np.int64), 0, self.dist.shape[1] - 1)
+        # the grid point may lie up to res / sqrt(2) from xy: subtract it, the map stays a lower bound
+        return np.maximum(0.0, self.dist[i, j] - 0.7072 * self.res)
+
+
+def _distance_map(scenario: Scenario, radius: float, res: float, target: np.ndarray,
+                  should_stop: ShouldStop | None) -> _DistanceMap:
+    x0, x1, y0, y1 = bounds_of(scenario)
+    xs = np.arange(x0, x1 + 1e-9, res)
+    ys = np.arange(y0, y1 + 1e-9, res)
+    nx, ny = len(xs), len(ys)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    clear = _Clearance(scenario)
+    check(should_stop, WHERE)
+    # a grid point is free when R0 could stand within half a cell diagonal of it
+    free = (clear(pts) > radius - 0.7072 * res).reshape(nx, ny)
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    rows, cols, w = [], [], []
+    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        jlo, jhi = max(0, -dj), ny - max(0, dj)
+        m = free[0:nx - di, jlo:jhi] & free[di:nx, jlo + dj:jhi + dj]
+        rows.append(idx[0:nx - di, jlo:jhi][m])
+        cols.append(idx[di:nx, jlo + dj:jhi + dj][m])
+        w.append(np.full(int(m.sum()), res * math.hypot(di, dj)))
+    G = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny)).tocsr()
+    fidx = np.flatnonzero(free.ravel())
+    if fidx.size == 0:
+        raise NoPath(f"{WHERE}: no point of the yard has {radius:.2f} m clearance for R0")
+    src = int(fidx[np.argmin(np.sum((pts[fidx] - target) ** 2, axis=1))])
+    check(should_stop, WHERE)
+    dist = dijkstra(G, directed=False, indices=src).reshape(nx, ny)
+    dist = dist + float(np.hypot(*(pts[src] - target)))       # from the target itself, not its grid point
+    return _DistanceMap(dist, float(x0), float(y0), float(res), nx * ny, int(fidx.size))
+
+
+class _Heuristic:
+    def __init__(self, scenario: Scenario, dmap: _DistanceMap, target: np.ndarray, radius: float):
+        self.motion = scenario.motion
+        self.dmap = dmap
+        self.tx, self.ty, self.th = float(target[0]), float(target[1]), float(scenario.goal.heading)
+        self.radius = radius
+
+    def curve(self, x: float, y: float, th: float) -> float:
+        if self.motion == "any":
+            return reeds_shepp.length(x, y, th, self.tx, self.ty, self.th, self.radius)
+        return dubins.length(x, y, th, self.tx, self.ty, self.th, self.radius, 1.0 if self.motion == "forward" else -1.0)
+
+    def __call__(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(h, curve length) of the states S (m, ns)."""
+        cur = np.array([self.curve(s[0], s[1], s[3]) for s in S])
+        return np.maximum(cur, self.dmap(S[:, :2])), cur
+
+
+# ---------------------------------------------------------------------------------------------
+# costs and runs: one rule for primitives and expansions
+
+@dataclass(frozen=True)
+class _Costs:
+    reverse_factor: float
+    switch_penalty: float
+    steer_penalty: float
+    steer_change_penalty: float
+    dmax: float
+
+
+def _piece_cost(c: _Costs, length: float, sgn: float, delta: float, prev_sgn: float, prev_delta: float) -> float:
+    """Cost of driving `length` metres in direction sgn at steering delta after a piece in
+    direction prev_sgn (0: none) at steering prev_delta."""
+    cost = abs(length) * (c.reverse_factor if sgn < 0 else 1.0) * (1.0 + c.steer_penalty * abs(delta) / c.dmax)
+    if prev_sgn != 0 and sgn != prev_sgn:
+        cost += c.switch_penalty
+    elif prev_sgn != 0:
+        cost += c.steer_change_penalty * abs(delta - prev_delta) / c.dmax
+    return cost
+
+
+def curve_cost(c: _Costs, kinds, lengths, radius: float, d0: float, prev_sgn: float, prev_delta: float) -> float:
+    """`_piece_cost` summed over the pieces of a curve (kinds +1 / 0 / -1, signed lengths)."""
+    total = 0.0
+    for k, ln in zip(kinds, lengths):
+        sgn, delta = (1.0 if ln > 0 else -1.0), math.atan(k / radius * d0)
+        total += _piece_cost(c, ln, sgn, delta, prev_sgn, prev_delta)
+        prev_sgn, prev_delta = sgn, delta
+    return total
+
+
+def runs_of(lengths) -> list[tuple[float, float]]:
+    """(sign, length) of each stretch of one direction of a curve's signed piece lengths."""
+    out: list[list[float]] = []
+    for ln in lengths:
+        sg = 1.0 if ln > 0 else -1.0
+        if out and out[-1][0] == sg:
+            out[-1][1] += abs(ln)
+        else:
+            out.append([sg, abs(ln)])
+    return [(s, l) for s, l in out]
+
+
+def shot_allowed(runs, node_dir: float, node_run: float, node_cusps: int, t: Tuning, motion: str) -> bool:
+    """The run rules for an expansion with runs `runs` (sign, length) from a node whose current
+    run has direction node_dir (0: the start node) and length node_run, after node_cusps cusps:
+    at most max_shot long, no reversing run beyond max_reverse_shot (motion "any"), and in a path
+    with a cusp every run at least min_segment long (the runs before the node's current one
+    were checked when the search turned back after them)."""
+    if not runs or sum(l for _, l in runs) > t.max_shot:
+        return False
+    if motion == "any" and any(s < 0 and l > t.max_reverse_shot for s, l in runs):
+        return False
+    lens = [l for _, l in runs]
+    turn = node_dir != 0 and runs[0][0] != node_dir
+    if node_dir != 0 and not turn:
+        lens[0] += node_run                       # the first run continues the node's run
+    if turn:
+        lens.insert(0, node_run)
+    cusps = node_cusps + len(runs) - 1 + (1 if turn else 0)
+    return cusps == 0 or all(l >= t.min_segment - 1e-9 for l in lens)
+
+
+# ---------------------------------------------------------------------------------------------
+# the search
+
+class _Nodes:
+    """The search tree, one list per field (node i's samples lead from its parent to it)."""
+
+    def __init__(self):
+        self.state, self.parent, self.g, self.dir, self.delta = [], [], [], [], []
+        self.run, self.cusps, self.samples, self.sdir, self.goal = [], [], [], [], []
+
+    def add(self, state, parent, g, dirn, delta, run, cusps, samples, sdir, goal=False) -> int:
+        self.state.append(state), self.parent.append(parent), self.g.append(g), self.dir.append(dirn)
+        self.delta.append(delta), self.run.append(run), self.cusps.append(cusps), self.samples.append(samples)
+        self.sdir.append(sdir), self.goal.append(goal)
+        return len(self.g) - 1
+
+
+def _cell(s: np.ndarray, dirn: float, run_ok: bool, t: Tuning) -> tuple:
+    nh = int(round(2 * math.pi / t.heading_bin))
+    h = int(math.floor(((s[3] + math.pi) % (2 * math.pi)) / t.heading_bin)) % nh
+    art = tuple(int(math.floor(p / t.art_bin)) for p in s[4:])
+    return (int(math.floor(s[0] / t.xy_bin)), int(math.floor(s[1] / t.xy_bin)), h) + art + (int(dirn), run_ok)
+
+
+def _aims(scenario: Scenario, t: Tuning, target: np.ndarray) -> list[tuple[float | None, np.ndarray]]:
+    """Where the analytic expansion aims: (runway direction or None, R0 pose).  The goal is an
+    area, not a pose: R0 of the straightened vehicle centred in it, and as far back and forth
+    along its axis as it fits (a parallel park ends in reverse at the back of the gap, where the
+    shortest curve to the centre would end with a short forward correction).  With trailers, also
+    poses a straight `runway` before each of them, driven in each allowed direction, so that the
+    trailers line up behind the truck."""
+    v, g = scenario.vehicle, scenario.goal
+    rear, front = v.straight_extent()
+    e = np.array([math.cos(g.heading), math.sin(g.heading)])
+    slack = max(0.0, 0.5 * (g.length - 2 * t.goal_margin - rear - front) - 0.05)
+    offsets = [0.0] + ([-slack, slack] if slack > 0.05 else [])
+    dirs = {"forward": [1.0], "reverse": [-1.0], "any": [1.0, -1.0]}[scenario.motion]
+    out: list[tuple[float | None, np.ndarray]] = []
+    for off in offsets:
+        p = target + off * e
+        out.append((None, np.array([p[0], p[1], g.heading])))
+        if v.n_trailers and t.runway > 0:
+            out += [(sg, np.array([*(p - sg * t.runway * e), g.heading])) for sg in dirs]
+    return out
+
+
+def _path_to(nodes: _Nodes, i: int, start: np.ndarray, target: np.ndarray, dmap: _DistanceMap,
+             reached: bool) -> Path:
+    chain = []
+    while i > 0:
+        chain.append(i)
+        i = nodes.parent[i]
+    states, dirs = [start[None, :]], []
+    for j in reversed(chain):
+        states.append(nodes.samples[j])
+        dirs.append(np.broadcast_to(nodes.sdir[j], (len(nodes.samples[j]),)))
+    S = np.vstack(states)
+    direction = np.concatenate(dirs) if dirs else np.zeros(0)
+    P = np.ascontiguousarray(S[:, :2])
+    length = float(np.sum(np.hypot(*np.diff(P, axis=0).T))) if len(P) > 1 else 0.0
+    return Path(P, length, np.asarray(target, float), dmap.nodes, dmap.free, S, direction.astype(float), reached)
+
+
+def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
+           should_stop: ShouldStop | None = None, **tuning) -> tuple[Path, Stats]:
+    """`hybrid_astar`, also returning what the search did (`Stats`)."""
+    t_start = time.perf_counter()
+    deadline = t_start + budget_s
+    check(should_stop, WHERE)
+    t = _resolve(scenario, tuning)
+    v, g = scenario.vehicle, scenario.goal
+    stats = Stats(tuning=t)
+    dmax = t.steer_fraction * v.max_steer
+    radius = v.d0 / math.tan(dmax)
+    costs = _Costs(t.reverse_factor if scenario.motion == "any" else 1.0, t.switch_penalty, t.steer_penalty,
+                   t.steer_change_penalty, dmax)
+    W = _world(scenario, margin, t)
+    prims = _primitives(scenario, t, dmax)
+    target = r0_target(scenario)
+    r_keep = min(0.5 * v.width[0], -v.back[0], v.front[0]) + margin      # R0's sure clearance
+    dmap = _distance_map(scenario, r_keep - 0.02, t.grid_resolution, target, should_stop)
+    heur = _Heuristic(scenario, dmap, target, radius)
+    goal_args = (g.x, g.y, g.heading, 0.5 * g.length - t.goal_margin, 0.5 * g.width - t.goal_margin,
+                 g.heading_tolerance, t.art_goal_tol)
+    fr = np.empty((len(W.back), 6))
+
+    def in_goal(s) -> bool:
+        return bool(K.in_goal(s, W.a, W.d, W.back, W.front, W.width, *goal_args, fr))
+
+    start = scenario.start.astype(float).copy()
+    nodes = _Nodes()
+    h0, c0 = heur(start[None, :])
+    if not np.isfinite(dmap(start[None, :2])[0]):
+        raise NoPath(f"{WHERE}: the goal area cannot be reached: no way for R0 from the start to the goal "
+                     f"with {r_keep:.2f} m clearance")
+    nodes.add(start, -1, 0.0, 0.0, float(start[2]), 0.0, 0, start[None, :0], 0.0)
+    if in_goal(start):
+        stats.outcome, stats.cost, stats.seconds = "reached", 0.0, time.perf_counter() - t_start
+        return _path_to(nodes, 0, start, target, dmap, True), stats
+
+    counter = 0
+    open_heap = [(t.h_weight * float(h0[0]), counter, 0)]
+    best_g = {_cell(start, 0.0, False, t): 0.0}
+    closed: set = set()
+    best_node, best_h = 0, float(h0[0])
+    goal_cost, goal_found_at = math.inf, -1
+    goal_runs: dict[int, list] = {}             # goal node -> runs of its expansion ([]: none)
+    P = len(prims.sgns)
+    out = np.empty((P, prims.n_out, len(start)))
+    ok = np.empty(P, np.bool_)
+    aims = _aims(scenario, t, target)
+
+    def push(i, f):
+        nonlocal counter
+        counter += 1
+        heapq.heappush(open_heap, (f, counter, i))
+
+    def try_shot(i, cur_len):
+        """Analytic expansion from node i: the cheapest allowed curves, simulated; a free one
+        that ends in the goal becomes a goal node."""
+        nonlocal goal_cost, goal_found_at
+        s = nodes.state[i]
+        pose = (s[0], s[1], s[3])
+        cands = []
+        for sg, aim in aims:
+            if scenario.motion == "any":
+                cs = reeds_shepp.curves(pose, aim, radius)
+            else:
+                cs = dubins.curves(pose, aim, radius, 1.0 if scenario.motion == "forward" else -1.0)
+            for kinds, lens in cs:
+                if sg is not None:
+                    kinds, lens = np.append(kinds, 0), np.append(lens, sg * t.runway)
+                runs = runs_of(lens)
+                if not shot_allowed(runs, nodes.dir[i], nodes.run[i], nodes.cusps[i], t, scenario.motion):
+                    continue
+                cost = curve_cost(costs, kinds, lens, radius, v.d0, nodes.dir[i], nodes.delta[i])
+                if nodes.g[i] + cost < goal_cost:
+                    cands.append((cost, len(cands), kinds, lens, runs))
+        cands.sort(key=lambda c: (c[0], c[1]))
+        for cost, _, kinds, lens, runs in cands[:t.shot_tries]:
+            stats.shots += 1
+            n_o = np.array([max(1, round(abs(ln) / t.sample_spacing)) for ln in lens], np.int64)
+            per = np.array([max(1, math.ceil(abs(ln) / n / (t.check_spacing / _point_speed(v, k / radius))))
+                            for ln, n, k in zip(lens, n_o, kinds)], np.int64)
+            buf = np.empty((int(n_o.sum()), len(s)))
+            if not K.follow(s, np.asarray(kinds, float) / radius, np.asarray(lens, float), n_o * per, n_o, W.d0, W.a,
+                            W.d, *W.geometry(), buf):
+                continue
+            if not in_goal(buf[-1]):
+                continue
+            sdir = np.concatenate([np.full(n, 1.0 if ln > 0 else -1.0) for ln, n in zip(lens, n_o)])
+            j = nodes.add(buf[-1].copy(), i, nodes.g[i] + cost, runs[-1][0], 0.0, 0.0, 0, buf, sdir, goal=True)
+            goal_cost, goal_found_at = nodes.g[i] + cost, stats.expansions
+            goal_runs[j] = runs
+            push(j, goal_cost)
+            return
+
+    while open_heap:
+        f, _, i = heapq.heappop(open_heap)
+        if nodes.goal[i]:
+            stats.outcome, stats.cost = "reached", nodes.g[i]
+            break
+        s = nodes.state[i]
+        key = _cell(s, nodes.dir[i], nodes.run[i] >= t.min_segment, t)
+        if key in closed:
+            continue
+        closed.add(key)
+        stats.expansions += 1
+        if stats.expansions % STOP_EVERY == 0:
+            check(should_stop, WHERE)
+            if time.perf_counter() > deadline:
+                stats.outcome = "budget"
+                break
+        if stats.expansions >= t.max_expansions:
+            stats.outcome = "expansions"
+            break
+        if goal_found_at >= 0 and stats.expansions - goal_found_at > t.settle_after_goal:
+            break
+        cur = heur.curve(s[0], s[1], s[3])
+        if cur <= t.max_shot and nodes.g[i] + cur < goal_cost and (
+                stats.expansions % t.shot_every == 0 or cur <= 0.3 * t.max_shot):
+            try_shot(i, cur)
+        K.expand(s, prims.sgns, prims.deltas, prims.closed, prims.gains, prims.phi_eqs, prims.length, prims.n_steps,
+                 prims.n_out, dmax, W.d0, W.a, W.d, *W.geometry(), out, ok)
+        good = np.flatnonzero(ok)
+        if good.size == 0:
+            continue
+        ends = out[good, -1, :]
+        hs, _ = heur(ends)
+        for p, s2, h2 in zip(good, ends, hs):
+            if not np.isfinite(h2):
+                continue
+            sg, dl = float(prims.sgns[p]), float(prims.deltas[p])
+            if nodes.dir[i] != 0 and sg != nodes.dir[i] and nodes.run[i] < t.min_segment:
+                continue
+            same = nodes.dir[i] == 0 or sg == nodes.dir[i]
+            run = (nodes.run[i] if same else 0.0) + prims.length
+            cusps = nodes.cusps[i] + (0 if same else 1)
+            g2 = nodes.g[i] + _piece_cost(costs, prims.length, sg, dl, nodes.dir[i], nodes.delta[i])
+            if g2 >= goal_cost:
+                continue
+            key2 = _cell(s2, sg, run >= t.min_segment, t)
+            if key2 in closed or g2 >= best_g.get(key2, math.inf):
+                continue
+            best_g[key2] = g2
+            reach_goal = in_goal(s2) and (cusps == 0 or run >= t.min_segment)
+            j = nodes.add(s2.copy(), i, g2, sg, dl, run, cusps, out[p].copy(), sg, goal=reach_goal)
+            if reach_goal:
+                goal_cost, goal_found_at, goal_runs[j] = g2, stats.expansions, []
+                push(j, g2)
+            else:
+                push(j, g2 + t.h_weight * float(h2))
+                if h2 < best_h:
+                    best_node, best_h = j, float(h2)
+    else:
+        if goal_found_at < 0:
+            stats.seconds = time.perf_counter() - t_start
+            raise NoPath(f"{WHERE}: the goal area cannot be reached: the search ran out of states after "
+                         f"{stats.expansions} expansions")
+    stats.nodes = len(nodes.g)
+    stats.seconds = time.perf_counter() - t_start
+    if goal_found_at >= 0:
+        best = min(goal_runs, key=lambda j: (nodes.g[j], j))
+        stats.outcome, stats.cost, stats.shot_runs = "reached", nodes.g[best], goal_runs[best]
+        return _path_to(nodes, best, start, target, dmap, True), stats
+    stats.cost = nodes.g[best_node]
+    return _path_to(nodes, best_node, start, target, dmap, False), stats
