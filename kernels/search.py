@@ -188,3 +188,102 @@ def in_goal(s, a, d, back, front, width, gx, gy, gh, hl, hw, htol, art_tol, fr):
         if abs(u) + ru > hl or abs(v) + rv > hw:
             return False
     return True
+
+
+@njit(cache=True)
+def _interp(tab_k, x):
+    """Index and weight of x in the increasing table tab_k (clamped)."""
+    n = tab_k.shape[0]
+    if x <= tab_k[0]:
+        return 0, 0.0
+    if x >= tab_k[n - 1]:
+        return n - 2, 1.0
+    lo = 0
+    hi = n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if tab_k[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    return lo, (x - tab_k[lo]) / (tab_k[lo + 1] - tab_k[lo])
+
+
+@njit(cache=True)
+def track_reverse(s0, ref, tab_k, tab_delta, tab_phi, tab_gain, k_y, k_th, max_steer, h, max_steps, every, d0, a, d,
+                  back, front, width, V, offs, edges, centres, radii, ws, margin, art_lim, self_margin, exempt, out):
+    """Reverse the vehicle so that its last trailer's axle follows the reference path ref (m, 4):
+    rows x, y, heading, curvature (per metre of signed arc), spaced closely, driven backwards.
+
+    Outer loop: the trailer's curvature command kappa_ref - k_y e_y + k_th e_th from its lateral
+    and heading errors to the nearest reference point (a kinematic path-following law for the
+    trailer as a car driving backwards).  Inner loop: the steady turn with that trailer curvature
+    (tables over the steering angle: tab_k the last trailer's curvature, increasing; tab_delta the
+    steering; tab_phi the articulations; tab_gain the LQR gains), steering
+    delta + gain . (phi_eq - phi).  RK4 steps of h metres of R0 arc, every state tested with
+    `vehicle_free`; a row of out every `every` steps and at the end.  Returns the number of rows
+    written when the trailer has passed the end of the reference, -1 when the vehicle hits
+    something or the reference is not reached within max_steps."""
+    ns = s0.shape[0]
+    nt = ns - 4
+    m = ref.shape[0]
+    s = s0.copy()
+    k1 = np.empty(ns)
+    k2 = np.empty(ns)
+    k3 = np.empty(ns)
+    k4 = np.empty(ns)
+    tmp = np.empty(ns)
+    fr = np.empty((back.shape[0], 6))
+    j = 0
+    rows = 0
+    for k in range(max_steps):
+        # last trailer's axle and heading
+        rx = s[0]
+        ry = s[1]
+        th = s[3]
+        for i in range(nt):
+            rx -= a[i] * math.cos(th)
+            ry -= a[i] * math.sin(th)
+            th -= s[4 + i]
+            rx -= d[i] * math.cos(th)
+            ry -= d[i] * math.sin(th)
+        # nearest reference point, searching forwards
+        best = (rx - ref[j, 0]) ** 2 + (ry - ref[j, 1]) ** 2
+        while j + 1 < m:
+            dn = (rx - ref[j + 1, 0]) ** 2 + (ry - ref[j + 1, 1]) ** 2
+            if dn > best:
+                break
+            best = dn
+            j += 1
+        cx = math.cos(ref[j, 2])
+        cy = math.sin(ref[j, 2])
+        along = (rx - ref[j, 0]) * cx + (ry - ref[j, 1]) * cy
+        if j == m - 1 and along <= 0.0:          # driving backwards: past the end point
+            if k == 0:
+                return -1
+            if k % every != 0:                    # the state after step k is not written yet
+                if rows >= out.shape[0]:
+                    return -1
+                out[rows, :] = s
+                rows += 1
+            return rows
+        e_y = -(rx - ref[j, 0]) * cy + (ry - ref[j, 1]) * cx
+        e_th = (th - ref[j, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        kap = ref[j, 3] - k_y * e_y + k_th * e_th
+        q, w = _interp(tab_k, kap)
+        u = (1.0 - w) * tab_delta[q] + w * tab_delta[q + 1]
+        for i in range(nt):
+            g = (1.0 - w) * tab_gain[q, i] + w * tab_gain[q + 1, i]
+            pe = (1.0 - w) * tab_phi[q, i] + w * tab_phi[q + 1, i]
+            u += g * (pe - s[4 + i])
+        s[2] = min(max(u, -max_steer), max_steer)
+        _rk4_step(s, -1.0, h, d0, a, d, k1, k2, k3, k4, tmp)
+        if not vehicle_free(s, a, d, back, front, width, V, offs, edges, centres, radii, ws, margin, art_lim,
+                            self_margin, exempt, fr):
+            return -1
+        if (k + 1) % every == 0:
+            if rows >= out.shape[0]:
+                return -1
+            out[rows, :] = s
+            rows += 1
+    return -1

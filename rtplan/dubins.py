@@ -147,3 +147,29 @@ def curves(start, goal, radius: float, sign: float = 1.0) -> list[tuple[np.ndarr
         out.append((kinds, ls))
     out.sort(key=lambda c: float(np.sum(np.abs(c[1]))))
     return out
+
+
+@njit(cache=True)
+def candidates(x0, y0, th0, x1, y1, th1, radius, sign, kinds, lens):
+    """Every curve of `curves` in padded arrays, for the kernels: kinds[i, :3] (+1 / 0 / -1, or
+    2 after the last piece) and lens[i, :3] signed lengths [m]; returns the count."""
+    raw = np.empty((6, 3))
+    if sign < 0:
+        th0 += math.pi
+        th1 += math.pi
+    _solve(x0, y0, th0, x1, y1, th1, radius, raw)
+    n = 0
+    for k in range(6):
+        if math.isnan(raw[k, 0]):
+            continue
+        m = 0
+        for j in range(3):
+            if raw[k, j] > 1e-9:
+                kinds[n, m] = TYPES[k, j] if sign > 0 else -TYPES[k, j]
+                lens[n, m] = raw[k, j] * radius * (1.0 if sign > 0 else -1.0)
+                m += 1
+        for j in range(m, kinds.shape[1]):
+            kinds[n, j] = 2
+            lens[n, j] = 0.0
+        n += 1
+    return n

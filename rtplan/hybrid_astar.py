@@ -53,6 +53,7 @@ import time
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
+from numba import njit
 from scipy.linalg import solve_continuous_are
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
@@ -213,6 +214,7 @@ class _Primitives:
     length: float
     n_steps: int
     n_out: int
+    reverse: _ReverseTables | None = None   # reversing with trailers: the steady turns for tracking
 
 
 def _steady_turn(v, delta: float) -> np.ndarray:
@@ -247,10 +249,59 @@ def _reverse_gain(v, delta: float, phi_eq: np.ndarray, r_weight: float) -> np.nd
     return gain
 
 
+@dataclass
+class _ReverseTables:
+    """Steady turns of the reversing vehicle over its steering angle, for `kernels.track_reverse`:
+    the last trailer's curvature (increasing), the steering, the articulations, the LQR gains."""
+
+    kappa: np.ndarray
+    delta: np.ndarray
+    phi: np.ndarray
+    gain: np.ndarray
+
+    @property
+    def radius(self) -> float:
+        """The last trailer's tightest steady turning radius."""
+        return 1.0 / float(min(-self.kappa[0], self.kappa[-1]))
+
+
+def _trailer_radius(v, delta: float) -> float:
+    """Turning radius of the last trailer's axle on the steady turn at truck steering delta
+    (the tightest turn whose chain exists, if delta is tighter)."""
+    for dl in np.linspace(abs(delta), 0.0, 101)[:-1]:
+        r = v.d0 / math.tan(dl)
+        for i in range(v.n_trailers):
+            q = r * r + v.a[i] ** 2 - v.d[i] ** 2
+            r = math.sqrt(q) if q > 0 else math.nan
+        if math.isfinite(r) and r > 0:
+            return r
+    return math.inf
+
+
+def _reverse_tables(v, dm: float, r_weight: float, n: int = 61) -> _ReverseTables | None:
+    deltas = np.linspace(-dm, dm, n)
+    kap, phis, gains = [], [], []
+    for dl in deltas:
+        phi = _steady_turn(v, dl)
+        g = _reverse_gain(v, dl, phi, r_weight)
+        if g is None or not np.all(np.isfinite(phi)):
+            return None
+        r = abs(v.d0 / math.tan(dl)) if abs(dl) > 1e-12 else math.inf
+        for i in range(v.n_trailers):
+            r = math.sqrt(r * r + v.a[i] ** 2 - v.d[i] ** 2) if math.isfinite(r) else r
+        kap.append(math.copysign(1.0 / r, dl) if math.isfinite(r) else 0.0)
+        phis.append(phi), gains.append(g)
+    kap = np.array(kap)
+    if np.any(np.diff(kap) <= 0):
+        return None
+    return _ReverseTables(kap, deltas, np.array(phis), np.array(gains))
+
+
 def _primitives(scenario: Scenario, t: Tuning, dmax: float) -> _Primitives:
     v = scenario.vehicle
     n = v.n_trailers
     signs = {"forward": [1.0], "reverse": [-1.0], "any": [1.0, -1.0]}[scenario.motion]
+    dm = dmax
     sgns, deltas, closed, gains, eqs = [], [], [], [], []
     for sg in signs:
         if sg > 0 or n == 0:
@@ -262,7 +313,6 @@ def _primitives(scenario: Scenario, t: Tuning, dmax: float) -> _Primitives:
         lim = t.eq_art_fraction * v.max_articulation
         grid = np.linspace(0.0, dmax, 201)
         ok = [bool(np.all(np.isfinite(p)) and np.all(np.abs(p) <= lim)) for p in (_steady_turn(v, x) for x in grid)]
-        dm = grid[np.argmin(ok)] if not all(ok) else dmax
         dm = grid[max(0, int(np.argmin(ok)) - 1)] if not all(ok) else dmax
         for dl in np.linspace(-dm, dm, t.n_steer):
             eq = _steady_turn(v, dl)
@@ -272,8 +322,9 @@ def _primitives(scenario: Scenario, t: Tuning, dmax: float) -> _Primitives:
     speed = _point_speed(v, math.tan(dmax) / v.d0)
     n_out = max(1, round(t.step_length / t.sample_spacing))
     per = max(1, math.ceil(t.step_length / n_out / (t.check_spacing / speed)))
+    tables = _reverse_tables(v, dm, t.lqr_weight) if n and -1.0 in signs else None
     return _Primitives(np.array(sgns), np.array(deltas), np.array(closed), np.array(gains).reshape(len(sgns), n),
-                       np.array(eqs).reshape(len(sgns), n), float(t.step_length), n_out * per, n_out)
+                       np.array(eqs).reshape(len(sgns), n), float(t.step_length), n_out * per, n_out, tables)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -328,22 +379,48 @@ def _distance_map(scenario: Scenario, radius: float, res: float, target: np.ndar
     return _DistanceMap(dist, float(x0), float(y0), float(res), nx * ny, int(fidx.size))
 
 
+def _last_axle(S: np.ndarray, a: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(m, 2) axle point R_N of the last trailer of the states S (m, ns) (R0 when N = 0)."""
+    x, y, th = S[:, 0].copy(), S[:, 1].copy(), S[:, 3].copy()
+    for i in range(len(d)):
+        x, y = x - a[i] * np.cos(th), y - a[i] * np.sin(th)
+        th = th - S[:, 4 + i]
+        x, y = x - d[i] * np.cos(th), y - d[i] * np.sin(th)
+    return np.column_stack([x, y])
+
+
 class _Heuristic:
-    def __init__(self, scenario: Scenario, dmap: _DistanceMap, target: np.ndarray, radius: float):
+    """max(obstacle-free curve length of R0 to the R0 target, R0's 2-D distance map, the last
+    trailer's 2-D distance map over its speed bound): the trailer's term tells the search that a
+    trailer must get into a dock too, which the truck's terms alone cannot see."""
+
+    def __init__(self, scenario: Scenario, dmap: _DistanceMap, target: np.ndarray, radius: float,
+                 tmap: _DistanceMap | None, trailer_speed: float, t_target: np.ndarray, t_radius: float):
         self.motion = scenario.motion
-        self.dmap = dmap
+        self.dmap, self.tmap, self.trailer_speed = dmap, tmap, trailer_speed
+        self.ttx, self.tty, self.t_radius = float(t_target[0]), float(t_target[1]), t_radius
+        self.a, self.d = scenario.vehicle.a, scenario.vehicle.d
         self.tx, self.ty, self.th = float(target[0]), float(target[1]), float(scenario.goal.heading)
         self.radius = radius
 
-    def curve(self, x: float, y: float, th: float) -> float:
+    def curve(self, x: float, y: float, th: float, tx=None, ty=None, radius=None) -> float:
+        tx = self.tx if tx is None else tx
+        ty = self.ty if ty is None else ty
+        radius = self.radius if radius is None else radius
         if self.motion == "any":
-            return reeds_shepp.length(x, y, th, self.tx, self.ty, self.th, self.radius)
-        return dubins.length(x, y, th, self.tx, self.ty, self.th, self.radius, 1.0 if self.motion == "forward" else -1.0)
+            return reeds_shepp.length(x, y, th, tx, ty, self.th, radius)
+        return dubins.length(x, y, th, tx, ty, self.th, radius, 1.0 if self.motion == "forward" else -1.0)
 
     def __call__(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(h, curve length) of the states S (m, ns)."""
         cur = np.array([self.curve(s[0], s[1], s[3]) for s in S])
-        return np.maximum(cur, self.dmap(S[:, :2])), cur
+        h = np.maximum(cur, self.dmap(S[:, :2]))
+        if self.tmap is not None:
+            ax = _last_axle(S, self.a, self.d)
+            th = S[:, 3] - np.sum(S[:, 4:], axis=1)
+            tcur = np.array([self.curve(p[0], p[1], q, self.ttx, self.tty, self.t_radius) for p, q in zip(ax, th)])
+            h = np.maximum(h, np.maximum(self.tmap(ax), tcur) / self.trailer_speed)
+        return h, cur
 
 
 # ---------------------------------------------------------------------------------------------
@@ -357,26 +434,103 @@ class _Costs:
     steer_change_penalty: float
     dmax: float
 
+    def args(self) -> tuple:
+        return (self.reverse_factor, self.switch_penalty, self.steer_penalty, self.steer_change_penalty, self.dmax)
 
-def _piece_cost(c: _Costs, length: float, sgn: float, delta: float, prev_sgn: float, prev_delta: float) -> float:
+
+@njit(cache=True)
+def _piece_cost(length, sgn, delta, prev_sgn, prev_delta, rf, sw, sp, scp, dmax):
     """Cost of driving `length` metres in direction sgn at steering delta after a piece in
-    direction prev_sgn (0: none) at steering prev_delta."""
-    cost = abs(length) * (c.reverse_factor if sgn < 0 else 1.0) * (1.0 + c.steer_penalty * abs(delta) / c.dmax)
+    direction prev_sgn (0: none) at steering prev_delta: metres, times rf backwards, times
+    (1 + sp |delta| / dmax); plus sw at a change of direction, else scp |change of steering| / dmax."""
+    cost = abs(length) * (rf if sgn < 0 else 1.0) * (1.0 + sp * abs(delta) / dmax)
     if prev_sgn != 0 and sgn != prev_sgn:
-        cost += c.switch_penalty
+        cost += sw
     elif prev_sgn != 0:
-        cost += c.steer_change_penalty * abs(delta - prev_delta) / c.dmax
+        cost += scp * abs(delta - prev_delta) / dmax
     return cost
 
 
-def curve_cost(c: _Costs, kinds, lengths, radius: float, d0: float, prev_sgn: float, prev_delta: float) -> float:
-    """`_piece_cost` summed over the pieces of a curve (kinds +1 / 0 / -1, signed lengths)."""
-    total = 0.0
-    for k, ln in zip(kinds, lengths):
-        sgn, delta = (1.0 if ln > 0 else -1.0), math.atan(k / radius * d0)
-        total += _piece_cost(c, ln, sgn, delta, prev_sgn, prev_delta)
-        prev_sgn, prev_delta = sgn, delta
-    return total
+@njit(cache=True)
+def _score(kinds, lens, n, radius, d0, prev_sgn, prev_delta, node_run, node_cusps, rf, sw, sp, scp, dmax,
+           max_shot, max_reverse, min_seg, out):
+    """out[i]: the cost of curve i (padded rows of kinds / lens, kind 2 after the last piece)
+    driven after a node whose current run has direction prev_sgn (0: the start node) and length
+    node_run, after node_cusps cusps, piece by piece by `_piece_cost`; inf where the run rules
+    forbid it: longer than max_shot, a reversing run of the curve beyond max_reverse, or, in a
+    path with a cusp, a run shorter than min_seg (the node's earlier runs were checked when the
+    search turned back after them)."""
+    for i in range(n):
+        cost = 0.0
+        total = 0.0
+        ps = prev_sgn
+        pd = prev_delta
+        run = node_run if prev_sgn != 0 else 0.0       # the current run of the whole path
+        shot_run = 0.0                                  # its part within this curve
+        cusps = node_cusps
+        ok = True
+        for j in range(kinds.shape[1]):
+            c = kinds[i, j]
+            if c == 2:
+                break
+            ln = lens[i, j]
+            sg = 1.0 if ln > 0 else -1.0
+            dl = math.atan(c / radius * d0)
+            cost += _piece_cost(ln, sg, dl, ps, pd, rf, sw, sp, scp, dmax)
+            total += abs(ln)
+            if ps != 0 and sg != ps:                    # a cusp ends the run before it
+                ok = ok and run >= min_seg - 1e-9
+                cusps += 1
+                run = 0.0
+                shot_run = 0.0
+            run += abs(ln)
+            shot_run += abs(ln)
+            if sg < 0 and shot_run > max_reverse:
+                ok = False
+            ps = sg
+            pd = dl
+        if cusps > 0 and run < min_seg - 1e-9:
+            ok = False
+        out[i] = cost if ok and total <= max_shot else np.inf
+
+
+@njit(cache=True)
+def _append_piece(kinds, lens, n, kind, length):
+    """Append the piece (kind, length) to each of the first n padded curves."""
+    for i in range(n):
+        for j in range(kinds.shape[1]):
+            if kinds[i, j] == 2:
+                kinds[i, j] = kind
+                lens[i, j] = length
+                break
+
+
+def _padded(kinds, lengths) -> tuple[np.ndarray, np.ndarray]:
+    k = np.full((1, len(kinds) + 1), 2, np.int64)
+    ln = np.zeros((1, len(kinds) + 1))
+    k[0, :len(kinds)], ln[0, :len(kinds)] = kinds, lengths
+    return k, ln
+
+
+def curve_cost(c: _Costs, kinds, lengths, radius: float, d0: float, prev_sgn: float = 0.0,
+               prev_delta: float = 0.0) -> float:
+    """The cost of a curve (kinds +1 / 0 / -1, signed lengths [m]) by the search's rule, without
+    the run rules: what an analytic expansion adds to a node's cost."""
+    k, ln = _padded(kinds, lengths)
+    out = np.empty(1)
+    _score(k, ln, 1, radius, d0, prev_sgn, prev_delta, 0.0, 0, *c.args(), np.inf, np.inf, 0.0, out)
+    return float(out[0])
+
+
+def shot_allowed(kinds, lengths, node_dir: float, node_run: float, node_cusps: int, t: Tuning, motion: str,
+                 radius: float = 1.0) -> bool:
+    """Do the run rules allow this curve as an analytic expansion from such a node?"""
+    k, ln = _padded(kinds, lengths)
+    out = np.empty(1)
+    max_rev = t.max_reverse_shot if motion == "any" else np.inf
+    _score(k, ln, 1, radius, 1.0, node_dir, 0.0, node_run, node_cusps, 1.0, 0.0, 0.0, 0.0, 1.0, t.max_shot, max_rev,
+           t.min_segment, out)
+    return bool(np.isfinite(out[0]))
 
 
 def runs_of(lengths) -> list[tuple[float, float]]:
@@ -385,30 +539,10 @@ def runs_of(lengths) -> list[tuple[float, float]]:
     for ln in lengths:
         sg = 1.0 if ln > 0 else -1.0
         if out and out[-1][0] == sg:
-            out[-1][1] += abs(ln)
+            out[-1][1] += abs(float(ln))
         else:
-            out.append([sg, abs(ln)])
+            out.append([sg, abs(float(ln))])
     return [(s, l) for s, l in out]
-
-
-def shot_allowed(runs, node_dir: float, node_run: float, node_cusps: int, t: Tuning, motion: str) -> bool:
-    """The run rules for an expansion with runs `runs` (sign, length) from a node whose current
-    run has direction node_dir (0: the start node) and length node_run, after node_cusps cusps:
-    at most max_shot long, no reversing run beyond max_reverse_shot (motion "any"), and in a path
-    with a cusp every run at least min_segment long (the runs before the node's current one
-    were checked when the search turned back after them)."""
-    if not runs or sum(l for _, l in runs) > t.max_shot:
-        return False
-    if motion == "any" and any(s < 0 and l > t.max_reverse_shot for s, l in runs):
-        return False
-    lens = [l for _, l in runs]
-    turn = node_dir != 0 and runs[0][0] != node_dir
-    if node_dir != 0 and not turn:
-        lens[0] += node_run                       # the first run continues the node's run
-    if turn:
-        lens.insert(0, node_run)
-    cusps = node_cusps + len(runs) - 1 + (1 if turn else 0)
-    return cusps == 0 or all(l >= t.min_segment - 1e-9 for l in lens)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -433,6 +567,24 @@ def _cell(s: np.ndarray, dirn: float, run_ok: bool, t: Tuning) -> tuple:
     h = int(math.floor(((s[3] + math.pi) % (2 * math.pi)) / t.heading_bin)) % nh
     art = tuple(int(math.floor(p / t.art_bin)) for p in s[4:])
     return (int(math.floor(s[0] / t.xy_bin)), int(math.floor(s[1] / t.xy_bin)), h) + art + (int(dirn), run_ok)
+
+
+def _sample_curve(pose, kinds, lens, radius: float, ds: float) -> np.ndarray:
+    """(m, 4) rows x, y, heading, curvature every ~ds metres along a curve from pose (closed form)."""
+    x, y, th = (float(c) for c in pose)
+    rows = [(x, y, th, float(kinds[0]) / radius)]
+    for k, ln in zip(kinds, lens):
+        kap = float(k) / radius
+        sig = np.linspace(0.0, float(ln), max(2, int(math.ceil(abs(ln) / ds)) + 1))[1:]
+        if kap == 0.0:
+            xs, ys, ths = x + sig * math.cos(th), y + sig * math.sin(th), np.full(len(sig), th)
+        else:
+            ths = th + kap * sig
+            xs = x + (np.sin(ths) - math.sin(th)) / kap
+            ys = y - (np.cos(ths) - math.cos(th)) / kap
+        rows += list(zip(xs, ys, ths, np.full(len(sig), kap)))
+        x, y, th = float(xs[-1]), float(ys[-1]), float(ths[-1])
+    return np.array(rows)
 
 
 def _aims(scenario: Scenario, t: Tuning, target: np.ndarray) -> list[tuple[float | None, np.ndarray]]:
@@ -492,7 +644,17 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
     target = r0_target(scenario)
     r_keep = min(0.5 * v.width[0], -v.back[0], v.front[0]) + margin      # R0's sure clearance
     dmap = _distance_map(scenario, r_keep - 0.02, t.grid_resolution, target, should_stop)
-    heur = _Heuristic(scenario, dmap, target, radius)
+    tmap, trailer_speed, t_target = None, 1.0, target
+    if v.n_trailers:
+        straight = np.concatenate([target, [0.0, g.heading], np.zeros(v.n_trailers)])
+        t_target = _last_axle(straight[None, :], v.a, v.d)[0]
+        r_trailer = min(0.5 * v.width[-1], -v.back[-1], v.front[-1]) + margin
+        tmap = _distance_map(scenario, r_trailer - 0.02, t.grid_resolution, t_target, should_stop)
+        trailer_speed = math.sqrt(1.0 + (float(np.max(np.abs(v.a))) * math.tan(dmax) / v.d0) ** 2)
+    # the last trailer turns like a car of its own: about as tightly as its tightest steady turn
+    # (transients turn it tighter for a while, so a fraction of that radius)
+    t_radius = 0.8 * _trailer_radius(v, dmax) if v.n_trailers else radius
+    heur = _Heuristic(scenario, dmap, target, radius, tmap, trailer_speed, t_target, t_radius)
     goal_args = (g.x, g.y, g.heading, 0.5 * g.length - t.goal_margin, 0.5 * g.width - t.goal_margin,
                  g.heading_tolerance, t.art_goal_tol)
     fr = np.empty((len(W.back), 6))
@@ -528,43 +690,106 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
         counter += 1
         heapq.heappush(open_heap, (f, counter, i))
 
-    def try_shot(i, cur_len):
-        """Analytic expansion from node i: the cheapest allowed curves, simulated; a free one
-        that ends in the goal becomes a goal node."""
+    width = 8                                   # pieces of a padded curve: 5 + runway, rounded up
+    kbuf = np.empty((reeds_shepp.MAX_WORDS, width), np.int64)
+    lbuf = np.empty((reeds_shepp.MAX_WORDS, width))
+    cbuf = np.empty(reeds_shepp.MAX_WORDS)
+    max_rev = t.max_reverse_shot if scenario.motion == "any" else np.inf
+
+    def try_shot(i):
+        """Analytic expansion from node i: the cheapest allowed curves to each aim, simulated; a
+        free one that ends in the goal becomes a goal node."""
         nonlocal goal_cost, goal_found_at
         s = nodes.state[i]
-        pose = (s[0], s[1], s[3])
         cands = []
-        for sg, aim in aims:
+        for a_i, (sg, aim) in enumerate(aims):
             if scenario.motion == "any":
-                cs = reeds_shepp.curves(pose, aim, radius)
+                n = reeds_shepp.candidates(s[0], s[1], s[3], aim[0], aim[1], aim[2], radius, kbuf, lbuf)
             else:
-                cs = dubins.curves(pose, aim, radius, 1.0 if scenario.motion == "forward" else -1.0)
-            for kinds, lens in cs:
-                if sg is not None:
-                    kinds, lens = np.append(kinds, 0), np.append(lens, sg * t.runway)
-                runs = runs_of(lens)
-                if not shot_allowed(runs, nodes.dir[i], nodes.run[i], nodes.cusps[i], t, scenario.motion):
-                    continue
-                cost = curve_cost(costs, kinds, lens, radius, v.d0, nodes.dir[i], nodes.delta[i])
-                if nodes.g[i] + cost < goal_cost:
-                    cands.append((cost, len(cands), kinds, lens, runs))
-        cands.sort(key=lambda c: (c[0], c[1]))
-        for cost, _, kinds, lens, runs in cands[:t.shot_tries]:
+                n = dubins.candidates(s[0], s[1], s[3], aim[0], aim[1], aim[2], radius,
+                                      1.0 if scenario.motion == "forward" else -1.0, kbuf, lbuf)
+            if sg is not None:
+                _append_piece(kbuf, lbuf, n, 0, sg * t.runway)
+            _score(kbuf, lbuf, n, radius, v.d0, nodes.dir[i], nodes.delta[i], nodes.run[i], nodes.cusps[i],
+                   *costs.args(), t.max_shot, max_rev, t.min_segment, cbuf)
+            for c in np.flatnonzero(nodes.g[i] + cbuf[:n] < goal_cost):
+                m = int(np.argmax(kbuf[c] == 2)) if np.any(kbuf[c] == 2) else width
+                cands.append((float(cbuf[c]), a_i, int(c), kbuf[c, :m].copy(), lbuf[c, :m].copy()))
+        cands.sort(key=lambda c: (c[0], c[1], c[2]))
+        for cost, _, _, kinds, lens in cands[:t.shot_tries]:
             stats.shots += 1
             n_o = np.array([max(1, round(abs(ln) / t.sample_spacing)) for ln in lens], np.int64)
             per = np.array([max(1, math.ceil(abs(ln) / n / (t.check_spacing / _point_speed(v, k / radius))))
                             for ln, n, k in zip(lens, n_o, kinds)], np.int64)
             buf = np.empty((int(n_o.sum()), len(s)))
-            if not K.follow(s, np.asarray(kinds, float) / radius, np.asarray(lens, float), n_o * per, n_o, W.d0, W.a,
-                            W.d, *W.geometry(), buf):
+            if not K.follow(s, kinds.astype(float) / radius, lens, n_o * per, n_o, W.d0, W.a, W.d, *W.geometry(),
+                            buf):
                 continue
             if not in_goal(buf[-1]):
                 continue
             sdir = np.concatenate([np.full(n, 1.0 if ln > 0 else -1.0) for ln, n in zip(lens, n_o)])
+            runs = runs_of(lens)
             j = nodes.add(buf[-1].copy(), i, nodes.g[i] + cost, runs[-1][0], 0.0, 0.0, 0, buf, sdir, goal=True)
             goal_cost, goal_found_at = nodes.g[i] + cost, stats.expansions
             goal_runs[j] = runs
+            push(j, goal_cost)
+            return
+
+    track = prims.reverse
+    if track is not None:
+        e_goal = np.array([math.cos(g.heading), math.sin(g.heading)])
+        t_aims = [(t_target + (aim[:2] - target) @ e_goal * e_goal) for sg, aim in aims if sg is None]
+        track_radius = 1.6 * track.radius
+        k_look = float(np.sum(v.d) + np.sum(np.abs(v.a[:-1])))
+        track_gains = (1.0 / k_look ** 2, 1.8 / k_look)
+        h_track = prims.length / prims.n_steps
+        every = max(1, round(t.sample_spacing / h_track))
+
+    def try_track(i):
+        """The expansion of a vehicle with trailers that reverses into the goal: a backward
+        Dubins curve of the last trailer's axle (its turning radius, 1.6 times its tightest
+        steady turn) to its place in the goal and a straight runway, followed by feedback
+        (`kernels.track_reverse`); kept when free, in the goal and allowed by the run rules, at
+        its cost by `_piece_cost`, sample by sample."""
+        nonlocal goal_cost, goal_found_at
+        s = nodes.state[i]
+        if nodes.dir[i] > 0 and nodes.run[i] < t.min_segment:
+            return
+        pose = (*_last_axle(s[None, :], v.a, v.d)[0], s[3] - float(np.sum(s[4:])))
+        cands = []
+        for a_i, tt in enumerate(t_aims):
+            pre = np.array([*(tt + t.runway * e_goal), g.heading])
+            for kinds, lens in dubins.curves(pose, pre, track_radius, -1.0)[:2]:
+                total = float(np.sum(np.abs(lens))) + t.runway
+                if total <= t.max_shot and nodes.g[i] + total < goal_cost:
+                    cands.append((total, a_i, np.append(kinds, 0), np.append(lens, -t.runway)))
+        cands.sort(key=lambda c: (c[0], c[1]))
+        for total, _, kinds, lens in cands[:2]:
+            stats.shots += 1
+            ref = _sample_curve(pose, kinds, lens, track_radius, 0.05)
+            max_steps = int(2.0 * total / h_track) + 50
+            buf = np.empty((max_steps // every + 2, len(s)))
+            rows = K.track_reverse(s, ref, track.kappa, track.delta, track.phi, track.gain, *track_gains, dmax,
+                                   h_track, max_steps, every, W.d0, W.a, W.d, *W.geometry(), buf)
+            if rows <= 0 or not in_goal(buf[rows - 1]):
+                continue
+            S = buf[:rows].copy()
+            R0 = np.vstack([s[None, :2], S[:, :2]])
+            ds = np.hypot(*np.diff(R0, axis=0).T)
+            arc = float(np.sum(ds))
+            run = arc + (nodes.run[i] if nodes.dir[i] < 0 else 0.0)
+            cusps = nodes.cusps[i] + (1 if nodes.dir[i] > 0 else 0)
+            if (scenario.motion == "any" and arc > t.max_reverse_shot) or (cusps and run < t.min_segment):
+                continue
+            cost, ps, pd = 0.0, nodes.dir[i], nodes.delta[i]
+            for dsk, dl in zip(ds, S[:, 2]):
+                cost += _piece_cost(dsk, -1.0, dl, ps, pd, *costs.args())
+                ps, pd = -1.0, dl
+            if nodes.g[i] + cost >= goal_cost:
+                continue
+            j = nodes.add(S[-1].copy(), i, nodes.g[i] + cost, -1.0, float(S[-1, 2]), run, cusps, S, -1.0, goal=True)
+            goal_cost, goal_found_at = nodes.g[i] + cost, stats.expansions
+            goal_runs[j] = [(-1.0, arc)]
             push(j, goal_cost)
             return
 
@@ -592,7 +817,9 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
         cur = heur.curve(s[0], s[1], s[3])
         if cur <= t.max_shot and nodes.g[i] + cur < goal_cost and (
                 stats.expansions % t.shot_every == 0 or cur <= 0.3 * t.max_shot):
-            try_shot(i, cur)
+            try_shot(i)
+            if track is not None:
+                try_track(i)
         K.expand(s, prims.sgns, prims.deltas, prims.closed, prims.gains, prims.phi_eqs, prims.length, prims.n_steps,
                  prims.n_out, dmax, W.d0, W.a, W.d, *W.geometry(), out, ok)
         good = np.flatnonzero(ok)
@@ -609,7 +836,7 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
             same = nodes.dir[i] == 0 or sg == nodes.dir[i]
             run = (nodes.run[i] if same else 0.0) + prims.length
             cusps = nodes.cusps[i] + (0 if same else 1)
-            g2 = nodes.g[i] + _piece_cost(costs, prims.length, sg, dl, nodes.dir[i], nodes.delta[i])
+            g2 = nodes.g[i] + _piece_cost(prims.length, sg, dl, nodes.dir[i], nodes.delta[i], *costs.args())
             if g2 >= goal_cost:
                 continue
             key2 = _cell(s2, sg, run >= t.min_segment, t)

@@ -308,3 +308,25 @@ def curves(start, goal, radius: float) -> list[tuple[np.ndarray, np.ndarray]]:
         out.append((k[keep].copy(), lens[i, keep] * radius))
     out.sort(key=lambda c: float(np.sum(np.abs(c[1]))))
     return out
+
+
+@njit(cache=True)
+def candidates(x0, y0, th0, x1, y1, th1, radius, kinds, lens):
+    """Every curve of `curves` in padded arrays, for the kernels: kinds[i, :5] (+1 / 0 / -1, or
+    N = 2 after the last piece) and lens[i, :5] signed lengths [m]; returns the count."""
+    x, y, phi = _relative(x0, y0, th0, x1, y1, th1, radius)
+    types = np.empty(MAX_WORDS, np.int64)
+    raw = np.empty((MAX_WORDS, 5))
+    n = words(x, y, phi, types, raw)
+    for i in range(n):
+        m = 0
+        for j in range(5):
+            c = TYPES[types[i], j]
+            if c != N and abs(raw[i, j]) > ZERO:
+                kinds[i, m] = c
+                lens[i, m] = raw[i, j] * radius
+                m += 1
+        for j in range(m, kinds.shape[1]):
+            kinds[i, j] = N
+            lens[i, j] = 0.0
+    return n
