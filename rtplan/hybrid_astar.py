@@ -7,7 +7,10 @@ closed once a node in it has been expanded.  From time to time the search tries 
 expansion: the obstacle-free shortest curve from the node to the goal, kept when it is free.
 The curves: Reeds & Shepp (1990) when the vehicle may reverse and change direction
 (`rtplan.reeds_shepp`), Dubins (1957) driven forwards or backwards when it moves in one
-direction only (`rtplan.dubins`).
+direction only (`rtplan.dubins`).  Reversing trailers are unstable, so their backward moves are
+closed loop, as in the lattice planner of Ljungqvist, Evestedt, Axehill, Cirillo & Pettersson
+(2019), "A path planning and path-following control framework for a general 2-trailer with a
+car-like tractor", J. Field Robotics 36(8).
 
 What this search does, top to bottom (`search`):
 
@@ -27,16 +30,22 @@ What this search does, top to bottom (`search`):
 * cost: metres of R0 arc, times `reverse_factor` backwards (motion "any"), times
   (1 + `steer_penalty` |steering| / max), plus `steer_change_penalty` per unit of steering
   change and `switch_penalty` per change of direction.  The analytic expansion is charged by
-  the same rule (`_piece_cost`), piece by piece: a known trap of public trackers is to rank
-  expansions by their length alone, which lets one long reversing curve beat every penalty.
-* runs: a change of direction needs the run before it to be at least `min_segment` long, and
-  so does the last run of a path with a cusp (no dithering back and forth at the goal); the
-  first run may be short.  An expansion is at most `max_shot` long, with no reversing run
+  the same rule (`_piece_cost`, `_score`), piece by piece, and competes in the open set as a
+  goal node at that cost: a known trap of public trackers is to rank expansions by their length
+  alone and return the first that is free, which lets one long reversing curve beat every penalty.
+* expansions: Reeds-Shepp or Dubins curves of R0 to several aims in the goal (`_aims`), driven
+  open loop by the truck; with trailers that may reverse, also a tracking expansion
+  (`kernels.track_reverse`): a backward Dubins curve of the last trailer's axle to its place in
+  the goal, followed by feedback on the trailer's path errors and articulations.
+* runs: in a path with a cusp every run, the last included, is at least `min_segment` long (a
+  change of direction needs the run before it to be that long): no dithering back and forth
+  at the goal.  A path without a cusp may be short.  An expansion is at most `max_shot` long, with no reversing run
   longer than `max_reverse_shot` (motion "any"): long blind reverse curves are a known trap.
-* heuristic: the larger of the obstacle-free curve length to the R0 target and a 2-D Dijkstra
+* heuristic: the largest of the obstacle-free curve length to the R0 target, a 2-D Dijkstra
   distance from the target over a grid with obstacles inflated by the radius R0 surely keeps
-  (the truck's half width, or less where an overhang is shorter, plus the margin), weighted by
-  `h_weight`.
+  (the truck's half width, or less where an overhang is shorter, plus the margin), and for
+  trailers the same two terms for the last trailer's axle (its own turning radius, its own
+  clearance), weighted by `h_weight`.
 * goal: every body inside the goal rectangle shrunk by `goal_margin`, the heading within
   goal.heading_tolerance, every articulation within `art_goal_tol` (the straightened vehicle
   then fits; Phases 2-6 fix the residue).  The expansion aims at `rtplan.path.r0_target`,
@@ -81,7 +90,7 @@ class Tuning:
     reverse_factor: float = 2.0              # cost per metre backwards (motion "any")
     switch_penalty: float = 4.0              # cost of a change of direction [m]
     steer_penalty: float = 0.1               # relative extra cost of full steering
-    steer_change_penalty: float = 0.3        # per change of steering from -max to +max... / max
+    steer_change_penalty: float = 0.3        # per change of steering by max_steer between pieces
     min_segment: float | None = None         # shortest run before a cusp [m]; None: by truck length
     max_shot: float | None = None            # longest analytic expansion [m]
     max_reverse_shot: float | None = None    # longest reversing run of an expansion [m]
