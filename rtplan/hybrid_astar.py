@@ -380,7 +380,7 @@ def _distance_map(scenario: Scenario, radius: float, res: float, target: np.ndar
     G = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny)).tocsr()
     fidx = np.flatnonzero(free.ravel())
     if fidx.size == 0:
-        raise NoPath(f"{WHERE}: no point of the yard has {radius:.2f} m clearance for R0")
+        raise NoPath(f"hybrid A*: no point of the yard has {radius:.2f} m clearance for R0")
     src = int(fidx[np.argmin(np.sum((pts[fidx] - target) ** 2, axis=1))])
     check(should_stop, WHERE)
     dist = dijkstra(G, directed=False, indices=src).reshape(nx, ny)
@@ -675,7 +675,7 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
     nodes = _Nodes()
     h0, c0 = heur(start[None, :])
     if not np.isfinite(dmap(start[None, :2])[0]):
-        raise NoPath(f"{WHERE}: the goal area cannot be reached: no way for R0 from the start to the goal "
+        raise NoPath(f"hybrid A*: the goal area cannot be reached: no way for R0 from the start to the goal "
                      f"with {r_keep:.2f} m clearance")
     nodes.add(start, -1, 0.0, 0.0, float(start[2]), 0.0, 0, start[None, :0], 0.0)
     if in_goal(start):
@@ -864,7 +864,7 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
     else:
         if goal_found_at < 0:
             stats.seconds = time.perf_counter() - t_start
-            raise NoPath(f"{WHERE}: the goal area cannot be reached: the search ran out of states after "
+            raise NoPath(f"hybrid A*: the goal area cannot be reached: the search ran out of states after "
                          f"{stats.expansions} expansions")
     stats.nodes = len(nodes.g)
     stats.seconds = time.perf_counter() - t_start
