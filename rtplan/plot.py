@@ -37,15 +37,16 @@ def plot_plan(scenario: Scenario, doc: dict, path: str, dense_states: np.ndarray
     # direction of every piece between samples: the sign of the speed at its middle
     mid = np.interp(0.5 * (tS[1:] + tS[:-1]), t, speed)
     reverse = mid < 0
+    cuts = np.flatnonzero(np.diff(reverse.astype(int))) + 1          # where the direction changes
+    runs = list(zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(reverse)]])))
     for b in range(axles.shape[1]):
-        for sel, style, what in ((~reverse, "-", ""), (reverse, "--", " (reverse)")):
-            if not sel.any():
-                continue
-            xy = np.full((len(sel), 2, 2), np.nan)
-            xy[sel, 0], xy[sel, 1] = axles[:-1, b][sel], axles[1:, b][sel]
-            line = np.concatenate([xy, np.full((len(sel), 1, 2), np.nan)], axis=1).reshape(-1, 2)
-            ax.plot(line[:, 0], line[:, 1], style, color=COLOURS[b], lw=1.5,
-                    label=f"trajectory of {names[b]}{what}" if (b == 0 or not what) else None)
+        labelled = set()
+        for lo, hi in runs:                    # one polyline per run of one direction (samples lo..hi)
+            back = bool(reverse[lo])
+            label = f"trajectory of {names[b]}" + (" (reverse)" if back else "")
+            ax.plot(axles[lo:hi + 1, b, 0], axles[lo:hi + 1, b, 1], "--" if back else "-", color=COLOURS[b], lw=1.5,
+                    label=None if label in labelled else label)
+            labelled.add(label)
     if cusps.size:
         ax.plot(X[cusps, 0], X[cusps, 1], "D", color="black", ms=7, mfc="yellow", label=f"cusps ({cusps.size})")
     for k in list(range(0, len(X), footprints_every)) + [len(X) - 1]:
