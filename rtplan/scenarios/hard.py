@@ -119,6 +119,7 @@ class _Params:
     a: tuple        # a[0] the truck's hitch offset, a[i] trailer i's
     d: tuple
     bodies: tuple   # (back, front, width) per body
+    rides_over: tuple = ()  # per trailer: True for a fifth-wheel coupling (it may overlap the body ahead)
 
     @staticmethod
     def of(v: dict) -> "_Params":
@@ -126,7 +127,8 @@ class _Params:
         return _Params(v["steer_time_constant"], v["max_steer"], v["max_articulation"], t["wheelbase"],
                        tuple([t["hitch_offset"]] + [x["hitch_offset"] for x in trs]), tuple(x["length"] for x in trs),
                        tuple([(t["rear_overhang"], t["wheelbase"] + t["front_overhang"], t["width"])]
-                             + [(x["rear_overhang"], x["front_overhang"], x["width"]) for x in trs]))
+                             + [(x["rear_overhang"], x["front_overhang"], x["width"]) for x in trs]),
+                       tuple(x.get("coupling", "drawbar") == "fifth_wheel" for x in trs))
 
     def straight_extent(self) -> tuple[float, float]:
         """(rear, front): how far the straightened vehicle reaches behind and ahead of R0."""
@@ -151,8 +153,11 @@ def body_polygons(p: _Params, s: np.ndarray) -> list[shapely.Polygon]:
     return out
 
 
-def _self_clear(polys: list[shapely.Polygon], gap: float) -> bool:
-    return all(polys[i].distance(polys[j]) >= gap for i in range(len(polys)) for j in range(i + 1, len(polys)))
+def _self_clear(polys: list[shapely.Polygon], gap: float, rides_over: tuple = ()) -> bool:
+    """No two bodies closer than `gap`, but a fifth-wheel trailer (rides_over[i]: trailer i + 1
+    rides over body i) and the body that tows it, which overlap by design (formats.md)."""
+    return all(polys[i].distance(polys[j]) >= gap for i in range(len(polys)) for j in range(i + 1, len(polys))
+               if not (j == i + 1 and i < len(rides_over) and rides_over[i]))
 
 
 def _start(rng: np.random.Generator, p: _Params) -> np.ndarray:
@@ -245,17 +250,23 @@ def _integrate(p: _Params, s0: np.ndarray, steer_knots: list, speed_knots: list)
     X = np.empty((len(t), len(s0)))
     X[0] = s = np.array(s0, float)
     for k in range(len(t) - 1):
-        h = (t[k + 1] - t[k]) / SUBSTEPS
-        for j in range(SUBSTEPS):          # first-order hold of the controls between nodes
-            f = lambda tau: U[k] + (U[k + 1] - U[k]) * tau
-            a0, am, a1 = f(j / SUBSTEPS), f((j + 0.5) / SUBSTEPS), f((j + 1) / SUBSTEPS)
-            k1 = _rhs(p, s, *a0)
-            k2 = _rhs(p, s + h / 2 * k1, *am)
-            k3 = _rhs(p, s + h / 2 * k2, *am)
-            k4 = _rhs(p, s + h * k3, *a1)
-            s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        X[k + 1] = s
+        X[k + 1] = s = rk4_interval(p, s, U[k], U[k + 1], t[k + 1] - t[k])
     return {"t": t, "X": X, "U": U}
+
+
+def rk4_interval(p: _Params, s: np.ndarray, u_a: np.ndarray, u_b: np.ndarray, dt: float) -> np.ndarray:
+    """The state `dt` after s under controls that move linearly from u_a to u_b (first-order
+    hold between two nodes): SUBSTEPS classical RK4 steps."""
+    h = dt / SUBSTEPS
+    for j in range(SUBSTEPS):
+        f = lambda tau: u_a + (u_b - u_a) * tau
+        a0, am, a1 = f(j / SUBSTEPS), f((j + 0.5) / SUBSTEPS), f((j + 1) / SUBSTEPS)
+        k1 = _rhs(p, s, *a0)
+        k2 = _rhs(p, s + h / 2 * k1, *am)
+        k3 = _rhs(p, s + h / 2 * k2, *am)
+        k4 = _rhs(p, s + h * k3, *a1)
+        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return s
 
 
 def _witness_problems(p: _Params, w: dict) -> list[str]:
@@ -391,6 +402,39 @@ def _state_at(w: dict, t: float) -> np.ndarray:
     return w["X"][int(np.argmin(np.abs(w["t"] - t)))]
 
 
+def workspace_around(rng: np.random.Generator, swept: shapely.Geometry) -> tuple[float, float, float, float]:
+    """(x0, x1, y0, y1): the swept path's bounding box grown by 3-6 m on each side."""
+    x0, y0, x1, y1 = swept.bounds
+    m = [float(rng.uniform(3.0, 6.0)) for _ in range(4)]
+    return (x0 - m[0], x1 + m[1], y0 - m[2], y1 + m[3])
+
+
+def scatter_clutter(rng: np.random.Generator, ws, clutter_keep: shapely.Geometry, obstacles: list, want: int) -> None:
+    """Append up to `want` irregular polygons anywhere in the workspace `ws` to `obstacles`, each
+    clear of `clutter_keep` and more than 0.3 m from every other obstacle (300 tries at most)."""
+    placed, tries = 0, 0
+    while placed < want and tries < 300:
+        tries += 1
+        q = irregular_polygon(rng, rng.uniform([ws[0], ws[2]], [ws[1], ws[3]]))
+        if not q.intersects(clutter_keep) and all(q.distance(o) > 0.3 for o in obstacles):
+            obstacles.append(q)
+            placed += 1
+
+
+def shift_to_origin(ws, obstacles: list, keep: shapely.Geometry, X: np.ndarray, goal: dict):
+    """Move the yard so that its workspace starts at (0, 0): (obstacle vertex lists, rounded and
+    oriented; states X; goal; dx; dy).  A rounded vertex may move 0.5 mm: only obstacles that still
+    clear `keep` (moved too) are kept."""
+    dx, dy = -ws[0], -ws[2]
+    obs = [_orient(shapely.affinity.translate(o, dx, dy)) for o in obstacles]
+    keep_shift = shapely.affinity.translate(keep, dx, dy)
+    obs = [o for o in obs if not shapely.Polygon(o).intersects(keep_shift)]
+    X = X.copy()
+    X[:, 0] += dx
+    X[:, 1] += dy
+    return obs, X, dict(goal, x=goal["x"] + dx, y=goal["y"] + dy), dx, dy
+
+
 def hard_yard(seed: int, n_trailers: int | None = None, slot: str | None = None) -> HardYard:
     """One yard of the hard family (the module docstring says how it is built)."""
     if n_trailers is not None and (isinstance(n_trailers, bool) or n_trailers not in (0, 1, 2, 3)):
@@ -430,28 +474,11 @@ def hard_yard(seed: int, n_trailers: int | None = None, slot: str | None = None)
             q = irregular_polygon(rng, X[k, :2], (0.8, 2.5))
             add(_push_clear(q, sgn * nrm, shapely.union_all([keep] + [o.buffer(0.3) for o in obstacles]), 12.0))
     # workspace and clutter
-    x0, y0, x1, y1 = swept.bounds
-    m = [float(rng.uniform(3.0, 6.0)) for _ in range(4)]
-    ws = (x0 - m[0], x1 + m[1], y0 - m[2], y1 + m[3])
+    ws = workspace_around(rng, swept)
     clutter_keep = keep.union(swept.buffer(c_clutter))
-    want = int(rng.integers(6, 15))
-    placed, tries = 0, 0
-    while placed < want and tries < 300:
-        tries += 1
-        q = irregular_polygon(rng, rng.uniform([ws[0], ws[2]], [ws[1], ws[3]]))
-        if not q.intersects(clutter_keep) and all(q.distance(o) > 0.3 for o in obstacles):
-            obstacles.append(q)
-            placed += 1
+    scatter_clutter(rng, ws, clutter_keep, obstacles, int(rng.integers(6, 15)))
     # 8. shift the yard so that its workspace starts at (0, 0)
-    dx, dy = -ws[0], -ws[2]
-    obs = [_orient(shapely.affinity.translate(o, dx, dy)) for o in obstacles]
-    # a rounded vertex may move 0.5 mm: keep only obstacles that still clear the corridor
-    keep_shift = shapely.affinity.translate(keep, dx, dy)
-    obs = [o for o in obs if not shapely.Polygon(o).intersects(keep_shift)]
-    X = X.copy()
-    X[:, 0] += dx
-    X[:, 1] += dy
-    goal = dict(goal, x=goal["x"] + dx, y=goal["y"] + dy)
+    obs, X, goal, dx, dy = shift_to_origin(ws, obstacles, keep, X, goal)
     doc = {
         "schema": "rtplan.scenario/1",
         "name": f"hard yard {seed} ({n} trailer{'s' if n != 1 else ''}, {slot} slot)",
@@ -473,7 +500,8 @@ def hard_scenario(seed: int, n_trailers: int | None = None) -> dict:
 
 
 def witness_plan(yard: HardYard) -> dict:
-    """The witness as an rtplan.plan/1 document (what ../shared/tools/verify_plan.py reads)."""
+    """The witness as an rtplan.plan/1 document (what ../shared/tools/verify_plan.py reads); any
+    yard with a scenario `doc` and a `witness` {t, X, U} will do (the reverse family's too)."""
     w = yard.witness
     X, U = w["X"], w["U"]
     return {"schema": "rtplan.plan/1", "status": "ok", "message": "", "scenario": yard.doc["name"],
