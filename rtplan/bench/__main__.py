@@ -2,7 +2,7 @@
                          [--skip-phase 4]
    python -m rtplan.bench compare REPORT ... [--markdown] [--case NAME] [--estimate NAME=SCORE] [--statuses]
    python -m rtplan.bench --robustness [--count 50] [--seed 0] [--jobs 1 | --scheduler tcp://HOST:PORT] [--quick]
-                          [--family kind|hard|all] [--out FILE]
+                          [--family kind|hard|reverse|all] [--out FILE]
    python -m rtplan.bench score
 """
 from __future__ import annotations
@@ -67,8 +67,9 @@ def main_bench(argv: list[str]) -> int:
                     help="--robustness on this Dask cluster (the study machinery; rows also to OUT.parquet)")
     ap.add_argument("--budget-s", type=float, default=None,
                     help="planner budget per run [s] (default: each scenario's own; --robustness: 180 per yard)")
-    ap.add_argument("--family", choices=["kind", "hard", "all"], default="kind",
-                    help="--robustness: which random yards (rtplan.scenarios.random, .hard, or both: --count each)")
+    ap.add_argument("--family", choices=["kind", "hard", "reverse", "all"], default="kind",
+                    help="--robustness: which random yards (rtplan.scenarios.random, .hard, .reverse, or all "
+                         "three: --count each)")
     a = ap.parse_args(argv)
     if a.budget_s is not None and not (math.isfinite(a.budget_s) and a.budget_s > 0):
         _say("rtplan.bench: error: --budget-s must be a positive finite number")

@@ -2,12 +2,17 @@
 share of `ok` plans the independent verifier accepts, and the median and worst planning time,
 overall, by family and by trailer count.
 
-Two families of yards (`family`): "kind" (rtplan.scenarios.random: a walled slot at heading 0,
-rectangles around a corridor, straight starts) and "hard" (rtplan.scenarios.hard: irregular
+Three families of yards (`family`): "kind" (rtplan.scenarios.random: a walled slot at heading 0,
+rectangles around a corridor, straight starts), "hard" (rtplan.scenarios.hard: irregular
 polygons, any heading, parallel/perpendicular/angled slots, narrow passages, articulated starts,
-off-axle hitches); "all" plans both, `count` yards each.  A hard yard whose forward feasibility
-the generator could not establish is not planned: its row has status "unknown" and it counts in
-neither the ok nor the failed yards (`unknown_feasibility`).
+off-axle hitches) and "reverse" (rtplan.scenarios.reverse: motion "any", docks entered in reverse
+by cars, vans, drawbar trailers and fifth-wheel semi-trailers, and parallel kerb slots entered in
+reverse with an S; each with a witness that has at least one cusp); "all" plans all three,
+`count` yards each.  Trailer counts cycle 0-3 over the seeds of kind and hard, 0-1 over those of
+reverse.  A hard or reverse yard whose feasibility the generator could not establish is not
+planned: its row has status "unknown" and it counts in neither the ok nor the failed yards
+(`unknown_feasibility`).  Rows of hard yards carry their `slot` kind, rows of reverse yards their
+`kind` ("dock" or "parallel") and `vehicle` ("car", "van", "drawbar", "semi"); both carry `feasible`.
 
 Two ways to run the same yards: `robustness` plans them in local processes (`--jobs`), and
 `robustness_on_dask` sends them through the study machinery (rtplan.study) to a Dask cluster
@@ -40,20 +45,30 @@ def default_verifier() -> Path | None:
 SMOKE = {"nodes": 6, "refine_nodes": [8], "kg": 2}
 
 
-FAMILIES = ("kind", "hard")
+FAMILIES = ("kind", "hard", "reverse")
+TRAILER_CYCLE = {"kind": 4, "hard": 4, "reverse": 2}     # yard i of a family has i % cycle trailers
 
 
 def yard(family: str, seed: int, n_trailers: int) -> tuple[dict, dict]:
     """(scenario document, row fields) of one robustness yard; the fields name the family and,
-    for a hard yard, its slot kind and whether it is forward-feasible by construction."""
+    for a hard yard, its slot kind and whether it is forward-feasible by construction, for a
+    reverse yard its kind, vehicle and whether it is feasible by construction."""
     if family == "hard":
         from rtplan.scenarios.hard import hard_yard
         y = hard_yard(seed, n_trailers)
         return y.doc, {"family": "hard", "slot": y.slot, "feasible": y.forward_feasible}
+    if family == "reverse":
+        from rtplan.scenarios.reverse import reverse_yard
+        y = reverse_yard(seed, n_trailers)
+        return y.doc, {"family": "reverse", "kind": y.kind, "vehicle": y.vehicle, "feasible": y.feasible}
     if family != "kind":
         raise ValueError(f"family must be one of {', '.join(FAMILIES)}, got {family!r}")
     from rtplan.scenarios.random import random_scenario
     return random_scenario(seed, n_trailers), {"family": "kind"}
+
+
+UNKNOWN_MESSAGE = {"hard": "not planned: the generator could not establish forward feasibility",
+                   "reverse": "not planned: the generator could not establish feasibility (its witness failed its checks)"}
 
 
 def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, planner: dict | None = None,
@@ -63,7 +78,7 @@ def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, p
     doc, meta = yard(family, seed, n_trailers)
     if not meta.get("feasible", True):
         return {"seed": seed, "trailers": n_trailers, "status": "unknown", **meta, "seconds": 0.0,
-                "message": "not planned: the generator could not establish forward feasibility"}
+                "message": UNKNOWN_MESSAGE[family]}
     if planner:
         doc["planner"] = dict(planner)
     try:
@@ -105,19 +120,19 @@ def families_of(family: str) -> tuple[str, ...]:
     if family == "all":
         return FAMILIES
     if family not in FAMILIES:
-        raise ValueError(f"family must be one of kind, hard, all, got {family!r}")
+        raise ValueError(f"family must be one of {', '.join(FAMILIES)}, all, got {family!r}")
     return (family,)
 
 
 def robustness(count: int = 50, seed: int = 0, jobs: int = 1, verifier: str | None = None, budget_s: float = 180.0,
                progress=lambda s: print(s, file=sys.stderr, flush=True), planner: dict | None = None,
                family: str = "kind") -> dict:
-    """Plan `count` yards of each family in `family` (kind, hard or all) in `jobs` processes."""
+    """Plan `count` yards of each family in `family` (kind, hard, reverse or all) in `jobs` processes."""
     fams = families_of(family)
     if verifier is None:
         found = default_verifier()
         verifier = str(found) if found else None
-    tasks = [(fam, seed * 100_000 + i, i % 4) for fam in fams for i in range(count)]
+    tasks = [(fam, seed * 100_000 + i, i % TRAILER_CYCLE[fam]) for fam in fams for i in range(count)]
     rows = []
     with ProcessPoolExecutor(max_workers=jobs) as ex:
         futs = [ex.submit(run_one, s, n, verifier, budget_s, planner, fam) for fam, s, n in tasks]
@@ -125,7 +140,8 @@ def robustness(count: int = 50, seed: int = 0, jobs: int = 1, verifier: str | No
             r = f.result()
             rows.append(r)
             progress(f"robustness {len(rows)}/{len(tasks)}: {r['family']} seed {r['seed']} ({r['trailers']} trailers"
-                     + (f", {r['slot']} slot" if "slot" in r else "") + f") {r['status']}"
+                     + (f", {r['slot']} slot" if "slot" in r else "")
+                     + (f", {r['vehicle']} {r['kind']}" if "kind" in r else "") + f") {r['status']}"
                      f" {r['seconds']:.1f} s" + (f" verified={r['verified']}" if "verified" in r else "")
                      + (f" - {r['message']}" if r["message"] else ""))
     return summarise(rows, len(tasks), seed, verifier is not None, jobs=jobs, family=family)
@@ -157,10 +173,13 @@ def _by(rows: list[dict], key: str, values) -> dict:
 
 def summarise(rows: list[dict], count: int, seed: int, verifier: bool, **extra) -> dict:
     """The rtplan.robustness/1 report of planned yards (rows: seed, trailers, status, message,
-    seconds, family (default kind), for hard yards slot and feasible, and, for ok plans the
-    verifier checked, verified).  Rows with status "unknown" (a hard yard whose feasibility is not
-    established) count in no share; `count` is the number of rows."""
+    seconds, family (default kind), for hard yards slot and feasible, for reverse yards kind,
+    vehicle and feasible, and, for ok plans the verifier checked, verified).  Rows with status
+    "unknown" (a hard or reverse yard whose feasibility is not established) count in no share;
+    `count` is the number of rows.  Each family's figures come by trailer count, a hard family's
+    also by slot, a reverse family's also by kind and by vehicle."""
     from rtplan.scenarios.hard import SLOTS
+    from rtplan.scenarios.reverse import KINDS, VEHICLES
     for r in rows:
         r.setdefault("family", "kind")
     total = _figures(rows)
@@ -171,6 +190,9 @@ def summarise(rows: list[dict], count: int, seed: int, verifier: bool, **extra) 
             by_family[fam] = dict(_figures(sub), by_trailers=_by(sub, "trailers", range(4)))
             if fam == "hard":
                 by_family[fam]["by_slot"] = _by(sub, "slot", SLOTS)
+            if fam == "reverse":
+                by_family[fam]["by_kind"] = _by(sub, "kind", KINDS)
+                by_family[fam]["by_vehicle"] = _by(sub, "vehicle", VEHICLES)
     return {
         "schema": "rtplan.robustness/1", "count": count, "seed": seed, **extra,
         "ok_share": total["ok_share"],
@@ -187,7 +209,8 @@ def summarise(rows: list[dict], count: int, seed: int, verifier: bool, **extra) 
 
 
 def summary_lines(rep: dict) -> list[str]:
-    """The printed summary: one line per family, then its ok rate by trailer count (and slot)."""
+    """The printed summary: one line per family, then its ok rate by trailer count (and slot, or
+    kind and vehicle)."""
     out = []
     pct = lambda x: "-" if x is None else f"{x:.0%}"
     for fam, f in rep.get("by_family", {}).items():
@@ -201,8 +224,10 @@ def summary_lines(rep: dict) -> list[str]:
         out.append(line)
         line = "  ok by trailers: " + ", ".join(f"{n}: {b['ok']}/{b['count']}" for n, b in f["by_trailers"].items()
                                               if b["count"])
-        if "by_slot" in f:
-            line += "; by slot: " + ", ".join(f"{k} {b['ok']}/{b['count']}" for k, b in f["by_slot"].items() if b["count"])
+        for key in ("by_slot", "by_kind", "by_vehicle"):
+            if key in f:
+                line += (f"; by {key[3:]}: "
+                         + ", ".join(f"{k} {b['ok']}/{b['count']}" for k, b in f[key].items() if b["count"]))
         out.append(line)
     return out
 
@@ -213,25 +238,45 @@ def robustness_on_dask(scheduler: str, table: Path, count: int = 50, seed: int =
     """The same yards as `robustness`, planned on the Dask cluster at `scheduler` through the
     study machinery (timeouts, retries, error rows); the rows also go to the Parquet `table`.
     A hard yard of unknown feasibility is planned there too (the study plans what it is given),
-    but its row is reported as "unknown", like `robustness`'s."""
+    but its row is reported as "unknown", like `robustness`'s.  The study specification knows the
+    kind and hard families; reverse yards are added as tasks of their own (base "reverse:<seed>"),
+    and one of unknown feasibility is not sent at all (its row is "unknown" straight away)."""
     import pandas as pd
     from distributed import Client
     from rtplan.study.execute import run_study
-    from rtplan.study.spec import build_tasks, parse_spec
+    from rtplan.study.spec import Task, build_tasks, parse_spec, task_id
     if verifier is None:
         found = default_verifier()
         verifier = str(found) if found else None
+    fams = families_of(family)
+    in_spec = [f for f in fams if f != "reverse"]
     study = parse_spec({"schema": "rtplan.study/1", "name": f"robustness seed {seed}",
-                        "base": {"random": {"count": count, "seed": seed, "family": family}},
+                        "base": {"random": {"count": count, "seed": seed,
+                                            "family": "all" if len(in_spec) == 2 else (in_spec or ["kind"])[0]}},
                         "planner": dict(planner or {}, budget_s=budget_s),
                         "run": {"verify": verifier is not None, "timeout_s": budget_s + 60.0}})
-    with Client(scheduler, timeout=20) as client:
-        out = run_study(build_tasks(study), table, client, study.run, verifier=verifier, progress=progress)
-    df = pd.read_parquet(table)
+    tasks = build_tasks(study) if in_spec else []
     rows = []
+    if "reverse" in fams:
+        for i in range(count):
+            s, n = seed * 100_000 + i, i % TRAILER_CYCLE["reverse"]
+            doc, meta = yard("reverse", s, n)
+            if not meta["feasible"]:
+                rows.append({"seed": s, "trailers": n, "status": "unknown", "message": UNKNOWN_MESSAGE["reverse"],
+                             "seconds": 0.0, **meta})
+                continue
+            tab = doc.get("planner", {})
+            doc["planner"] = dict(tab if isinstance(tab, dict) else {}, **study.planner)
+            tasks.append(Task(task_id(doc, 0, f"reverse:{s}"), len(tasks), f"reverse:{s}", s, 0, {}, doc))
+    if not tasks:               # only reverse yards, none of known feasibility: nothing to plan
+        return summarise(rows, len(rows), seed, verifier is not None, scheduler=scheduler, workers=0,
+                         table=None, tasks_per_minute=None, family=family)
+    with Client(scheduler, timeout=20) as client:
+        out = run_study(tasks, table, client, study.run, verifier=verifier, progress=progress)
+    df = pd.read_parquet(table)
     for r in df.itertuples(index=False):
         secs = r.total_seconds if pd.notna(r.total_seconds) else r.task_seconds
-        fam = "hard" if str(r.base).startswith("hard:") else "kind"
+        fam = next((f for f in ("hard", "reverse") if str(r.base).startswith(f + ":")), "kind")
         row = {"seed": int(r.seed), "trailers": int(r.trailers), "status": r.status, "message": r.message or "",
                "seconds": round(float(secs), 3), **yard(fam, int(r.seed), int(r.trailers))[1]}
         if not row.get("feasible", True):
@@ -239,5 +284,7 @@ def robustness_on_dask(scheduler: str, table: Path, count: int = 50, seed: int =
         elif r.status == "ok" and pd.notna(r.independent_verified):
             row["verified"] = bool(r.independent_verified)
         rows.append(row)
+    if "reverse" in fams:       # its unknown rows were made before the others: in family order again
+        rows.sort(key=lambda r: (FAMILIES.index(r["family"]), r["seed"]))
     return summarise(rows, len(rows), seed, verifier is not None, scheduler=scheduler, workers=out.workers,
                      table=str(table), tasks_per_minute=out.tasks_per_minute, family=family)
