@@ -270,21 +270,22 @@ def _start_witness(s0: np.ndarray) -> dict:
 
 def _drive(p: _Params, w: dict, leg: _Leg) -> None:
     """Append one leg to the witness `w` (first-order hold at DT_NODE nodes, RK4 in between); the
-    node where the direction changes is recorded as a cusp.  The leg ends at rest."""
+    node where the direction changes is recorded as a cusp.  The leg lasts a whole number of
+    nodes (its duration rounded up: the speed knots have brought it to rest by then)."""
     if w["sign"] and leg.sign != w["sign"]:
         w["cusps"].append(len(w["t"]) - 1)
     w["sign"] = leg.sign
     sv = np.array(leg.speed)
     st = np.array(leg.steer) if leg.steer is not None else None
-    n = max(1, int(round(leg.duration / DT_NODE)))
-    h, t0 = leg.duration / n, w["t"][-1]
+    n = max(1, math.ceil(leg.duration / DT_NODE - 1e-9))
+    h, k0 = DT_NODE, len(w["t"]) - 1
     for k in range(1, n + 1):
         speed = float(np.interp(k * h, sv[:, 0], sv[:, 1])) if k < n else 0.0
         steer = float(np.interp(k * h, st[:, 0], st[:, 1])) if st is not None else leg.law(w["X"][-1])
         u = np.array([speed, float(np.clip(steer, -p.max_steer, p.max_steer))])
         w["X"].append(rk4_interval(p, w["X"][-1], w["U"][-1], u, h))
         w["U"].append(u)
-        w["t"].append(t0 + k * h)
+        w["t"].append((k0 + k) * DT_NODE)
 
 
 def _turn_radius(p: _Params, rng: np.random.Generator) -> float:
