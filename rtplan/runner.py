@@ -49,9 +49,12 @@ class PlanResult:
 
 
 class _Stop(Exception):
-    def __init__(self, status: str, message: str):
+    """Ends a run with `status` and `message`; `rejected` marks plans that the dense check turned
+    down (another Phase-1 path may lead round the obstacle they hit)."""
+
+    def __init__(self, status: str, message: str, rejected: bool = False):
         super().__init__(message)
-        self.status, self.message = status, message
+        self.status, self.message, self.rejected = status, message, rejected
 
 
 def precheck(scenario: Scenario) -> str | None:
@@ -164,7 +167,7 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
             try:
                 _optimise(run, scenario, settings, path, skip_phases)
             except _Stop as second:
-                raise _Stop(second.status, f"{second.message} (with the grid path before: {first.message})") from None
+                raise _Stop(second.status, f"{first.message}; again from the hybrid A*'s path: {second.message}") from None
         res.status, res.message = "ok", ""
     except _Stop as s:
         res.status, res.message = s.status, s.message
@@ -196,10 +199,10 @@ def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failur
     """After a failed forward plan from the grid path: the hybrid A*'s path (forward primitives,
     the whole vehicle checked against every obstacle), which may take another way around the
     obstacles (another homotopy class) and comes with trailer angles that fit.  None when that
-    does not apply: not a failure of the optimisation, a path that was already the search's, or
+    does not apply: no plan the dense check rejected, a path that was already the search's, or
     too little budget left."""
     left = run.deadline - time.monotonic()
-    if failure.status != "failed" or run.cancelled() or path.states is not None or left < SECOND_PATH_MIN_S:
+    if not failure.rejected or run.cancelled() or path.states is not None or left < SECOND_PATH_MIN_S:
         return None
     from .hybrid_astar import hybrid_astar
     t0 = time.perf_counter()
@@ -280,7 +283,8 @@ def _refine(run: _Run, ctx: P.Context, traj5: P.Trajectory, cost5: float):
     why = "" if last.get("converged", True) else (
         f"phase {last['phase']} ({last['name']}) did not converge ({last['solver_message']}; "
         f"violation {max(last['eq_residual'], last['ineq_violation']):.1e}) and ")
-    raise _Stop("failed", why + "dense verification rejected every attempt: " + "; ".join(v.problems[:3]))
+    raise _Stop("failed", why + "dense verification rejected every attempt: " + "; ".join(v.problems[:3]),
+                rejected=True)
 
 
 def warm_up() -> float:

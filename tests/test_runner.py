@@ -73,7 +73,12 @@ def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
     monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
     res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16)))
     assert res.status == "failed" and "rejected for the test" in res.message
-    assert [p["phase"] for p in res.phases].count(6) == 2         # every refinement round was tried
+    # every refinement round was tried from the grid path, then again from the hybrid A*'s path
+    assert [p["phase"] for p in res.phases].count(6) == 4
+    assert [p["name"] for p in res.phases if p["phase"] == 1] == [
+        "path", "path (hybrid A*, after the grid path's plan failed)"]
+    assert res.message == ("dense verification rejected every attempt: rejected for the test; again from the "
+                           "hybrid A*'s path: dense verification rejected every attempt: rejected for the test")
     doc = runner.plan_document(res)
     assert doc["status"] == "failed" and "trajectory" in doc      # the best attempt is kept
 
