@@ -49,3 +49,23 @@ def test_example_plan_passes_the_shared_verifier(planned):
     r = subprocess.run([sys.executable, str(VERIFIER), str(scenario), str(out)], capture_output=True, text=True)
     rep = json.loads(r.stdout)
     assert r.returncode == 0 and rep["executable"], rep["problems"]
+
+
+# the manoeuvre each reversing example must show (issue 11): cusps and metres backwards at least,
+# and whether it enters the goal backwards
+REVERSING = {"car_parallel_park.toml": (1, 1.0, True), "three_point_turn.toml": (2, 1.0, False),
+             "semi_trailer_dock.toml": (0, 15.0, True), "paper_reverse_bay.toml": (0, 10.0, True)}
+
+
+def test_reversing_examples_show_their_manoeuvre(planned):
+    scenario, out, _, _, code = planned
+    doc = json.loads(out.read_text())
+    m = doc["metrics"]
+    assert m["cusps"] is not None and m["reverse_distance_m"] is not None
+    if scenario.name not in REVERSING:
+        assert m["cusps"] == 0 and m["reverse_distance_m"] == 0.0      # the forward examples stay forward
+        return
+    cusps, backwards, enters_backwards = REVERSING[scenario.name]
+    assert code == 0 and m["cusps"] >= cusps and m["reverse_distance_m"] >= backwards, m
+    moving = [v for v in doc["trajectory"]["speed"] if abs(v) > 1e-6]
+    assert (moving[-1] < 0) == enters_backwards
