@@ -191,3 +191,14 @@ def test_precheck_still_refuses_the_pairs_a_fifth_wheel_does_not_exempt():
     assert boxes[1].intersection(boxes[2]).area > 1.0        # the drawbar trailer's front under the semi
     assert boxes[0].intersection(boxes[2]).area == 0.0
     assert runner.precheck(parse_scenario(doc)) == "start footprint: the trailer 1 and the trailer 2 overlap"
+
+
+def test_a_fenced_off_slot_is_infeasible_never_a_plan():
+    """Issue 11's refusal: the parallel-parking gap closed by a fence along the street is
+    unreachable; the planner says `infeasible` (Phase 1's search) and plans nothing."""
+    doc = tomllib.loads((EXAMPLES / "car_parallel_park.toml").read_text())
+    doc["start"]["y"] = 4.4
+    doc["obstacles"].append({"vertices": [[4.5, 2.42], [12.0, 2.42], [12.0, 2.6], [4.5, 2.6]]})
+    res = runner.plan(parse_scenario(doc))
+    assert res.status == "infeasible" and res.message.startswith("phase 1 (path): hybrid A*: the goal area cannot")
+    assert runner.plan_document(res)["verification"]["passed"] is False
