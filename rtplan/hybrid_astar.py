@@ -75,6 +75,7 @@ from .stopping import ShouldStop, check
 
 WHERE = "phase 1 (hybrid A*)"
 STOP_EVERY = 64            # expansions between should_stop() calls (and clock reads)
+MIN_MARGIN = 0.02          # the smallest margin of the ladder (`search`) [m]
 
 
 @dataclass(frozen=True)
@@ -123,6 +124,7 @@ class Stats:
     cost: float = math.inf         # of the returned path
     shot_runs: list = field(default_factory=list)   # (sign, length) runs of the winning expansion
     tuning: Tuning | None = None
+    margin: float = math.nan       # the margin of the attempt that returned
 
 
 def hybrid_astar(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
@@ -635,15 +637,52 @@ def _path_to(nodes: _Nodes, i: int, start: np.ndarray, target: np.ndarray, dmap:
     return Path(P, length, np.asarray(target, float), dmap.nodes, dmap.free, S, direction.astype(float), reached)
 
 
+def margins_to_try(margin: float, smallest: float = MIN_MARGIN) -> list[float]:
+    """The margins of the ladder, largest first: margin, its half, its quarter, then `smallest`."""
+    out = [m for m in (margin, 0.5 * margin, 0.25 * margin) if m > smallest + 1e-9]
+    return out + [min(margin, smallest)]
+
+
 def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
            should_stop: ShouldStop | None = None, **tuning) -> tuple[Path, Stats]:
-    """`hybrid_astar`, also returning what the search did (`Stats`)."""
+    """`hybrid_astar`, also returning what the search did (`Stats`).
+
+    The margin is a wish, not a verdict: a margin at which the start is not free is skipped, and
+    when the open set runs out at one margin the search starts again at the next smaller one
+    (`margins_to_try`), in the same budget; NoPath only when the goal is unreachable at the
+    smallest (MIN_MARGIN).  A solvable scene must never be called infeasible."""
     t_start = time.perf_counter()
     deadline = t_start + budget_s
     check(should_stop, WHERE)
     t = _resolve(scenario, tuning)
+    ladder = margins_to_try(margin)
+    start = scenario.start.astype(float)
+    usable = [m for m in ladder if _world(scenario, m, t).free(start)]
+    if not usable:
+        raise NoPath(f"hybrid A*: the start is not free (it is closer than {ladder[-1]:.2f} m to an obstacle, "
+                     f"the border or itself)")
+    reasons, expansions = [], 0
+    for m in usable:
+        try:
+            path, stats = _search_at(scenario, m, t, t_start, deadline, should_stop)
+        except NoPath as e:
+            reasons.append(f"{m:.2f} m: {e}")
+            expansions += getattr(e, "expansions", 0)
+            if time.perf_counter() > deadline:
+                break
+            continue
+        stats.expansions += expansions
+        stats.seconds = time.perf_counter() - t_start
+        return path, stats
+    msg = "; ".join(reasons) if reasons else "no margin left in the budget"
+    raise NoPath(f"hybrid A*: the goal area cannot be reached at any margin down to {usable[-1]:.2f} m ({msg})")
+
+
+def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, deadline: float,
+               should_stop: ShouldStop | None) -> tuple[Path, Stats]:
+    """One search at one margin; NoPath when its open set runs out."""
     v, g = scenario.vehicle, scenario.goal
-    stats = Stats(tuning=t)
+    stats = Stats(tuning=t, margin=margin)
     dmax = t.steer_fraction * v.max_steer
     radius = v.d0 / math.tan(dmax)
     costs = _Costs(t.reverse_factor if scenario.motion == "any" else 1.0, t.switch_penalty, t.steer_penalty,
@@ -864,8 +903,10 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
     else:
         if goal_found_at < 0:
             stats.seconds = time.perf_counter() - t_start
-            raise NoPath(f"hybrid A*: the goal area cannot be reached: the search ran out of states after "
-                         f"{stats.expansions} expansions")
+            e = NoPath(f"hybrid A*: the goal area cannot be reached: the search ran out of states after "
+                       f"{stats.expansions} expansions")
+            e.expansions = stats.expansions
+            raise e
     stats.nodes = len(nodes.g)
     stats.seconds = time.perf_counter() - t_start
     if goal_found_at >= 0:
