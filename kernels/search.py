@@ -287,3 +287,26 @@ def track_reverse(s0, ref, tab_k, tab_delta, tab_phi, tab_gain, k_y, k_th, max_s
             out[rows, :] = s
             rows += 1
     return -1
+
+
+@njit(cache=True)
+def vehicle_clearance(s, a, d, back, front, width, V, offs, edges, centres, radii, ws, cap, fr):
+    """The smallest distance of any body of state s to any obstacle or the workspace border,
+    at most cap (negative: overlap).  Self-collision and articulation are not looked at."""
+    nb = back.shape[0]
+    body_frames_into(s, a, d, back, front, width, fr)
+    best = cap
+    for b in range(nb):
+        cx, cy, ex, ey, hl, hw = fr[b, 0], fr[b, 1], fr[b, 2], fr[b, 3], fr[b, 4], fr[b, 5]
+        rx = abs(hl * ex) + abs(hw * ey)
+        ry = abs(hl * ey) + abs(hw * ex)
+        best = min(best, cx - rx - ws[0], ws[1] - cx - rx, cy - ry - ws[2], ws[3] - cy - ry)
+        rb = math.sqrt(hl * hl + hw * hw)
+        for o in range(offs.shape[0] - 1):
+            gx = cx - centres[o, 0]
+            gy = cy - centres[o, 1]
+            if math.sqrt(gx * gx + gy * gy) - rb - radii[o] >= best:
+                continue
+            best = min(best, rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o],
+                                                    best))
+    return best

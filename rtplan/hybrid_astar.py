@@ -69,6 +69,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from . import dubins, reeds_shepp
 from . import kernels as K
+from .kernels.search import vehicle_clearance
 from .path import NoPath, Path, _Clearance, bounds_of, r0_target
 from .scenario import Scenario, pack_obstacles
 from .stopping import ShouldStop, check
@@ -110,6 +111,17 @@ class Tuning:
     eq_art_fraction: float = 0.7             # reversing turns hold |articulation| below this share
     lqr_weight: float = 1.0                  # R of the reversing LQR (Q = identity)
     settle_after_goal: int = 500             # expansions to look for a cheaper goal after the first
+    # the search from the goal outwards (`_escape`), for a goal too tight for the settings above
+    escape: bool = True                      # motion "any", no trailers, a tight goal
+    escape_clearance: float = 0.5            # "out of the slot": clear of the goal rectangle and every
+                                             # body this far from everything [m]
+    escape_step: float = 0.25                # primitive arc length [m]
+    escape_xy_bin: float = 0.1               # cell size in x and y [m]
+    escape_heading_bin: float = math.radians(2.0)
+    escape_steer_fraction: float = 0.98      # of vehicle.max_steer: a slot's way out turns tightly
+    escape_expansions: int = 40_000
+    escape_share: float = 0.5                # of the budget left, at most
+    escape_exits: int = 3                    # ways out handed to the search
 
 
 @dataclass
@@ -125,6 +137,9 @@ class Stats:
     shot_runs: list = field(default_factory=list)   # (sign, length) runs of the winning expansion
     tuning: Tuning | None = None
     margin: float = math.nan       # the margin of the attempt that returned
+    escape_expansions: int = 0     # of the search from the goal outwards
+    exits: int = 0                 # ways out it found
+    via_exit: bool = False         # the returned path ends by one of them
 
 
 def hybrid_astar(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
@@ -637,6 +652,136 @@ def _path_to(nodes: _Nodes, i: int, start: np.ndarray, target: np.ndarray, dmap:
     return Path(P, length, np.asarray(target, float), dmap.nodes, dmap.free, S, direction.astype(float), reached)
 
 
+@dataclass
+class _Exit:
+    """A way out of a tight goal, found from inside it (`_escape`), to be driven the other way:
+    the forward search reaches `pose` by an analytic expansion and goes on along `states`
+    (from the exit, excluded, into the goal) in directions `sdir`, at cost `cost`."""
+
+    pose: np.ndarray
+    states: np.ndarray
+    sdir: np.ndarray
+    cost: float
+    first_dir: float       # direction of the first piece after the exit
+    runs: list
+
+
+def _escape(scenario: Scenario, t: Tuning, margin: float, costs: _Costs, deadline: float,
+            should_stop: ShouldStop | None, stats: Stats) -> list[_Exit]:
+    """The search from the goal outwards (for motion "any", a car): a tight slot is hard to find
+    a way into from outside (the forward search's primitives, bins and run rules are made for the
+    open yard), and easy to find a way out of from inside it.  A uniform-cost search (A* with an
+    admissible clearance heuristic) from the poses of `_aims` that are free at `margin`, with
+    short primitives (`escape_step`) steering nearly to the limit, fine cells and no minimum
+    run, until a state is "out" (every body `escape_clearance` from everything).  The path of
+    each of the first `escape_exits` such states, driven backwards in time (a car's kinematics
+    are driftless, so a path reversed is a path, each piece in the other direction), ends in the
+    goal.  Costs are the search's rule (`_piece_cost`) in the reversed direction.  [] when none
+    is found within `escape_expansions` or the share of the budget."""
+    v, g = scenario.vehicle, scenario.goal
+    W = _world(scenario, margin, t)
+    fr = np.empty((len(W.back), 6))
+    dmax = t.escape_steer_fraction * v.max_steer
+    goal_args = (g.x, g.y, g.heading, 0.5 * g.length - t.goal_margin, 0.5 * g.width - t.goal_margin,
+                 g.heading_tolerance, t.art_goal_tol)
+    out_m = t.escape_clearance
+    speed = _point_speed(v, math.tan(dmax) / v.d0)
+
+    def clear(s):
+        return float(vehicle_clearance(s, W.a, W.d, W.back, W.front, W.width, W.V, W.offs, W.edges, W.centres,
+                                       W.radii, W.ws, out_m + 1.0, fr))
+
+    sgns = np.repeat([1.0, -1.0], t.n_steer)
+    deltas = np.tile(np.linspace(-dmax, dmax, t.n_steer), 2)
+    P = len(sgns)
+    n_out = max(1, round(t.escape_step / t.sample_spacing))
+    per = max(1, math.ceil(t.escape_step / n_out / (min(t.check_spacing, margin + 0.02) / speed)))
+    zeros = np.zeros((P, 0))
+    out = np.empty((P, n_out, 4))
+    ok = np.empty(P, np.bool_)
+    et = replace(t, xy_bin=t.escape_xy_bin, heading_bin=t.escape_heading_bin)
+    states, parent, gcost, dirs, samples = [], [], [], [], []
+    heap = []
+    seen: dict = {}
+    closed: set = set()
+    target = r0_target(scenario)
+    e = np.array([math.cos(g.heading), math.sin(g.heading)])
+    n = np.array([-e[1], e[0]])
+    rear, front = v.straight_extent()
+    # the poses of the goal the way out starts from: along its axis (`_aims`) and across it
+    lat = max(0.0, 0.5 * (g.width - 2 * t.goal_margin - float(v.width[0])) - 0.01)
+    starts = [(aim, q) for sg, aim in _aims(scenario, t, target) if sg is None for q in (0.0, -lat, lat)]
+    for aim, q in starts:
+        s0 = np.array([aim[0] + q * n[0], aim[1] + q * n[1], 0.0, aim[2]])
+        if not W.free(s0) or not K.in_goal(s0, W.a, W.d, W.back, W.front, W.width, *goal_args, fr):
+            continue
+        states.append(s0), parent.append(-1), gcost.append(0.0), dirs.append(0.0), samples.append(s0[None, :0])
+        heapq.heappush(heap, (max(0.0, out_m - clear(s0)) / speed, len(states) - 1))
+    exits: list[_Exit] = []
+    expansions = 0
+    while heap and len(exits) < t.escape_exits:
+        f, i = heapq.heappop(heap)
+        s = states[i]
+        key = _cell(s, dirs[i], True, et)
+        if key in closed:
+            continue
+        closed.add(key)
+        if parent[i] >= 0 and clear(s) >= out_m and not _touches_goal(s, W, g, fr):
+            exits.append(_exit_of(i, states, parent, gcost, dirs, samples))
+            continue
+        expansions += 1
+        if expansions % STOP_EVERY == 0:
+            check(should_stop, WHERE)
+            if time.perf_counter() > deadline:
+                break
+        if expansions >= t.escape_expansions:
+            break
+        K.expand(s, sgns, deltas, np.zeros(P, np.bool_), zeros, zeros, t.escape_step, n_out * per, n_out, dmax, W.d0,
+                 W.a, W.d, *W.geometry(), out, ok)
+        for p in np.flatnonzero(ok):
+            s2 = out[p, -1]
+            sg, dl = float(sgns[p]), float(deltas[p])
+            # charged as the forward search will drive it: the other way, ending where it began
+            g2 = gcost[i] + _piece_cost(t.escape_step, -sg, dl, -dirs[i] if dirs[i] else 0.0,
+                                        float(s[2]), *costs.args())
+            key2 = _cell(s2, sg, True, et)
+            if key2 in closed or g2 >= seen.get(key2, math.inf):
+                continue
+            seen[key2] = g2
+            states.append(s2.copy()), parent.append(i), gcost.append(g2), dirs.append(sg)
+            samples.append(out[p].copy())
+            heapq.heappush(heap, (g2 + max(0.0, out_m - clear(s2)) / speed, len(states) - 1))
+    stats.escape_expansions += expansions
+    return exits
+
+
+def _touches_goal(s, W: _World, g, fr) -> bool:
+    """Does any body of state s overlap the goal rectangle?"""
+    from .kernels.geometry import body_frames_into, rect_rect_distance
+    body_frames_into(s, W.a, W.d, W.back, W.front, W.width, fr)
+    c, sn = math.cos(g.heading), math.sin(g.heading)
+    return any(rect_rect_distance(*fr[b], g.x, g.y, c, sn, 0.5 * g.length, 0.5 * g.width, 1.0) <= 0.0
+               for b in range(len(fr)))
+
+
+def _exit_of(i, states, parent, gcost, dirs, samples) -> _Exit:
+    """The escape path to node i, reversed: from the exit into the goal."""
+    chain = []
+    while i >= 0:
+        chain.append(i)
+        i = parent[i]
+    chain.reverse()                           # goal pose ... exit
+    Q = np.vstack([states[chain[0]][None, :]] + [samples[j] for j in chain[1:]])
+    qdir = np.concatenate([np.full(len(samples[j]), dirs[j]) for j in chain[1:]])   # interval k: Q[k] -> Q[k+1]
+    R = Q[::-1].copy()
+    # column 2 holds the steering of the step that led to a state: in reverse, the steering of the
+    # interval after it in escape order
+    R[1:, 2] = Q[::-1][:-1, 2]
+    sdir = -qdir[::-1]
+    ds = np.hypot(*np.diff(R[:, :2], axis=0).T)
+    return _Exit(R[0].copy(), R[1:], sdir, float(gcost[chain[-1]]), float(sdir[0]), runs_of(sdir * ds))
+
+
 def margins_to_try(margin: float, smallest: float = MIN_MARGIN) -> list[float]:
     """The margins of the ladder, largest first: margin, its half, its quarter, then `smallest`."""
     out = [m for m in (margin, 0.5 * margin, 0.25 * margin) if m > smallest + 1e-9]
@@ -662,9 +807,19 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
         raise NoPath(f"hybrid A*: the start is not free (it is closer than {ladder[-1]:.2f} m to an obstacle, "
                      f"the border or itself)")
     reasons, expansions = [], 0
+    esc = Stats()
+    exits = []
+    if t.escape and scenario.motion == "any" and not scenario.vehicle.n_trailers and _goal_is_tight(scenario, t):
+        dmax = t.steer_fraction * scenario.vehicle.max_steer
+        costs = _Costs(t.reverse_factor, t.switch_penalty, t.steer_penalty, t.steer_change_penalty, dmax)
+        esc_deadline = t_start + t.escape_share * budget_s
+        for m in ladder:
+            exits = _escape(scenario, t, m, costs, esc_deadline, should_stop, esc)
+            if exits or time.perf_counter() > esc_deadline:
+                break
     for m in usable:
         try:
-            path, stats = _search_at(scenario, m, t, t_start, deadline, should_stop)
+            path, stats = _search_at(scenario, m, t, t_start, deadline, should_stop, exits)
         except NoPath as e:
             reasons.append(f"{m:.2f} m: {e}")
             expansions += getattr(e, "expansions", 0)
@@ -672,15 +827,30 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
                 break
             continue
         stats.expansions += expansions
+        stats.escape_expansions, stats.exits = esc.escape_expansions, len(exits)
         stats.seconds = time.perf_counter() - t_start
         return path, stats
     msg = "; ".join(reasons) if reasons else "no margin left in the budget"
     raise NoPath(f"hybrid A*: the goal area cannot be reached at any margin down to {usable[-1]:.2f} m ({msg})")
 
 
+def _goal_is_tight(scenario: Scenario, t: Tuning) -> bool:
+    """No pose of `_aims` has every body `escape_clearance` from everything."""
+    W = _world(scenario, 0.0, t)
+    fr = np.empty((len(W.back), 6))
+    for sg, aim in _aims(scenario, t, r0_target(scenario)):
+        if sg is None:
+            s0 = np.array([aim[0], aim[1], 0.0, aim[2]])
+            if vehicle_clearance(s0, W.a, W.d, W.back, W.front, W.width, W.V, W.offs, W.edges, W.centres, W.radii,
+                                 W.ws, t.escape_clearance + 1.0, fr) >= t.escape_clearance:
+                return False
+    return True
+
+
 def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, deadline: float,
-               should_stop: ShouldStop | None) -> tuple[Path, Stats]:
-    """One search at one margin; NoPath when its open set runs out."""
+               should_stop: ShouldStop | None, exits: list[_Exit] = ()) -> tuple[Path, Stats]:
+    """One search at one margin; NoPath when its open set runs out.  `exits` (`_escape`) are
+    more places to aim analytic expansions at: reaching one reaches the goal along its path."""
     v, g = scenario.vehicle, scenario.goal
     stats = Stats(tuning=t, margin=margin)
     dmax = t.steer_fraction * v.max_steer
@@ -728,10 +898,12 @@ def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, dea
     best_node, best_h = 0, float(h0[0])
     goal_cost, goal_found_at = math.inf, -1
     goal_runs: dict[int, list] = {}             # goal node -> runs of its expansion ([]: none)
+    goal_via_exit: dict[int, bool] = {}
     P = len(prims.sgns)
     out = np.empty((P, prims.n_out, len(start)))
     ok = np.empty(P, np.bool_)
     aims = _aims(scenario, t, target)
+    shot_aims = [(sg, aim, None) for sg, aim in aims] + [(None, e.pose[[0, 1, 3]], e) for e in exits]
 
     def push(i, f):
         nonlocal counter
@@ -750,7 +922,7 @@ def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, dea
         nonlocal goal_cost, goal_found_at
         s = nodes.state[i]
         cands = []
-        for a_i, (sg, aim) in enumerate(aims):
+        for a_i, (sg, aim, ex) in enumerate(shot_aims):
             if scenario.motion == "any":
                 n = reeds_shepp.candidates(s[0], s[1], s[3], aim[0], aim[1], aim[2], radius, kbuf, lbuf)
             else:
@@ -762,9 +934,15 @@ def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, dea
                    *costs.args(), t.max_shot, max_rev, t.min_segment, cbuf)
             for c in np.flatnonzero(nodes.g[i] + cbuf[:n] < goal_cost):
                 m = int(np.argmax(kbuf[c] == 2)) if np.any(kbuf[c] == 2) else width
-                cands.append((float(cbuf[c]), a_i, int(c), kbuf[c, :m].copy(), lbuf[c, :m].copy()))
+                extra = 0.0 if ex is None else ex.cost + _piece_cost(0.0, ex.first_dir, float(ex.states[0, 2]),
+                                                                     1.0 if lbuf[c, m - 1] > 0 else -1.0,
+                                                                     math.atan(kbuf[c, m - 1] / radius * v.d0),
+                                                                     *costs.args())
+                if nodes.g[i] + cbuf[c] + extra < goal_cost:
+                    cands.append((float(cbuf[c]) + extra, a_i, int(c), kbuf[c, :m].copy(), lbuf[c, :m].copy()))
         cands.sort(key=lambda c: (c[0], c[1], c[2]))
-        for cost, _, _, kinds, lens in cands[:t.shot_tries]:
+        for cost, a_i, _, kinds, lens in cands[:t.shot_tries]:
+            ex = shot_aims[a_i][2]
             stats.shots += 1
             n_o = np.array([max(1, round(abs(ln) / t.sample_spacing)) for ln in lens], np.int64)
             per = np.array([max(1, math.ceil(abs(ln) / n / (t.check_spacing / _point_speed(v, k / radius))))
@@ -773,13 +951,17 @@ def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, dea
             if not K.follow(s, kinds.astype(float) / radius, lens, n_o * per, n_o, W.d0, W.a, W.d, *W.geometry(),
                             buf):
                 continue
-            if not in_goal(buf[-1]):
-                continue
             sdir = np.concatenate([np.full(n, 1.0 if ln > 0 else -1.0) for ln, n in zip(lens, n_o)])
             runs = runs_of(lens)
+            if ex is not None:
+                buf, sdir = np.vstack([buf, ex.states]), np.concatenate([sdir, ex.sdir])
+                runs = runs_of([sg * ln for sg, ln in runs + ex.runs])
+            if not in_goal(buf[-1]):
+                continue
             j = nodes.add(buf[-1].copy(), i, nodes.g[i] + cost, runs[-1][0], 0.0, 0.0, 0, buf, sdir, goal=True)
             goal_cost, goal_found_at = nodes.g[i] + cost, stats.expansions
             goal_runs[j] = runs
+            goal_via_exit[j] = ex is not None
             push(j, goal_cost)
             return
 
@@ -912,6 +1094,7 @@ def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, dea
     if goal_found_at >= 0:
         best = min(goal_runs, key=lambda j: (nodes.g[j], j))
         stats.outcome, stats.cost, stats.shot_runs = "reached", nodes.g[best], goal_runs[best]
+        stats.via_exit = bool(goal_via_exit.get(best, False))
         return _path_to(nodes, best, start, target, dmap, True), stats
     stats.cost = nodes.g[best_node]
     return _path_to(nodes, best_node, start, target, dmap, False), stats

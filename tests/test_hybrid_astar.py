@@ -403,3 +403,62 @@ def test_should_stop_ends_the_search():
 def test_unknown_tuning_is_refused(paper_like):
     with pytest.raises(TypeError, match="unknown tuning"):
         H.hybrid_astar(paper_like, xy_bins=0.5)
+
+
+# ---------------------------------------------------------------------------------------------
+# tight starts and tight slots (TPCAP, B. Li et al. 2023)
+
+TPCAP = EXAMPLES.parent.parent / "shared" / "data" / "tpcap"
+
+
+def _tpcap(n):
+    if not (TPCAP / f"Case{n}.csv").exists():
+        pytest.skip(f"{TPCAP} is absent")
+    from rtplan import tpcap
+    return parse_scenario(tpcap.convert(TPCAP / f"Case{n}.csv")[0])
+
+
+def test_margin_ladder():
+    assert H.margins_to_try(0.2) == [0.2, 0.1, 0.05, 0.02]
+    assert H.margins_to_try(0.02) == [0.02]
+
+
+def test_a_start_closer_than_the_margin_is_not_no_path():
+    """The car starts 0.12 m from a wall, below the 0.2 m margin: the search starts at a margin
+    the start allows instead of calling a solvable scene infeasible."""
+    sc = _empty_lot((0.0, 0.0, 0.0), (15.0, 0.0))
+    d = _doc("car_parallel_park.toml")
+    d["motion"], d["workspace"] = "any", {"x": [-30.0, 30.0], "y": [-30.0, 30.0]}
+    d["start"], d["goal"] = {"x": 0.0, "y": 0.0, "heading": 0.0}, {"x": 15.0, "y": 0.0, "heading": 0.0, "length": 5.0,
+                                                                  "width": 2.2, "heading_tolerance": 0.1}
+    w = float(sc.vehicle.width[0])
+    d["obstacles"] = [{"vertices": [[-3.0, 0.5 * w + 0.12], [3.0, 0.5 * w + 0.12], [3.0, 0.5 * w + 1.0],
+                                    [-3.0, 0.5 * w + 1.0]]}]
+    path, stats = H.search(parse_scenario(d), budget_s=10.0)
+    assert path.reached and stats.margin < 0.12
+
+
+def test_tpcap_case20_tight_start_is_reached():
+    """TPCAP Case20 starts 0.148 m from an obstacle, and its way out is closed at 0.1 m: it was a
+    false NoPath after 1 expansion."""
+    sc = _tpcap(20)
+    path, stats = H.search(sc, budget_s=10.0)
+    assert path.reached and stats.outcome == "reached"
+    assert stats.margin <= 0.05
+
+
+@pytest.mark.parametrize("n", [1, 16])
+def test_tpcap_tight_parallel_slot_is_reached(n):
+    """A parallel slot 1 m longer than the car: found from inside (`_escape`) and reached."""
+    sc = _tpcap(n)
+    path, stats = H.search(sc, budget_s=10.0)
+    assert path.reached and stats.outcome == "reached" and stats.via_exit, stats
+    g = sc.goal
+    final = body_polygons(sc, path.states[-1:])[0]
+    assert all(shapely.Polygon(g.polygon(0.0)).contains(p) for p in final)
+    polys = body_polygons(sc, path.states)
+    obst = shapely.union_all([shapely.Polygon(o) for o in sc.obstacles])
+    assert np.min(shapely.distance(polys, obst)) >= MARGIN * 0.1 - 1e-9
+    dp = np.diff(path.points, axis=0)
+    along = dp[:, 0] * np.cos(path.states[:-1, 3]) + dp[:, 1] * np.sin(path.states[:-1, 3])
+    assert np.all(np.sign(along) == path.direction)
