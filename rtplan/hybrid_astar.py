@@ -52,7 +52,15 @@ What this search does, top to bottom (`search`):
   heading goal.heading, optionally after a straight `runway` so that trailers straighten.
 * budget: `budget_s` seconds of wall clock and `max_expansions`; `should_stop` is asked every
   `STOP_EVERY` expansions.  Out of budget: the path to the node nearest the goal by the
-  heuristic, `reached=False`.  Open set exhausted: `NoPath` (the goal cannot be reached).
+  heuristic, `reached=False`.  Open set exhausted: the search starts again at a smaller margin
+  (0.2, 0.1, 0.05, 0.02 m; `margins_to_try`, margins the start does not allow are skipped), in
+  the same budget; `NoPath` only when the goal cannot be reached at the smallest.
+* tight goals (motion "any", no trailers, no pose of `_aims` 0.5 m from everything): first a
+  search from the goal outwards (`_escape`: 0.25 m primitives at 98 % of the steering limit,
+  0.1 m / 2 degree cells, no minimum run, at the largest margin of the ladder that works) finds
+  up to three ways out of the slot; they are driven backwards in time (a car's kinematics are
+  driftless) and are more aims for the analytic expansion.  Runs inside the slot may be shorter
+  than `min_segment`: that is what a slot 1 m longer than the car takes.
 """
 from __future__ import annotations
 
