@@ -98,6 +98,7 @@ class _Run:
     deadline: float
     cancel: threading.Event | None
     emit: Progress
+    via_exit: bool = False            # Phase 1's search ended through a way out of a tight goal
 
     def record(self, rec: dict) -> None:
         self.res.phases.append(rec)
@@ -167,7 +168,7 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
             try:
                 _optimise(run, scenario, settings, path, skip_phases)
             except _Stop as second:
-                raise _Stop(second.status, f"{first.message}; again from the hybrid A*'s path: {second.message}") from None
+                raise _Stop(second.status, f"{first.message}; again from another hybrid A* path: {second.message}") from None
         res.status, res.message = "ok", ""
     except _Stop as s:
         res.status, res.message = s.status, s.message
@@ -196,22 +197,34 @@ SECOND_PATH_MIN_S = 5.0     # a second Phase 1 is tried only with at least this 
 
 
 def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failure: _Stop):
-    """After a failed forward plan from the grid path: the hybrid A*'s path (forward primitives,
-    the whole vehicle checked against every obstacle), which may take another way around the
-    obstacles (another homotopy class) and comes with trailer angles that fit.  None when that
-    does not apply: no plan the dense check rejected, a path that was already the search's, or
-    too little budget left."""
+    """Another Phase-1 path after a plan the dense check rejected, or None (no other path to try,
+    or too little budget left):
+
+    * after the grid path (motion "forward"): the hybrid A*'s path (forward primitives, the whole
+      vehicle checked against every obstacle), which may take another way around the obstacles
+      (another homotopy class) and comes with trailer angles that fit;
+    * after a hybrid A* path that ended through a way out found from inside a tight goal
+      (`hybrid_astar._escape`): the search's own path without that way out.
+    """
     left = run.deadline - time.monotonic()
-    if not failure.rejected or run.cancelled() or path.states is not None or left < SECOND_PATH_MIN_S:
+    if not failure.rejected or run.cancelled() or left < SECOND_PATH_MIN_S:
         return None
-    from .hybrid_astar import hybrid_astar
+    if path.states is None:
+        why, tuning = "after the grid path's plan failed", {}
+    elif run.via_exit:
+        why, tuning = "without the way out of the goal, after that plan failed", {"escape": False}
+    else:
+        return None
+    from .hybrid_astar import search
     t0 = time.perf_counter()
     try:
-        second = hybrid_astar(scenario, budget_s=min(settings.search_budget_s, 0.5 * left), should_stop=run.should_stop)
+        second, _ = search(scenario, budget_s=min(settings.search_budget_s, 0.5 * left), should_stop=run.should_stop,
+                           **tuning)
     except NoPath:
         return None
-    run.record(_phase_record(1, "path (hybrid A*, after the grid path's plan failed)", time.perf_counter() - t0,
-                             len(second.points), None, length_m=round(second.length, 3), reached=second.reached))
+    run.record(_phase_record(1, f"path (hybrid A*, {why})", time.perf_counter() - t0, len(second.points), None,
+                             length_m=round(second.length, 3), cusps=len(second.segments(1.0)) - 1,
+                             reached=second.reached))
     return second if second.reached else None
 
 
@@ -224,15 +237,16 @@ def _phase1(run: _Run, scenario: Scenario, settings: Settings):
         if scenario.motion == "forward":
             path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=run.should_stop)
         else:
-            from .hybrid_astar import hybrid_astar
+            from .hybrid_astar import search
             budget = min(settings.search_budget_s, max(0.0, run.deadline - time.monotonic()))
-            path = hybrid_astar(scenario, budget_s=budget, should_stop=run.should_stop)
+            path, stats = search(scenario, budget_s=budget, should_stop=run.should_stop)
+            run.via_exit = stats.via_exit
     except NoPath as e:
         run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
         raise _Stop("infeasible", f"phase 1 (path): {e}") from None
     extra = dict(length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes)
     if path.direction is not None:
-        extra.update(cusps=len(path.segments(1.0)) - 1, reached=path.reached)
+        extra.update(cusps=len(path.segments(1.0)) - 1, reached=path.reached, via_exit=run.via_exit)
     run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, len(path.points), None, **extra))
     run.check_budget("phase 1")
     return path
