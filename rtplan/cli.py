@@ -49,6 +49,8 @@ def format_progress(rec: dict) -> str:
             s += f" [{rec['solver_message']}]"
     elif "length_m" in rec:
         s += f", path {rec['length_m']:.2f} m, {rec['grid_nodes']} grid nodes"
+        if "cusps" in rec:
+            s += f", {rec['cusps']} cusps" + ("" if rec["reached"] else " (not reached: the search's best attempt)")
     return s
 
 

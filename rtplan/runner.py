@@ -222,10 +222,16 @@ def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failur
                            **tuning)
     except NoPath:
         return None
-    run.record(_phase_record(1, f"path (hybrid A*, {why})", time.perf_counter() - t0, len(second.points), None,
-                             length_m=round(second.length, 3), cusps=len(second.segments(1.0)) - 1,
-                             reached=second.reached))
+    run.record(_path_record(f"path (hybrid A*, {why})", time.perf_counter() - t0, second, False))
     return second if second.reached else None
+
+
+def _path_record(name: str, seconds: float, path, via_exit: bool) -> dict:
+    """The record of one Phase-1 path: its length and grid, and a search's cusps and outcome."""
+    extra = dict(length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes)
+    if path.direction is not None:
+        extra.update(cusps=len(path.segments(1.0)) - 1, reached=path.reached, via_exit=via_exit)
+    return _phase_record(1, name, seconds, len(path.points), None, **extra)
 
 
 def _phase1(run: _Run, scenario: Scenario, settings: Settings):
@@ -244,10 +250,7 @@ def _phase1(run: _Run, scenario: Scenario, settings: Settings):
     except NoPath as e:
         run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
         raise _Stop("infeasible", f"phase 1 (path): {e}") from None
-    extra = dict(length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes)
-    if path.direction is not None:
-        extra.update(cusps=len(path.segments(1.0)) - 1, reached=path.reached, via_exit=run.via_exit)
-    run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, len(path.points), None, **extra))
+    run.record(_path_record(PHASE_NAMES[1], time.perf_counter() - t0, path, run.via_exit))
     run.check_budget("phase 1")
     return path
 

@@ -48,7 +48,9 @@ def test_infeasible_exit_code(tmp_path, capsys, doc):
 
 
 def test_budget_exhausted_names_the_phase(paper_like):
-    res = runner.plan(paper_like, FAST, budget_s=0.8)
+    # a budget far below the run's own time (about 2 s here with the default settings), so the
+    # test does not depend on how fast the machine is
+    res = runner.plan(paper_like, Settings(), budget_s=0.3)
     assert res.status == "failed"
     assert "budget" in res.message and "phase" in res.message
     assert res.trajectory is not None or _nlp_count(res) == 0
