@@ -20,6 +20,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .reeds_shepp import advance
+
 L, S, R = 1, 0, -1
 TYPES = np.array([[L, S, L], [L, S, R], [R, S, L], [R, S, R], [R, L, R], [L, R, L]], dtype=np.int64)
 TWO_PI = 2.0 * math.pi
@@ -80,19 +82,11 @@ def words(d, alpha, beta, lens):
 
 @njit(cache=True)
 def _end_pose(k, lens, th):
+    """Closed-form end pose of word k with unit-radius piece lengths lens, from (0, 0, th)."""
     x = 0.0
     y = 0.0
     for j in range(3):
-        c = TYPES[k, j]
-        v = lens[j]
-        if c == S:
-            x += v * math.cos(th)
-            y += v * math.sin(th)
-        else:
-            sg = float(c)
-            x += sg * (math.sin(th + sg * v) - math.sin(th))
-            y += sg * (-math.cos(th + sg * v) + math.cos(th))
-            th += sg * v
+        x, y, th = advance(x, y, th, TYPES[k, j], lens[j])
     return x, y, th
 
 

@@ -176,24 +176,27 @@ def _put(types, lens, n, k, l0, l1, l2, l3, l4):
 
 
 @njit(cache=True)
+def advance(x, y, th, kind, length):
+    """The pose after one piece of a unit-radius curve, in closed form, from pose (x, y, th):
+    kind +1 left, 0 straight, -1 right (the codes of TYPES, and of `rtplan.dubins`), signed
+    length in radians of turn (metres / radius on a straight)."""
+    if kind == S:
+        return x + length * math.cos(th), y + length * math.sin(th), th
+    sg = float(kind)
+    return (x + sg * (math.sin(th + sg * length) - math.sin(th)), y + sg * (-math.cos(th + sg * length) + math.cos(th)),
+            th + sg * length)
+
+
+@njit(cache=True)
 def _end_pose(k, lens):
     """Closed-form end pose of word k with unit-radius piece lengths lens, from (0, 0, 0)."""
     x = 0.0
     y = 0.0
     th = 0.0
     for j in range(5):
-        c = TYPES[k, j]
-        v = lens[j]
-        if c == N:
+        if TYPES[k, j] == N:
             break
-        if c == S:
-            x += v * math.cos(th)
-            y += v * math.sin(th)
-        else:
-            sg = float(c)
-            x += sg * (math.sin(th + sg * v) - math.sin(th))
-            y += sg * (-math.cos(th + sg * v) + math.cos(th))
-            th += sg * v
+        x, y, th = advance(x, y, th, TYPES[k, j], lens[j])
     return x, y, th
 
 
