@@ -72,13 +72,12 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 from numba import njit
 from scipy.linalg import solve_continuous_are
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from . import dubins, reeds_shepp
 from . import kernels as K
 from .kernels.search import vehicle_clearance
-from .path import NoPath, Path, _Clearance, bounds_of, r0_target
+from .path import NoPath, Path, _Clearance, bounds_of, grid_graph, grid_points, r0_target
 from .scenario import Scenario, pack_obstacles
 from .stopping import ShouldStop, check
 
@@ -384,26 +383,13 @@ class _DistanceMap:
 
 def _distance_map(scenario: Scenario, radius: float, res: float, target: np.ndarray,
                   should_stop: ShouldStop | None) -> _DistanceMap:
-    x0, x1, y0, y1 = bounds_of(scenario)
-    xs = np.arange(x0, x1 + 1e-9, res)
-    ys = np.arange(y0, y1 + 1e-9, res)
-    nx, ny = len(xs), len(ys)
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
-    clear = _Clearance(scenario)
+    x0, _, y0, _ = bounds_of(scenario)
+    pts, nx, ny = grid_points(scenario, res)
     check(should_stop, WHERE)
     # a grid point is free when R0 could stand within half a cell diagonal of it
-    free = (clear(pts) > radius - 0.7072 * res).reshape(nx, ny)
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    rows, cols, w = [], [], []
-    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
-        jlo, jhi = max(0, -dj), ny - max(0, dj)
-        m = free[0:nx - di, jlo:jhi] & free[di:nx, jlo + dj:jhi + dj]
-        rows.append(idx[0:nx - di, jlo:jhi][m])
-        cols.append(idx[di:nx, jlo + dj:jhi + dj][m])
-        w.append(np.full(int(m.sum()), res * math.hypot(di, dj)))
-    G = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny)).tocsr()
-    fidx = np.flatnonzero(free.ravel())
+    slack = (_Clearance(scenario)(pts) - (radius - 0.7072 * res)).reshape(nx, ny)
+    G = grid_graph(slack, res, should_stop=should_stop, where=WHERE)
+    fidx = np.flatnonzero(slack.ravel() > 0)
     if fidx.size == 0:
         raise NoPath(f"hybrid A*: no point of the yard has {radius:.2f} m clearance for R0")
     src = int(fidx[np.argmin(np.sum((pts[fidx] - target) ** 2, axis=1))])

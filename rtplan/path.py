@@ -119,6 +119,37 @@ def grid_shape(scenario: Scenario, kg: float) -> tuple[int, int]:
     return (max(0, math.ceil((x1 + 1e-9 - x0) / hstep)), max(0, math.ceil((y1 + 1e-9 - y0) / hstep)))
 
 
+def grid_points(scenario: Scenario, step: float) -> tuple[np.ndarray, int, int]:
+    """The points (nx * ny, 2) of a grid over the planning area at `step` metres (x-major, as
+    `grid_shape` counts them), and nx, ny."""
+    x0, x1, y0, y1 = bounds_of(scenario)
+    xs = np.arange(x0, x1 + 1e-9, step)
+    ys = np.arange(y0, y1 + 1e-9, step)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    return np.column_stack([gx.ravel(), gy.ravel()]), len(xs), len(ys)
+
+
+def grid_graph(slack: np.ndarray, step: float, factor=None, should_stop: ShouldStop | None = None,
+               where: str = "phase 1 (path)"):
+    """The 8-connected graph (CSR) between the grid points with slack > 0 (slack (nx, ny)): an
+    edge costs its length, times factor(mean slack of its ends) when a factor is given."""
+    nx, ny = slack.shape
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    rows, cols, w = [], [], []
+    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):   # each undirected 8-neighbour pair once
+        check(should_stop, where)
+        jlo, jhi = max(0, -dj), ny - max(0, dj)
+        sa, ia = slack[0:nx - di, jlo:jhi], idx[0:nx - di, jlo:jhi]
+        sb, ib = slack[di:nx, jlo + dj:jhi + dj], idx[di:nx, jlo + dj:jhi + dj]
+        m = (sa > 0) & (sb > 0)
+        rows.append(ia[m])
+        cols.append(ib[m])
+        length = step * math.hypot(di, dj)
+        w.append(np.full(int(m.sum()), length) if factor is None else length * factor(0.5 * (sa[m] + sb[m])))
+    rows, cols, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
+    return coo_matrix((w, (rows, cols)), shape=(nx * ny, nx * ny)).tocsr()
+
+
 def _segment_free(clear: _Clearance, p, q, r, step) -> bool:
     n = max(2, int(math.ceil(np.hypot(*(q - p)) / step)) + 1)
     s = np.linspace(0.0, 1.0, n)[:, None]
@@ -133,13 +164,8 @@ def shortest_path(scenario: Scenario, kg: float = 5.0, margin: float = 0.3, w_cl
     check(should_stop, where)
     veh = scenario.vehicle
     r = 0.5 * float(np.max(veh.width)) + margin
-    x0, x1, y0, y1 = bounds_of(scenario)
     hstep = 1.0 / kg
-    xs = np.arange(x0, x1 + 1e-9, hstep)
-    ys = np.arange(y0, y1 + 1e-9, hstep)
-    nx, ny = len(xs), len(ys)
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    pts, nx, ny = grid_points(scenario, hstep)
     clear = _Clearance(scenario)
     slack = np.empty(len(pts))
     for lo in range(0, len(pts), CLEARANCE_CHUNK):
@@ -147,21 +173,8 @@ def shortest_path(scenario: Scenario, kg: float = 5.0, margin: float = 0.3, w_cl
         slack[lo:lo + CLEARANCE_CHUNK] = clear(pts[lo:lo + CLEARANCE_CHUNK]) - r
     slack = slack.reshape(nx, ny)
     free = slack > 0
-    idx = np.arange(nx * ny).reshape(nx, ny)
-
-    rows, cols, w = [], [], []
-    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):   # each undirected 8-neighbour pair once
-        check(should_stop, where)
-        jlo, jhi = max(0, -dj), ny - max(0, dj)
-        sa, ia = slack[0:nx - di, jlo:jhi], idx[0:nx - di, jlo:jhi]
-        sb, ib = slack[di:nx, jlo + dj:jhi + dj], idx[di:nx, jlo + dj:jhi + dj]
-        m = (sa > 0) & (sb > 0)
-        rows.append(ia[m])
-        cols.append(ib[m])
-        mid = 0.5 * (sa[m] + sb[m])
-        w.append(hstep * math.hypot(di, dj) * (1.0 + w_clear * np.maximum(0.0, 1.0 - mid / slack_pref)))
-    rows, cols, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
-    G = coo_matrix((w, (rows, cols)), shape=(nx * ny, nx * ny)).tocsr()
+    G = grid_graph(slack, hstep, lambda mid: 1.0 + w_clear * np.maximum(0.0, 1.0 - mid / slack_pref), should_stop,
+                   where)
 
     sgn = motion_sign(scenario)
     start = scenario.start[:2].copy()
