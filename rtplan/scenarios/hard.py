@@ -435,6 +435,22 @@ def shift_to_origin(ws, obstacles: list, keep: shapely.Geometry, X: np.ndarray, 
     return obs, X, dict(goal, x=goal["x"] + dx, y=goal["y"] + dy), dx, dy
 
 
+def yard_document(name: str, motion: str, vehicle: dict, X: np.ndarray, goal: dict, ws, obstacles: list) -> dict:
+    """The rtplan.scenario/1 document of a yard shifted to the origin (`shift_to_origin`): the
+    start is the witness's first state X[0], the workspace is ws moved to start at (0, 0)."""
+    return {
+        "schema": "rtplan.scenario/1",
+        "name": name,
+        "motion": motion,
+        "vehicle": vehicle,
+        "start": {"x": float(X[0, 0]), "y": float(X[0, 1]), "heading": float(X[0, 3]), "steer": float(X[0, 2]),
+                  "articulation": [float(a) for a in X[0, 4:]]},
+        "goal": goal,
+        "workspace": {"x": [0.0, round(ws[1] - ws[0], 3)], "y": [0.0, round(ws[3] - ws[2], 3)]},
+        "obstacles": [{"vertices": o} for o in obstacles],
+    }
+
+
 def hard_yard(seed: int, n_trailers: int | None = None, slot: str | None = None) -> HardYard:
     """One yard of the hard family (the module docstring says how it is built)."""
     if n_trailers is not None and (isinstance(n_trailers, bool) or n_trailers not in (0, 1, 2, 3)):
@@ -479,17 +495,8 @@ def hard_yard(seed: int, n_trailers: int | None = None, slot: str | None = None)
     scatter_clutter(rng, ws, clutter_keep, obstacles, int(rng.integers(6, 15)))
     # 8. shift the yard so that its workspace starts at (0, 0)
     obs, X, goal, dx, dy = shift_to_origin(ws, obstacles, keep, X, goal)
-    doc = {
-        "schema": "rtplan.scenario/1",
-        "name": f"hard yard {seed} ({n} trailer{'s' if n != 1 else ''}, {slot} slot)",
-        "motion": "forward",
-        "vehicle": v,
-        "start": {"x": float(X[0, 0]), "y": float(X[0, 1]), "heading": float(X[0, 3]), "steer": float(X[0, 2]),
-                  "articulation": [float(a) for a in X[0, 4:]]},
-        "goal": goal,
-        "workspace": {"x": [0.0, round(ws[1] - ws[0], 3)], "y": [0.0, round(ws[3] - ws[2], 3)]},
-        "obstacles": [{"vertices": o} for o in obs],
-    }
+    doc = yard_document(f"hard yard {seed} ({n} trailer{'s' if n != 1 else ''}, {slot} slot)", "forward", v, X, goal,
+                        ws, obs)
     return HardYard(doc, slot, not problems, attempt, {"t": w["t"], "X": X, "U": w["U"]},
                     shapely.affinity.translate(corridor, dx, dy), shapely.affinity.translate(swept, dx, dy), problems)
 

@@ -81,7 +81,7 @@ import shapely.affinity
 
 from .hard import (ART_SPARE, ATTEMPTS, DT_NODE, GOAL_SPARE, SELF_GAP, _Params, _rect, _self_clear,
                    _vehicle as _drawbar_vehicle, body_polygons, rk4_interval, scatter_clutter, shift_to_origin,
-                   witness_plan, workspace_around)
+                   witness_plan, workspace_around, yard_document)
 
 __all__ = ["KINDS", "VEHICLES", "ReverseYard", "reverse_yard", "reverse_scenario", "reverse_scenarios", "witness_plan"]
 
@@ -604,17 +604,7 @@ def reverse_yard(seed: int, n_trailers: int | None = None, kind: str | None = No
     # 9. the workspace starts at (0, 0)
     obs, X, goal, dx, dy = shift_to_origin(ws, obstacles, keep, X, goal)
     label = {"car": "car", "van": "van", "drawbar": "truck + drawbar trailer", "semi": "tractor + semi-trailer"}[which]
-    doc = {
-        "schema": "rtplan.scenario/1",
-        "name": f"reverse yard {seed} ({label}, {kind})",
-        "motion": "any",
-        "vehicle": v,
-        "start": {"x": float(X[0, 0]), "y": float(X[0, 1]), "heading": float(X[0, 3]), "steer": float(X[0, 2]),
-                  "articulation": [float(a) for a in X[0, 4:]]},
-        "goal": goal,
-        "workspace": {"x": [0.0, round(ws[1] - ws[0], 3)], "y": [0.0, round(ws[3] - ws[2], 3)]},
-        "obstacles": [{"vertices": o} for o in obs],
-    }
+    doc = yard_document(f"reverse yard {seed} ({label}, {kind})", "any", v, X, goal, ws, obs)
     return ReverseYard(doc, kind, which, not problems, attempt, {"t": w["t"], "X": X, "U": w["U"]}, w["cusps"],
                        shapely.affinity.translate(corridor, dx, dy), shapely.affinity.translate(swept, dx, dy),
                        problems)
