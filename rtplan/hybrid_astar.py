@@ -751,10 +751,9 @@ def _escape(scenario: Scenario, t: Tuning, margin: float, costs: _Costs, deadlin
 
 def _touches_goal(s, W: _World, g, fr) -> bool:
     """Does any body of state s overlap the goal rectangle?"""
-    from .kernels.geometry import body_frames_into, rect_rect_distance
-    body_frames_into(s, W.a, W.d, W.back, W.front, W.width, fr)
+    K.body_frames_into(s, W.a, W.d, W.back, W.front, W.width, fr)
     c, sn = math.cos(g.heading), math.sin(g.heading)
-    return any(rect_rect_distance(*fr[b], g.x, g.y, c, sn, 0.5 * g.length, 0.5 * g.width, 1.0) <= 0.0
+    return any(K.rect_rect_distance(*fr[b], g.x, g.y, c, sn, 0.5 * g.length, 0.5 * g.width, 1.0) <= 0.0
                for b in range(len(fr)))
 
 

@@ -178,6 +178,7 @@ class OCP:
             self._U[:, 0] = abs(self.fixed_speed) * self._node_sign if signed else self.fixed_speed
         self._h = seg.steps(self.T)
         self._of_interval = seg.of_interval()
+        self._seg_intervals = np.asarray(seg.intervals, float)   # divisors of the steps, every evaluation (Phase 2)
         # Per-interval results (RK4 end states E, collision cost q) of the last few fully
         # evaluated points; a point near one of them (a finite-difference probe) recomputes only
         # the intervals whose start state or inputs differ.
@@ -232,7 +233,7 @@ class OCP:
         U[self.u1_nodes, 0] = z[self.i_u1:self.i_T]
         if self.free_time:
             Ts = z[self.i_T:]
-            self._h = (Ts / np.asarray(self._seg.intervals))[self._of_interval]
+            self._h = (Ts / self._seg_intervals)[self._of_interval]
             return X, U, float(np.sum(Ts))
         return X, U, self.T
 
