@@ -98,10 +98,10 @@ class Context:
 
     def resampled_path(self, segments: Segments | None, n: int) -> tuple[np.ndarray, np.ndarray | None]:
         """The path at the nodes: points equally spaced by arc length within each segment (the
-        C_n of Eqs. 15, 21), and the search's whole-vehicle states there (None for a grid path)."""
+        C_n of Eqs. 15, 21), and the search's whole-vehicle states there (None for a grid path,
+        the only kind without segments)."""
         if segments is None:
-            return self.path.resample(n), None if self.path.states is None else _at_arclength(
-                self.path.points, self.path.states, np.linspace(0.0, 1.0, n))
+            return self.path.resample(n), None
         C, S = [], []
         for (i, j, _), m in zip(self.path_segments(), segments.intervals):
             q = np.linspace(0.0, 1.0, m + 1)[(1 if C else 0):]
