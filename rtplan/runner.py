@@ -23,6 +23,7 @@ import numpy as np
 import shapely
 
 from . import phases as P
+from .hybrid_astar import search
 from .path import NoPath, shortest_path
 from .scenario import Scenario
 from .settings import Settings
@@ -215,7 +216,6 @@ def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failur
         why, tuning = "without the way out of the goal, after that plan failed", {"escape": False}
     else:
         return None
-    from .hybrid_astar import search
     t0 = time.perf_counter()
     try:
         second, _ = search(scenario, budget_s=min(settings.search_budget_s, 0.5 * left), should_stop=run.should_stop,
@@ -243,7 +243,6 @@ def _phase1(run: _Run, scenario: Scenario, settings: Settings):
         if scenario.motion == "forward":
             path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=run.should_stop)
         else:
-            from .hybrid_astar import search
             budget = min(settings.search_budget_s, max(0.0, run.deadline - time.monotonic()))
             path, stats = search(scenario, budget_s=budget, should_stop=run.should_stop)
             run.via_exit = stats.via_exit
