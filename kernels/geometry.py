@@ -342,6 +342,202 @@ def rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
     return math.sqrt(d2)
 
 
+# Features of a rectangle-obstacle pair (`rect_obstacle_feature`): the term of the minimum that
+# decides their signed distance, coded kind | i << 3 | j << 23.
+FEATURE_NONE = 0        # at least cap apart: the barrier is 0
+FEATURE_AXIS_U = 1      # overlap on the box's long axis, between obstacle vertices i (min) and j (max)
+FEATURE_AXIS_V = 2      # overlap on the box's short axis, likewise
+FEATURE_NORMAL = 3      # overlap on the outward normal of obstacle edge i
+FEATURE_VERTEX = 4      # apart: obstacle vertex i to the box
+FEATURE_CORNER = 5      # apart: box corner j (0..3) to obstacle edge i
+
+
+@njit(cache=True)
+def _feature(kind, i, j):
+    return kind | (i << 3) | (j << 23)
+
+
+@njit(cache=True)
+def rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
+    """(signed distance, feature): `rect_obstacle_distance`, same terms in the same order, and
+    which term of its minimum attains it (the FEATURE_* codes), for `rect_obstacle_gradient`.
+    A separate function because keeping track of the minimising term made the distance itself
+    25 % slower (measured on the paper-like Phase 6), and only the linearisation needs it."""
+    umin = np.inf
+    umax = -np.inf
+    vmin = np.inf
+    vmax = -np.inf
+    for k in range(i0, i0 + n):
+        px = V[k, 0] - cx
+        py = V[k, 1] - cy
+        u = px * ex + py * ey
+        v = -px * ey + py * ex
+        umin = min(umin, u)
+        umax = max(umax, u)
+        vmin = min(vmin, v)
+        vmax = max(vmax, v)
+    ou = min(umax, hl) - max(umin, -hl)
+    ov = min(vmax, hw) - max(vmin, -hw)
+    best = min(ou, ov)
+    feat = FEATURE_NONE
+    if best > 0.0:
+        kbest = -1
+        for k in range(i0, i0 + n):
+            nx = E[k, 1]
+            ny = -E[k, 0]
+            c = cx * nx + cy * ny
+            r = hl * abs(ex * nx + ey * ny) + hw * abs(-ey * nx + ex * ny)
+            o = min(c + r, E[k, 4]) - max(c - r, E[k, 3])
+            if o < best:
+                best, kbest = o, k
+            if best <= 0.0:
+                break
+        if best > 0.0:
+            if kbest >= 0:
+                feat = _feature(FEATURE_NORMAL, kbest, 0)
+            else:                 # an axis of the box: which vertices span the obstacle on it
+                kind = FEATURE_AXIS_U if ou <= ov else FEATURE_AXIS_V
+                lo, hi, ilo, ihi = np.inf, -np.inf, i0, i0
+                for k in range(i0, i0 + n):
+                    px = V[k, 0] - cx
+                    py = V[k, 1] - cy
+                    w = px * ex + py * ey if kind == FEATURE_AXIS_U else -px * ey + py * ex
+                    if w < lo:
+                        lo, ilo = w, k
+                    if w > hi:
+                        hi, ihi = w, k
+                feat = _feature(kind, ilo, ihi)
+    if best > 0.0:
+        return -best, feat
+    gap = max(max(umin - hl, -hl - umax), max(vmin - hw, -hw - vmax))
+    if gap >= cap:
+        return gap, FEATURE_NONE
+    # apart (or touching): the nearest vertex-to-polygon pair, both ways
+    d2 = np.inf
+    for k in range(i0, i0 + n):
+        px = V[k, 0] - cx
+        py = V[k, 1] - cy
+        dk = _box_distance2(px * ex + py * ey, -px * ey + py * ex, hl, hw)
+        if dk < d2:
+            d2, feat = dk, _feature(FEATURE_VERTEX, k, 0)
+    for corner in range(4):
+        sa = -1.0 if corner < 2 else 1.0
+        sb = -1.0 if corner % 2 == 0 else 1.0
+        if (umax < hl) if sa > 0.0 else (umin > -hl):
+            continue
+        if (vmax < hw) if sb > 0.0 else (vmin > -hw):
+            continue
+        for k in range(i0, i0 + n):
+            dk = _corner_edge_distance2(cx, cy, ex, ey, hl, hw, corner, V, E, k)
+            if dk < d2:
+                d2, feat = dk, _feature(FEATURE_CORNER, k, corner)
+    return math.sqrt(d2), feat
+
+
+@njit(cache=True)
+def _corner_edge_distance2(cx, cy, ex, ey, hl, hw, corner, V, E, k):
+    """Squared distance from box corner `corner` (0..3: (-,-), (-,+), (+,-), (+,+) in (u, v)) to
+    obstacle edge k."""
+    sa = -1.0 if corner < 2 else 1.0
+    sb = -1.0 if corner % 2 == 0 else 1.0
+    wx = cx + sa * hl * ex - sb * hw * ey - V[k, 0]
+    wy = cy + sa * hl * ey + sb * hw * ex - V[k, 1]
+    t = wx * E[k, 0] + wy * E[k, 1]
+    if t < 0.0:
+        t = 0.0
+    elif t > E[k, 2]:
+        t = E[k, 2]
+    dx = wx - t * E[k, 0]
+    dy = wy - t * E[k, 1]
+    return dx * dx + dy * dy
+
+
+@njit(cache=True)
+def rect_obstacle_gradient(cx, cy, ex, ey, hl, hw, V, E, feat):
+    """(d sd/d cx, d sd/d cy, d sd/d theta): the gradient of the signed distance of a rectangle
+    and an obstacle with respect to the rectangle's pose (centre c, heading theta of its axis e),
+    on the term `feat` of `rect_obstacle_feature`'s minimum that attains it.
+
+    A point with box coordinates (u, v) sits at c + u e + v e_perp, so a world point P has
+    u_P = (P - c).e, v_P = (P - c).e_perp with du_P = -e.dc + v_P dtheta, dv_P = -e_perp.dc -
+    u_P dtheta.  Apart, the distance is |Q - P| between a box point Q and an obstacle point P and
+    (envelope theorem) its gradient is that of |Q - P| with both held on their polygons; the
+    penetration depths differentiate their min/max terms where they are not clamped.  Zero for
+    FEATURE_NONE and where the pair touches (distance 0: the gradient is not defined).
+    """
+    kind = feat & 7
+    i = (feat >> 3) & ((1 << 20) - 1)
+    j = feat >> 23
+    px = -ey                    # e_perp
+    py = ex
+    if kind == FEATURE_VERTEX:
+        wx = V[i, 0] - cx
+        wy = V[i, 1] - cy
+        u = wx * ex + wy * ey
+        v = wx * px + wy * py
+        du = max(abs(u) - hl, 0.0)
+        dv = max(abs(v) - hw, 0.0)
+        dist = math.sqrt(du * du + dv * dv)
+        if dist == 0.0:
+            return 0.0, 0.0, 0.0
+        gu = math.copysign(du, u) / dist
+        gv = math.copysign(dv, v) / dist
+        return -gu * ex - gv * px, -gu * ey - gv * py, gu * v - gv * u
+    if kind == FEATURE_CORNER:
+        sa = -1.0 if j < 2 else 1.0
+        sb = -1.0 if j % 2 == 0 else 1.0
+        wx = cx + sa * hl * ex + sb * hw * px - V[i, 0]
+        wy = cy + sa * hl * ey + sb * hw * py - V[i, 1]
+        t = wx * E[i, 0] + wy * E[i, 1]
+        t = min(max(t, 0.0), E[i, 2])
+        rx = wx - t * E[i, 0]
+        ry = wy - t * E[i, 1]
+        dist = math.sqrt(rx * rx + ry * ry)
+        if dist == 0.0:
+            return 0.0, 0.0, 0.0
+        rx /= dist
+        ry /= dist
+        # the corner moves by dc + (sa hl e_perp - sb hw e) dtheta
+        return rx, ry, rx * (sa * hl * px - sb * hw * ex) + ry * (sa * hl * py - sb * hw * ey)
+    if kind == FEATURE_NORMAL:
+        nx = E[i, 1]
+        ny = -E[i, 0]
+        sc = cx * nx + cy * ny
+        en = ex * nx + ey * ny
+        pn = px * nx + py * ny
+        r = hl * abs(en) + hw * abs(pn)
+        a1 = 1.0 if sc + r < E[i, 4] else 0.0
+        a2 = 1.0 if sc - r > E[i, 3] else 0.0
+        dr = hl * math.copysign(1.0, en) * pn - hw * math.copysign(1.0, pn) * en
+        return -(a1 - a2) * nx, -(a1 - a2) * ny, -(a1 + a2) * dr
+    if kind == FEATURE_AXIS_U or kind == FEATURE_AXIS_V:
+        ax, ay = (ex, ey) if kind == FEATURE_AXIS_U else (px, py)
+        h = hl if kind == FEATURE_AXIS_U else hw
+        gx = gy = gt = 0.0
+        for k, sign in ((j, 1.0), (i, -1.0)):
+            wx = V[k, 0] - cx
+            wy = V[k, 1] - cy
+            w = wx * ax + wy * ay
+            if (w < h) if sign > 0.0 else (w > -h):
+                # d w = -a.dc + (P - c).(d a / d theta) dtheta, with d e/d theta = e_perp, d e_perp/d theta = -e
+                dth = (wx * px + wy * py) if kind == FEATURE_AXIS_U else -(wx * ex + wy * ey)
+                gx -= sign * -ax
+                gy -= sign * -ay
+                gt -= sign * dth
+        return gx, gy, gt
+    return 0.0, 0.0, 0.0
+
+
+@njit(cache=True)
+def barrier_slope(sd, W1, W2, q_inf, eps=1e-3):
+    """d barrier / d sd (`barrier`): 0 beyond W2, -W1 / sd on the log branch, -q_inf inside."""
+    if sd >= W2:
+        return 0.0
+    if sd > eps:
+        return -W1 / sd
+    return -q_inf
+
+
 @njit(cache=True)
 def _interval_overlap(h, c, r):
     """Length of [-h, h] intersected with [c - r, c + r]; negative: their gap."""
@@ -439,18 +635,27 @@ def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, ra
                     continue
                 sd = rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o], reach)
                 q += barrier(sd - margin, W1, W2, q_inf)
-            for c in range(b + 1, nb):
-                if exempt[b, c]:
-                    continue
-                sd = rect_rect_distance(cx, cy, ex, ey, hl, hw, fr[c, 0], fr[c, 1], fr[c, 2], fr[c, 3], fr[c, 4],
-                                        fr[c, 5], self_margin)
-                if sd < self_margin:
-                    q += q_inf * (self_margin - sd)
-            if b > 0:
-                over = abs(states[m, 3 + b]) - art_lim
-                if over > 0.0:
-                    q += q_inf * over
-        out[m] = q
+        out[m] = q + _self_cost(fr, states[m], q_inf, art_lim, self_margin, exempt)
+
+
+@njit(cache=True)
+def _self_cost(fr, s, q_inf, art_lim, self_margin, exempt):
+    """The body-body and articulation terms of `collision_cost` for one state s with body frames fr."""
+    q = 0.0
+    nb = fr.shape[0]
+    for b in range(nb):
+        for c in range(b + 1, nb):
+            if exempt[b, c]:
+                continue
+            sd = rect_rect_distance(fr[b, 0], fr[b, 1], fr[b, 2], fr[b, 3], fr[b, 4], fr[b, 5], fr[c, 0], fr[c, 1],
+                                    fr[c, 2], fr[c, 3], fr[c, 4], fr[c, 5], self_margin)
+            if sd < self_margin:
+                q += q_inf * (self_margin - sd)
+        if b > 0:
+            over = abs(s[3 + b]) - art_lim
+            if over > 0.0:
+                q += q_inf * over
+    return q
 
 
 @njit(cache=True)
@@ -462,6 +667,72 @@ def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, edges, cen
         collision_cost(S[k], a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
                        self_margin, exempt, buf)
         q[k] = np.sum(buf)
+
+
+@njit(cache=True)
+def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, lin,
+                            q_obs):
+    """The body-obstacle part of `collision_cost` at the sub-step states S (n_intervals, n_sub, ns)
+    and its gradient in each body's pose: q_obs[k, j] the barrier sum of sample j of interval k,
+    lin[k, j, b] = (cx, cy, ex, ey, dq/dcx, dq/dcy, dq/dtheta) of body b there (`body_frames_into`;
+    the gradient sums barrier_slope * `rect_obstacle_gradient` over the obstacles within reach).
+    `collision_probe` expands about it."""
+    nb = back.shape[0]
+    nobs = offs.shape[0] - 1
+    fr = np.empty((nb, 6))
+    reach = margin + W2
+    for k in range(S.shape[0]):
+        for m in range(S.shape[1]):
+            body_frames_into(S[k, m], a, d, back, front, width, fr)
+            q = 0.0
+            for b in range(nb):
+                cx, cy, ex, ey, hl, hw = fr[b, 0], fr[b, 1], fr[b, 2], fr[b, 3], fr[b, 4], fr[b, 5]
+                rb = math.sqrt(hl * hl + hw * hw)
+                gx = gy = gt = 0.0
+                for o in range(nobs):
+                    hx = cx - centres[o, 0]
+                    hy = cy - centres[o, 1]
+                    if math.sqrt(hx * hx + hy * hy) - rb - radii[o] >= reach:
+                        continue
+                    sd, f = rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o], reach)
+                    q += barrier(sd - margin, W1, W2, q_inf)
+                    slope = barrier_slope(sd - margin, W1, W2, q_inf)
+                    if slope != 0.0:
+                        dx, dy, dt = rect_obstacle_gradient(cx, cy, ex, ey, hl, hw, V, edges, f)
+                        gx += slope * dx
+                        gy += slope * dy
+                        gt += slope * dt
+                lin[k, m, b, 0] = cx
+                lin[k, m, b, 1] = cy
+                lin[k, m, b, 2] = ex
+                lin[k, m, b, 3] = ey
+                lin[k, m, b, 4] = gx
+                lin[k, m, b, 5] = gy
+                lin[k, m, b, 6] = gt
+            q_obs[k, m] = q
+
+
+@njit(cache=True)
+def collision_probe(S, ks, a, d, back, front, width, q_inf, art_lim, self_margin, exempt, lin, q_obs, q):
+    """q[k] for each interval k in `ks` at sub-step states S near those `collision_linearisation`
+    expanded about: the body-obstacle barrier to first order in each body's pose change (dtheta
+    from the cross product of the two axes, sin dtheta = dtheta to O(dtheta^3)), the body-body
+    and articulation terms exactly.  For finite-difference probes: a step of 1e-5 leaves an
+    error of O(1e-5) in the difference quotient, the order of the forward difference's own, at
+    the cost of the body frames instead of every body-obstacle distance."""
+    nb = back.shape[0]
+    fr = np.empty((nb, 6))
+    for k in ks:
+        total = 0.0
+        for m in range(S.shape[1]):
+            body_frames_into(S[k, m], a, d, back, front, width, fr)
+            dq = 0.0
+            for b in range(nb):
+                L = lin[k, m, b]
+                dq += (L[4] * (fr[b, 0] - L[0]) + L[5] * (fr[b, 1] - L[1])
+                       + L[6] * (L[2] * fr[b, 3] - L[3] * fr[b, 2]))
+            total += q_obs[k, m] + dq + _self_cost(fr, S[k, m], q_inf, art_lim, self_margin, exempt)
+        q[k] = total
 
 
 @njit(cache=True)

@@ -88,9 +88,18 @@ def probe_intervals(ref_z, n_refs, z, k_lo, k_hi, moved, ks):
         for k in range(n_int):
             ks[k] = k
         return -1, n_int
+    return best, moved_intervals(ref_z[best], z, k_lo, k_hi, moved, ks)
+
+
+@njit(cache=True)
+def moved_intervals(ref, z, k_lo, k_hi, moved, ks):
+    """List in ks the intervals whose start state, inputs or duration differ between z and ref
+    (variable j moves intervals k_lo[j]..k_hi[j]; slot n_intervals means "none"); returns how
+    many.  `moved` is a work array of n_intervals + 1 booleans."""
+    n_int = moved.shape[0] - 1
     moved[:] = False
     for j in range(z.shape[0]):
-        if z[j] != ref_z[best, j]:
+        if z[j] != ref[j]:
             for k in range(k_lo[j], k_hi[j] + 1):
                 moved[k] = True
     m = 0
@@ -98,4 +107,18 @@ def probe_intervals(ref_z, n_refs, z, k_lo, k_hi, moved, ks):
         if moved[k]:
             ks[m] = k
             m += 1
-    return best, m
+    return m
+
+
+@njit(cache=True)
+def find_point(ref_z, n_refs, z):
+    """Index of the cached point ref_z[:n_refs] equal to z in every coordinate, or -1."""
+    for r in range(n_refs):
+        same = True
+        for j in range(z.shape[0]):
+            if ref_z[r, j] != z[j]:
+                same = False
+                break
+        if same:
+            return r
+    return -1

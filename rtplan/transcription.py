@@ -179,6 +179,8 @@ class OCP:
         self._h = seg.steps(self.T)
         self._of_interval = seg.of_interval()
         self._seg_intervals = np.asarray(seg.intervals, float)   # divisors of the steps, every evaluation (Phase 2)
+        self._h_fixed = self._h.copy()
+        self._layout = np.array([ns, self.nx, self.i_u2, self.i_u1, self.i_T, int(self.free_time)], np.int64)
         # Per-interval results (RK4 end states E, collision cost q) of the last few fully
         # evaluated points; a point near one of them (a finite-difference probe) recomputes only
         # the intervals whose start state or inputs differ.
@@ -186,10 +188,19 @@ class OCP:
         self._ref_z = np.empty((self._MAX_REFS, self.size))
         self._ref_E = np.empty((self._MAX_REFS, n - 1, ns))
         self._ref_q = np.zeros((self._MAX_REFS, n - 1))
+        # and for a probe's first-order collision cost (`probe`): each point's sub-step states, and
+        # once a probe asks for it, the body-obstacle barrier and its gradient in the body poses
+        self._ref_S = np.empty((self._MAX_REFS, n - 1, self.nsub, ns))
+        nb, nobs = self.vehicle.n_trailers + 1, (0 if self.obstacles is None else len(self.obstacles.offs) - 1)
+        self._ref_lin = np.empty((self._MAX_REFS, n - 1, self.nsub, nb, 7)) if nobs else None
+        self._ref_q_obs = np.empty((self._MAX_REFS, n - 1, self.nsub)) if nobs else None
+        self._ref_linearised = np.zeros(self._MAX_REFS, bool)
+        self._no_lin = (np.empty((0, self.nsub, nb, 7)), np.empty((0, self.nsub)))   # no obstacles
         self._n_refs = 0
         self._next_ref = 0
         self._moved_buf = np.zeros(n, np.bool_)
         self._ks = np.empty(n - 1, np.int64)
+        self._all_ks = np.arange(n - 1)
         self._S = np.empty((n - 1, self.nsub, ns))
         # the node each variable belongs to (-1: T), and the intervals it moves: a node's state
         # starts interval k = node (the defect of k - 1 sees it only as X[k] - E[k-1]); its inputs
@@ -213,8 +224,11 @@ class OCP:
         self._track = self.track if self.track is not None else np.zeros((n, 2))
         self._ref_xy = self.ref_xy if self.ref_xy is not None else np.zeros((n, 2))
         self._n_ineq = len(self.ineq_bounds()[0])
+        self._goal = np.array([*self.goal_frame, float(self.goal_mode == "bodies"), float(self.heading_window is not None)])
+        self._n_rows = n + (n - 1) * ns + self._n_ineq
         self.full_evaluations = 0
         self.partial_evaluations = 0
+        self.probe_evaluations = 0
 
     def pack(self, X: np.ndarray, U: np.ndarray, T: float) -> np.ndarray:
         z = np.empty(self.size)
@@ -227,15 +241,9 @@ class OCP:
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """(X, U, T) views of z; X and U are work arrays overwritten by the next call.  The
         intervals' steps go to `self._h` (with free durations, from z's T_1..T_S)."""
-        X, U = self._X, self._U
-        X[1:] = z[:self.nx].reshape(-1, self.ns)
-        U[:, 1] = z[self.i_u2:self.i_u1]
-        U[self.u1_nodes, 0] = z[self.i_u1:self.i_T]
-        if self.free_time:
-            Ts = z[self.i_T:]
-            self._h = (Ts / self._seg_intervals)[self._of_interval]
-            return X, U, float(np.sum(Ts))
-        return X, U, self.T
+        T = K.unpack_into(z, self._layout, self.u1_nodes, self._seg_intervals, self._of_interval, self.T, self._X,
+                          self._U, self._h)
+        return self._X, self._U, T
 
     def segments_at(self, z: np.ndarray) -> Segments:
         """The segments with the durations z holds (Phase 2) or the OCP's own."""
@@ -275,32 +283,33 @@ class OCP:
 
     _MAX_REFS = 8
 
-    def _intervals_at(self, z: np.ndarray):
-        """(X, U, T, D, q) at z: defects and collision cost per interval, integrated only where z
+    def _intervals_at(self, z: np.ndarray, full: bool = False):
+        """(X, U, T, E, q) at z: RK4 end states and collision cost per interval, integrated only where z
         differs from the nearest cached point in an interval's start state or inputs (exact: an
-        interval's end state and cost are those a full evaluation computes)."""
+        interval's end state and cost are those a full evaluation computes).  A full evaluation
+        (every interval moved, or `full`) becomes a cached point."""
         X, U, T = self.unpack(z)
         v = self.vehicle
-        h = self._h
         r, m = K.probe_intervals(self._ref_z, self._n_refs, z, self._k_lo, self._k_hi, self._moved_buf, self._ks)
-        if r >= 0 and m < self.nodes - 1:
+        if r >= 0 and m < self.nodes - 1 and not full:
             E, q = self._ref_E[r].copy(), self._ref_q[r].copy()
             self.partial_evaluations += 1
         else:
             E, q = np.empty((self.nodes - 1, self.ns)), np.zeros(self.nodes - 1)
             self.full_evaluations += 1
-            r = -1
-        ks = self._ks[:m]
+            r, m = -1, self.nodes - 1
+        ks = self._ks[:m] if r >= 0 else self._all_ks
         if m:
-            K.ends_at(X, U, h, self.nsub, v.d0, v.tau, v.a, v.d, ks, E, self._S)
+            K.ends_at(X, U, self._h, self.nsub, v.d0, v.tau, v.a, v.d, ks, E, self._S)
             if self.obstacles is not None:
                 self._interval_collision(self._S, ks, q)
-        if r < 0:                     # a full evaluation becomes a cached point
+        if r < 0:
             i = self._next_ref
-            self._ref_z[i], self._ref_E[i], self._ref_q[i] = z, E, q
+            self._ref_z[i], self._ref_E[i], self._ref_q[i], self._ref_S[i] = z, E, q, self._S
+            self._ref_linearised[i] = False
             self._next_ref = (i + 1) % self._MAX_REFS
             self._n_refs = min(self._n_refs + 1, self._MAX_REFS)
-        return X, U, T, X[1:] - E, q
+        return X, U, T, E, q
 
     def evaluate(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """Objective, defects (Eq. 10) and containment inequalities at z.
@@ -322,16 +331,51 @@ class OCP:
         reference) of node k+1; node 0 is fixed.  That is the partial separability a grouped
         finite difference needs (`pattern`).
         """
-        X, U, T, D, q = self._intervals_at(z)
-        e = np.empty(self.nodes)
-        K.objective_elements(X, U, T, q, self._track, self._ref_xy, self._w, self._w_art, e)
-        ineq = np.empty(self._n_ineq)
-        fp = self.final_points(X[-1]).ravel()
-        assert fp.size + (self.heading_window is not None) == self._n_ineq
-        ineq[:fp.size] = fp
-        if self.heading_window is not None:
-            ineq[-1] = X[-1, 3]
-        return e, D.ravel(), ineq
+        return self._rows(*self._intervals_at(z))
+
+    def probes(self, base: np.ndarray, ZP: np.ndarray) -> np.ndarray:
+        """The rows of `elements` (concatenated) at each finite-difference probe ZP[p] of `base`
+        (a point `elements` was called at), all in one call into the kernels (`probe_rows`).
+
+        The intervals a probe moves are re-integrated exactly; their collision cost is the
+        body-obstacle barrier to first order in the bodies' poses about base's
+        (`kernels.collision_probe`, with its pose gradient from each pair's nearest features) plus
+        the exact body-body and articulation terms.  For a step of 1e-5 that leaves an error of
+        O(1e-10) in the cost, below the forward difference's own truncation error, and a probe
+        costs the body frames instead of every body-obstacle distance (13x less on the
+        paper-like Phase 6)."""
+        r = self._ref_of(base)
+        v, b = self.vehicle, self.barrier
+        if self.obstacles is not None and not self._ref_linearised[r]:
+            o = self.obstacles
+            K.collision_linearisation(self._ref_S[r], v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.edges,
+                                      o.centres, o.radii, b.margin, b.W1, b.W2, b.q_inf, self._ref_lin[r],
+                                      self._ref_q_obs[r])
+            self._ref_linearised[r] = True
+        lin, q_obs = (self._ref_lin[r], self._ref_q_obs[r]) if self.obstacles is not None else self._no_lin
+        FP = np.empty((ZP.shape[0], self._n_rows))
+        K.probe_rows(base, ZP, self._layout, self.u1_nodes, self._seg_intervals, self._of_interval, self.T,
+                     self._h_fixed, self._k_lo, self._k_hi, self._X, self._U, self._ref_E[r], self._ref_q[r], lin,
+                     q_obs, self.nsub, v.d0, v.tau, v.a, v.d, v.back, v.front, v.width, b.q_inf,
+                     b.art_fraction * v.max_articulation, b.self_margin, v.self_exempt, self._track, self._ref_xy,
+                     self._w, self._w_art, self._goal, FP)
+        self.probe_evaluations += ZP.shape[0]
+        return FP
+
+    def _ref_of(self, base: np.ndarray) -> int:
+        """The cache slot that holds exactly `base` (evaluating it first if it was overwritten)."""
+        r = K.find_point(self._ref_z, self._n_refs, base)
+        if r >= 0:
+            return r
+        self._intervals_at(base, full=True)
+        return (self._next_ref - 1) % self._MAX_REFS
+
+    def _rows(self, X, U, T, E, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        F = np.empty(self._n_rows)
+        K.rows_into(X, U, T, E, q, self._track, self._ref_xy, self._w, self._w_art, self._goal,
+                    self.vehicle.a, self.vehicle.d, self.vehicle.back, self.vehicle.front, self.vehicle.width, F)
+        n, nd = self.nodes, (self.nodes - 1) * self.ns
+        return F[:n], F[n:n + nd], F[n + nd:]
 
     def pattern(self) -> sp.csr_matrix:
         """Which variables each row of `elements` depends on: element and defect k on nodes k and
@@ -368,7 +412,7 @@ class OCP:
         lb, ub = self.bounds()
         ilo, ihi = self.ineq_bounds()
         return Problem(self.evaluate, self.pack(X0, U0, T0), lb, ub, ilo, ihi, (self.nodes - 1) * self.ns,
-                       elements=self.elements, pattern=self.pattern(), hessian0=self.hessian0())
+                       elements=self.elements, pattern=self.pattern(), hessian0=self.hessian0(), probes=self.probes)
 
     def hessian0(self) -> np.ndarray:
         """I plus the exact Hessian of the objective's quadratic terms: the smoothness terms of

@@ -7,7 +7,10 @@ together (the planner computes them from the same simulation); backends call it 
 A problem may also describe its structure: `elements(x)` returns the objective as a vector of
 elements that sum to f, with the equalities and inequalities, and `pattern` says which variables
 each of those rows depends on.  rtplan's SOLNP then differences whole groups of variables at once
-(`fd`); pysolnp ignores the structure.
+(`fd`); pysolnp ignores the structure.  `probes(base, XP)`, where given, returns those rows (as
+one vector each) at every finite-difference probe XP[i] of a point `base` it was evaluated at, in
+one call, and may linearise costly parts of the rows about base to first order (an error below
+the difference's own truncation error).
 
 Backends, one module each:  "solnp" (`solnp.py`, ours)  and  "pysolnp" (`pysolnp_backend.py`, the
 reference).
@@ -39,6 +42,7 @@ class Problem:
     elements: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
     pattern: sp.spmatrix | None = None   # rows [objective elements; eq; ineq] x variables
     hessian0: np.ndarray | None = None   # positive definite start of the BFGS matrix (default I)
+    probes: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None   # (base, XP) -> rows per probe
 
     def residuals(self, x: np.ndarray) -> dict[str, float]:
         """Objective and the worst violation of each constraint kind at x."""

@@ -82,19 +82,19 @@ def dense_groups(m: int, n: int) -> Groups:
 
 
 def jacobian(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: float,
-             lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
-    """Dense Jacobian dF/dx at x by one probe per group (`rows_at(x)` returns the row vector F).
+             lb: np.ndarray, ub: np.ndarray, rows_many=None) -> np.ndarray:
+    """Dense Jacobian dF/dx at x by one probe per group (`rows_at(x)` returns the row vector F;
+    `rows_many(XP)`, where given, the rows at all probes XP at once).
 
     Each column steps by +delta, or by -delta where +delta would leave its upper bound.
     """
     m, n = groups.shape
     step = np.where(x + delta <= ub, delta, -delta)
     step = np.where((step < 0) & (x - delta < lb), delta, step)
-    dF = np.empty((groups.count, m))
+    XP = np.repeat(x[None], groups.count, axis=0)
     for i, cols in enumerate(groups.columns):
-        xp = x.copy()
-        xp[cols] += step[cols]
-        dF[i] = rows_at(xp)
+        XP[i, cols] += step[cols]
+    dF = rows_many(XP) if rows_many is not None else np.array([rows_at(xp) for xp in XP]).reshape(groups.count, m)
     dF -= F0
     g, r, c = groups.entries
     J = np.zeros((m, n))

@@ -1,0 +1,158 @@
+"""Finite-difference probes with a linearised collision cost: the pose gradient of the
+rectangle-obstacle distance against central differences of the shapely twin, the probe's error
+against the exact cost (second order in the step), and the batched probe rows against
+`OCP.elements` at the same points."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings, strategies as st
+
+import reference as ref
+from rtplan import kernels as K
+from rtplan import phases as P
+from rtplan.path import shortest_path
+from rtplan.scenario import pack_obstacles
+from rtplan.settings import Settings
+from rtplan.solver.fd import colour_columns, jacobian
+from test_geometry import convex_polygons, rect
+
+poses = st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-3.2, 3.2), st.floats(0.5, 8), st.floats(0.5, 4))
+
+
+def _twin(cx, cy, th, L, W, B):
+    return ref.signed_distance(rect(cx, cy, th, L, W), B)
+
+
+@settings(max_examples=300, deadline=None)
+@given(pose=poses, B=convex_polygons(), cap=st.sampled_from([np.inf, 1.0, 10.1]))
+def test_feature_distance_is_the_distance(pose, B, cap):
+    cx, cy, th, L, W = pose
+    o = pack_obstacles([B])
+    args = (cx, cy, math.cos(th), math.sin(th), L / 2, W / 2, o.V, o.edges, 0, len(B), cap)
+    assert K.rect_obstacle_feature(*args)[0] == K.rect_obstacle_distance(*args)
+
+
+@settings(max_examples=300, deadline=None)
+@given(pose=poses, B=convex_polygons())
+def test_pose_gradient_matches_central_differences_of_the_shapely_twin(pose, B):
+    """Away from kinks (where the one-sided differences disagree the gradient is not defined),
+    d sd / d(cx, cy, theta) equals the central difference of the independent signed distance."""
+    cx, cy, th, L, W = pose
+    o = pack_obstacles([B])
+    sd, feat = K.rect_obstacle_feature(cx, cy, math.cos(th), math.sin(th), L / 2, W / 2, o.V, o.edges, 0, len(B))
+    assume(abs(sd) > 1e-3)
+    g = K.rect_obstacle_gradient(cx, cy, math.cos(th), math.sin(th), L / 2, W / 2, o.V, o.edges, feat)
+    h = 1e-6
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = h
+        f0 = _twin(cx, cy, th, L, W, B)
+        fp = _twin(cx + d[0], cy + d[1], th + d[2], L, W, B)
+        fm = _twin(cx - d[0], cy - d[1], th - d[2], L, W, B)
+        assume(abs((fp - f0) - (f0 - fm)) < 1e-9)          # smooth here
+        assert g[i] == pytest.approx((fp - fm) / (2 * h), abs=1e-5)
+
+
+OBST = [rect(12, 8, 0.3, 6, 3), rect(25, 4, -0.7, 4, 8), np.array([[2.0, 14], [8, 12], [9, 18], [4, 19]])]
+A_, D_ = np.array([0.3, 0.0, 0.0]), np.array([2.6, 2.6])
+BACK, FRONT, WIDTH = np.full(3, -0.5), np.array([2.6, 1.8, 1.6]), np.full(3, 1.6)
+NO_EXEMPT = np.zeros((3, 3), bool)
+
+
+def _exact(S, o, margin):
+    q = np.zeros(S.shape[0])
+    K.interval_collision_cost(S, np.arange(S.shape[0]), A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres,
+                              o.radii, margin, 0.001, 10.0, 100.0, 0.9, 0.1, NO_EXEMPT, q)
+    return q
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), margin=st.floats(0.0, 0.4))
+def test_a_probe_is_the_exact_cost_to_second_order(seed, margin):
+    """Sub-step states of three intervals of a two-trailer train among three obstacles, moved by
+    eps: |probe - exact| shrinks like eps^2 while the cost itself changes like eps, and at the
+    base the probe is the exact cost."""
+    rng = np.random.default_rng(seed)
+    o = pack_obstacles(OBST)
+    base = np.array([rng.uniform(0, 30), rng.uniform(0, 20), 0.0, rng.uniform(-3, 3), 0.0, 0.0])
+    S = base + np.cumsum(rng.normal(scale=0.3, size=(3, 4, 6)), axis=1) * np.array([1, 1, 0.1, 0.1, 0.3, 0.3])
+    lin, q_obs = np.empty((3, 4, 3, 7)), np.empty((3, 4))
+    K.collision_linearisation(S, A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001,
+                              10.0, 100.0, lin, q_obs)
+    q0 = _exact(S, o, margin)
+    probe = lambda Sp: (lambda q: (K.collision_probe(Sp, np.arange(3), A_, D_, BACK, FRONT, WIDTH, 100.0, 0.9, 0.1,
+                                                     NO_EXEMPT, lin, q_obs, q), q)[1])(np.zeros(3))
+    np.testing.assert_allclose(probe(S), q0, rtol=1e-12, atol=1e-12)
+    direction = rng.normal(size=S.shape) * np.array([1, 1, 0, 0.2, 0.2, 0.2])
+    errs = []
+    for eps in (1e-4, 1e-5):
+        Sp = S + eps * direction
+        qe = _exact(Sp, o, margin)
+        errs.append(np.max(np.abs(probe(Sp) - qe)))
+        change = np.max(np.abs(qe - q0))
+    assume(change > 1e-9)            # a kink of the cost between base and probe is measure zero
+    assert errs[1] <= 1e-6 * max(1.0, change / 1e-5)
+    assert errs[1] <= 0.02 * errs[0] + 1e-12          # second order: eps / 10 gives ~ error / 100
+
+
+@pytest.fixture(scope="module")
+def ctx(paper_like):
+    return P.make_context(paper_like, Settings(), shortest_path(paper_like), None)
+
+
+def _guess(ctx, n, ocp):
+    """Phase 2's initial guess along the path, straight trailers appended for a full-vehicle OCP."""
+    g = P.phase2_initial_guess(ctx, n)
+    return np.hstack([g.X, np.zeros((n, ocp.ns - g.X.shape[1]))]), g.U
+
+
+def _probes(ocp, z, delta=1e-5):
+    groups = colour_columns(ocp.pattern())
+    XP = np.repeat(z[None], groups.count, axis=0)
+    for i, cols in enumerate(groups.columns):
+        XP[i, cols] += delta
+    return groups, XP
+
+
+@pytest.mark.parametrize("obstacles", [True, False])
+def test_probe_rows_are_the_rows_at_the_probes(ctx, obstacles):
+    """Defects and containment rows bit for bit; the objective elements, which hold the
+    linearised collision cost, to within 1e-9 relative (exactly without obstacles)."""
+    n = 10
+    ocp = P._full_ocp(ctx, n, 30.0, 0.15, weights=P.Weights(du1=10, du2=10, length=1, ref=1), ref_xy=np.zeros((n, 2)))
+    if not obstacles:
+        ocp = P._truck_ocp(ctx, n, 30.0, free_time=True, fixed_speed=1.0, track=ctx.path.resample(n),
+                           weights=P.Weights(track=50.0, time=1.0), goal_mode="r0_box", goal_box=ctx.r0_box())
+    z = ocp.pack(*_guess(ctx, n, ocp), 30.0)
+    ocp.elements(z)
+    _, XP = _probes(ocp, z)
+    FP = ocp.probes(z, XP)
+    for xp, fp in zip(XP, FP):
+        e, eq, ineq = ocp.elements(xp)
+        np.testing.assert_array_equal(fp[n:], np.concatenate([eq, ineq]))
+        if obstacles:
+            np.testing.assert_allclose(fp[:n], e, rtol=1e-9, atol=1e-9)
+        else:
+            np.testing.assert_array_equal(fp[:n], e)
+
+
+def test_grouped_jacobian_from_batched_probes_matches_plain_differences(ctx):
+    """The Jacobian SOLNP builds (one batched call for all groups, linearised collision cost)
+    against one-column-at-a-time differences of the exact rows, on a Phase-5 NLP among the
+    paper-like obstacles."""
+    n = 8
+    ocp = P._full_ocp(ctx, n, 30.0, 0.15, weights=P.Weights(du1=10, du2=10, length=1, ref=1), ref_xy=np.zeros((n, 2)))
+    z = ocp.pack(*_guess(ctx, n, ocp), 30.0)
+    rows = lambda v: np.concatenate(ocp.elements(v))
+    F0 = rows(z)
+    groups = colour_columns(ocp.pattern())
+    lb, ub = ocp.bounds()
+    J = jacobian(rows, z, F0, groups, 1e-6, lb, ub, lambda XP: ocp.probes(z, XP))
+    plain = np.zeros_like(J)
+    for j in range(z.size):
+        zp = z.copy()
+        zp[j] += 1e-6
+        plain[:, j] = (rows(zp) - F0) / 1e-6
+    assert np.max(np.abs(plain)) > 1.0
+    np.testing.assert_allclose(J, plain, atol=2e-4 * np.max(np.abs(plain)))
