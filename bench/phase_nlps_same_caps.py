@@ -1,6 +1,6 @@
 """Each phase NLP of the paper-like case, from the stored warm starts (bench/data/paper_like_warm.npz),
 on both SOLNP backends with the same iteration caps, so both converge and the times compare the same
-work: seconds (CPU, best of two), evaluations, iterations, message, objective and violation.
+work: seconds (CPU, best of three), evaluations, iterations, message, objective and violation.
 
     python bench/phase_nlps_same_caps.py [MAJOR MINOR]      (default 30 10)
 """
@@ -16,6 +16,7 @@ from rtplan.path import shortest_path
 from rtplan.scenario import load_scenario
 
 HERE = Path(__file__).resolve().parent
+REPEATS = 3                 # best of: this machine's timings vary by +-25 % from run to run
 
 
 def main(major: int = 30, minor: int = 10) -> None:
@@ -32,7 +33,7 @@ def main(major: int = 30, minor: int = 10) -> None:
         runs[2]()                                  # compile / load the kernels
         for k, fn in runs.items():
             best = float("inf")
-            for _ in range(2):
+            for _ in range(REPEATS):
                 t = time.process_time()
                 _, sol = fn()
                 best = min(best, time.process_time() - t)

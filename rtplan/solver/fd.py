@@ -39,6 +39,15 @@ class Groups:
         g = np.concatenate([np.full(r.size, i, np.int64) for i, r in enumerate(self.rows)])
         return g, np.concatenate(self.rows), np.concatenate(self.cols)
 
+    @cached_property
+    def perturbed(self) -> tuple[np.ndarray, np.ndarray]:
+        """(group, column) of every perturbed column: the probe points in one scatter."""
+        if not self.columns:
+            e = np.zeros(0, np.int64)
+            return e, e
+        return (np.concatenate([np.full(c.size, i, np.int64) for i, c in enumerate(self.columns)]),
+                np.concatenate(self.columns).astype(np.int64))
+
     @property
     def count(self) -> int:
         return len(self.columns)
@@ -92,8 +101,8 @@ def jacobian(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: floa
     step = np.where(x + delta <= ub, delta, -delta)
     step = np.where((step < 0) & (x - delta < lb), delta, step)
     XP = np.repeat(x[None], groups.count, axis=0)
-    for i, cols in enumerate(groups.columns):
-        XP[i, cols] += step[cols]
+    pg, pc = groups.perturbed
+    XP[pg, pc] += step[pc]
     dF = rows_many(XP) if rows_many is not None else np.array([rows_at(xp) for xp in XP]).reshape(groups.count, m)
     dF -= F0
     g, r, c = groups.entries

@@ -59,7 +59,7 @@ from typing import Callable
 
 import numpy as np
 import scipy.linalg as la
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 from threadpoolctl import threadpool_limits
 
 from . import BudgetExceeded, Problem, Solution, keep_start_if_diverged
@@ -209,16 +209,22 @@ class _SOLNP:
         r = self.constraint(F, p, st.sc) - st.A @ p + st.b
         return f - st.y @ r + st.rho * (r @ r)
 
-    def derivatives(self, p: np.ndarray, F: np.ndarray, sf: float, sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(grad f, dc/dp), both over p = [s; x] and scaled, from one grouped Jacobian at p."""
+    def derivatives(self, p: np.ndarray, F: np.ndarray, sf: float, sc: np.ndarray,
+                    full: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(grad f, dc/dp), both over p = [s; x] and scaled, from one grouped Jacobian at p; with
+        `full` False the constraints' Jacobian in x only (the slack columns are -I in every
+        linearisation, so a minor iteration's gradient does not need them)."""
         x = p[self.m_in:]
         JF = jacobian(self.rows, x, F, self.groups, self.delta, self.p.lb, self.p.ub, self.rows.probes(x))
         self.njac += 1
         e, mi = self.n_el, self.m_in
         g = np.zeros(self.N)
         g[mi:] = JF[:e].sum(axis=0) / sf
+        Jx = JF[e:] / sc[:, None]
+        if not full:
+            return g, Jx
         A = np.zeros((self.m, self.N))
-        A[:, mi:] = JF[e:] / sc[:, None]
+        A[:, mi:] = Jx
         A[self.m_eq:, :mi] -= np.eye(mi)
         return g, A
 
@@ -318,10 +324,11 @@ class _SOLNP:
         gz = Z.T @ g
         mu = max(mu / 10.0, _MU_MIN)
         for _ in range(60):
-            try:
-                cf = la.cho_factor(ZH + mu * ZD, lower=True, check_finite=False)
-                u = -Z @ la.cho_solve(cf, gz, check_finite=False)
-            except la.LinAlgError:
+            c, info = lapack.dpotrf(ZH + mu * ZD, lower=1, clean=0)
+            if info == 0:
+                w, _ = lapack.dpotrs(c, gz, lower=1)
+                u = -Z @ w
+            else:
                 u = -Z @ _pinned_solve(ZH, Z, mu * d2, gz)
             pn = p + u
             if np.min(self.gap(pn)) > 0:
@@ -396,20 +403,23 @@ class _SOLNP:
         sx = yg = last = None
         for _ in range(max_minor):
             if need_grad:
-                gf, J = self.derivatives(p, F, sf, sc)
+                g, Jx = self.derivatives(p, F, sf, sc, full=False)
                 self.nit += 1
-                g = gf
                 if self.m:
-                    r = self.constraint(F, p, sc) - A @ p + b
-                    g = gf - (J - A).T @ (ys - 2.0 * rho * r)
+                    # grad L = grad f - (J - A)'(y - 2 rho r); J and A share their slack columns
+                    v = ys - 2.0 * rho * (self.constraint(F, p, sc) - A @ p + b)
+                    g[self.m_in:] -= Jx.T @ v - A[:, self.m_in:].T @ v
                 g[:self.m_in] = 0.0
             if sx is not None:
                 ds, dg = p - sx, g - yg
                 Hd = Hs @ ds
                 sHs, sy = ds @ Hd, ds @ dg
                 if sHs * sy > 0:
-                    # BFGS, and the same rank-two update of the reduced Hessian Z'HZ
-                    Hs = Hs - np.outer(Hd, Hd) / sHs + np.outer(dg, dg) / sy
+                    # BFGS in place (Hs is this subproblem's own, symmetric, so its transpose is
+                    # the Fortran-ordered matrix BLAS updates), and the same rank-two update of
+                    # the reduced Hessian Z'HZ
+                    blas.dger(-1.0 / sHs, Hd, Hd, a=Hs.T, overwrite_a=True)
+                    blas.dger(1.0 / sy, dg, dg, a=Hs.T, overwrite_a=True)
                     a, c2 = Z.T @ Hd, Z.T @ dg
                     ZH = ZH - np.outer(a, a) / sHs + np.outer(c2, c2) / sy
             try:
