@@ -243,8 +243,8 @@ def test_transcription_pattern_needs_2q_plus_1_groups(paper_like):
 
 @pytest.mark.parametrize("phase", [2, 3])
 def test_our_port_matches_pysolnp_on_phase_nlps(phase):
-    """The zero-trailer example's Phases 2 and 3 from the same warm start: both backends feasible
-    to 1e-5, our objective within 0.5 % of the reference's (or better), in fewer evaluations.
+    """The zero-trailer example's Phases 2 and 3 from the same warm start: ours feasible to 1e-5,
+    pysolnp to its tolerance, our objective within 0.5 % of the reference's (or better), in fewer evaluations.
 
     SOLNP stops once the objective changes by less than 1e-4 (relative) per major iteration, so
     rounding alone moves where it stops: Phase 3 here ended at 14.060 with a pivoted QR of A' and
@@ -268,7 +268,8 @@ def test_our_port_matches_pysolnp_on_phase_nlps(phase):
             _, sol = P.phase3_velocity(ctx, warm)
         out[backend] = sol
     ours, ref = out["solnp"], out["pysolnp"]
-    assert max(ours.eq_residual, ours.ineq_violation) < 1e-5 and max(ref.eq_residual, ref.ineq_violation) < 1e-5
+    # ours feasible to 1e-5; the reference to its own tolerance (1e-4; pysolnp has no final projection)
+    assert max(ours.eq_residual, ours.ineq_violation) < 1e-5 and max(ref.eq_residual, ref.ineq_violation) < 1e-4
     assert ours.fun <= ref.fun + 5e-3 * abs(ref.fun)
     assert ours.nfev < ref.nfev
 
