@@ -16,8 +16,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .geometry import collision_probe, footprints, goal_coordinates
-from .objective import moved_intervals, objective_elements
+from .geometry import collision_probe, footprints, goal_coordinates, interval_collision_cost
+from .objective import moved_intervals, objective_elements, probe_intervals
 from .rk4 import ends_at
 
 
@@ -102,3 +102,50 @@ def probe_rows(base, ZP, layout, u1_nodes, seg_intervals, of_interval, T_fixed, 
         if lin.shape[0]:
             collision_probe(S, kk, a, d, back, front, width, q_inf, art_lim, self_margin, exempt, lin, q_obs, q)
         rows_into(X, U, T, E, q, track, ref_xy, w, w_art, goal, a, d, back, front, width, FP[p])
+
+
+@njit(cache=True)
+def evaluate_rows(z, full, layout, u1_nodes, seg_intervals, of_interval, T_fixed, h, k_lo, k_hi, X, U, ref_z,
+                  ref_E, ref_q, ref_S, ref_linearised, ring, counts, S, nsub, d0, tau, a, d, back, front, width,
+                  collide, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim, self_margin, exempt,
+                  track, ref_xy, w, w_art, goal, F):
+    """The rows at z (`rows_into`), exact, with each interval integrated only where z differs from
+    the nearest cached point (`probe_intervals`) in its start state, inputs or duration.
+
+    The cache is a ring of points ref_z with their end states ref_E, collision costs ref_q and
+    sub-step states ref_S; ring = [filled, next slot].  A full evaluation (every interval moved, no
+    cached point yet, or `full`) becomes a cached point, its ref_linearised flag cleared; counts[0]
+    counts full evaluations, counts[1] partial ones.  Without `collide` the collision cost is 0.
+    """
+    T = unpack_into(z, layout, u1_nodes, seg_intervals, of_interval, T_fixed, X, U, h)
+    n_int = ref_E.shape[1]
+    moved = np.zeros(n_int + 1, np.bool_)
+    ks = np.empty(n_int, np.int64)
+    r, m = probe_intervals(ref_z, ring[0], z, k_lo, k_hi, moved, ks)
+    if r >= 0 and m < n_int and not full:
+        E = ref_E[r].copy()
+        q = ref_q[r].copy()
+        counts[1] += 1
+    else:
+        E = np.empty((n_int, X.shape[1]))
+        q = np.zeros(n_int)
+        counts[0] += 1
+        r = -1
+        m = n_int
+        for k in range(n_int):
+            ks[k] = k
+    kk = ks[:m]
+    ends_at(X, U, h, nsub, d0, tau, a, d, kk, E, S)
+    if collide:
+        interval_collision_cost(S, kk, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf,
+                                art_lim, self_margin, exempt, q)
+    if r < 0:
+        i = ring[1]
+        ref_z[i] = z
+        ref_E[i] = E
+        ref_q[i] = q
+        ref_S[i] = S
+        ref_linearised[i] = False
+        ring[1] = (i + 1) % ref_z.shape[0]
+        ring[0] = min(ring[0] + 1, ref_z.shape[0])
+    rows_into(X, U, T, E, q, track, ref_xy, w, w_art, goal, a, d, back, front, width, F)

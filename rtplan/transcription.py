@@ -184,7 +184,6 @@ class OCP:
         # Per-interval results (RK4 end states E, collision cost q) of the last few fully
         # evaluated points; a point near one of them (a finite-difference probe) recomputes only
         # the intervals whose start state or inputs differ.
-        # (a ring of _MAX_REFS slots; _n_refs are filled, _next_ref is overwritten next)
         self._ref_z = np.empty((self._MAX_REFS, self.size))
         self._ref_E = np.empty((self._MAX_REFS, n - 1, ns))
         self._ref_q = np.zeros((self._MAX_REFS, n - 1))
@@ -196,11 +195,12 @@ class OCP:
         self._ref_q_obs = np.empty((self._MAX_REFS, n - 1, self.nsub)) if nobs else None
         self._ref_linearised = np.zeros(self._MAX_REFS, bool)
         self._no_lin = (np.empty((0, self.nsub, nb, 7)), np.empty((0, self.nsub)))   # no obstacles
-        self._n_refs = 0
-        self._next_ref = 0
-        self._moved_buf = np.zeros(n, np.bool_)
-        self._ks = np.empty(n - 1, np.int64)
-        self._all_ks = np.arange(n - 1)
+        self._ring = np.zeros(2, np.int64)                 # [filled, next slot]
+        self._counts = np.zeros(2, np.int64)               # full and partial evaluations
+        self._obstacle_arrays = ((self.obstacles.V, self.obstacles.offs, self.obstacles.edges, self.obstacles.centres,
+                                  self.obstacles.radii) if self.obstacles is not None else
+                                 (np.zeros((0, 2)), np.zeros(1, np.int64), np.zeros((0, 5)), np.zeros((0, 2)),
+                                  np.zeros(0)))
         self._S = np.empty((n - 1, self.nsub, ns))
         # the node each variable belongs to (-1: T), and the intervals it moves: a node's state
         # starts interval k = node (the defect of k - 1 sees it only as X[k] - E[k-1]); its inputs
@@ -226,8 +226,6 @@ class OCP:
         self._n_ineq = len(self.ineq_bounds()[0])
         self._goal = np.array([*self.goal_frame, float(self.goal_mode == "bodies"), float(self.heading_window is not None)])
         self._n_rows = n + (n - 1) * ns + self._n_ineq
-        self.full_evaluations = 0
-        self.partial_evaluations = 0
         self.probe_evaluations = 0
 
     def pack(self, X: np.ndarray, U: np.ndarray, T: float) -> np.ndarray:
@@ -283,33 +281,28 @@ class OCP:
 
     _MAX_REFS = 8
 
-    def _intervals_at(self, z: np.ndarray, full: bool = False):
-        """(X, U, T, E, q) at z: RK4 end states and collision cost per interval, integrated only where z
-        differs from the nearest cached point in an interval's start state or inputs (exact: an
-        interval's end state and cost are those a full evaluation computes).  A full evaluation
-        (every interval moved, or `full`) becomes a cached point."""
-        X, U, T = self.unpack(z)
-        v = self.vehicle
-        r, m = K.probe_intervals(self._ref_z, self._n_refs, z, self._k_lo, self._k_hi, self._moved_buf, self._ks)
-        if r >= 0 and m < self.nodes - 1 and not full:
-            E, q = self._ref_E[r].copy(), self._ref_q[r].copy()
-            self.partial_evaluations += 1
-        else:
-            E, q = np.empty((self.nodes - 1, self.ns)), np.zeros(self.nodes - 1)
-            self.full_evaluations += 1
-            r, m = -1, self.nodes - 1
-        ks = self._ks[:m] if r >= 0 else self._all_ks
-        if m:
-            K.ends_at(X, U, self._h, self.nsub, v.d0, v.tau, v.a, v.d, ks, E, self._S)
-            if self.obstacles is not None:
-                self._interval_collision(self._S, ks, q)
-        if r < 0:
-            i = self._next_ref
-            self._ref_z[i], self._ref_E[i], self._ref_q[i], self._ref_S[i] = z, E, q, self._S
-            self._ref_linearised[i] = False
-            self._next_ref = (i + 1) % self._MAX_REFS
-            self._n_refs = min(self._n_refs + 1, self._MAX_REFS)
-        return X, U, T, E, q
+    def _rows_at(self, z: np.ndarray, full: bool = False) -> np.ndarray:
+        """The rows [elements; defects; inequalities] at z, exact, integrated only where z differs
+        from the nearest cached point in an interval's start state, inputs or duration
+        (`kernels.evaluate_rows`); a full evaluation (every interval moved, or `full`) becomes a
+        cached point."""
+        v, o, b = self.vehicle, self._obstacle_arrays, self.barrier
+        F = np.empty(self._n_rows)
+        K.evaluate_rows(z, full, self._layout, self.u1_nodes, self._seg_intervals, self._of_interval, self.T, self._h,
+                        self._k_lo, self._k_hi, self._X, self._U, self._ref_z, self._ref_E, self._ref_q, self._ref_S,
+                        self._ref_linearised, self._ring, self._counts, self._S, self.nsub, v.d0, v.tau, v.a, v.d,
+                        v.back, v.front, v.width, self.obstacles is not None, *o, b.margin, b.W1, b.W2, b.q_inf,
+                        b.art_fraction * v.max_articulation, b.self_margin, v.self_exempt, self._track, self._ref_xy,
+                        self._w, self._w_art, self._goal, F)
+        return F
+
+    @property
+    def full_evaluations(self) -> int:
+        return int(self._counts[0])
+
+    @property
+    def partial_evaluations(self) -> int:
+        return int(self._counts[1])
 
     def evaluate(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """Objective, defects (Eq. 10) and containment inequalities at z.
@@ -331,7 +324,9 @@ class OCP:
         reference) of node k+1; node 0 is fixed.  That is the partial separability a grouped
         finite difference needs (`pattern`).
         """
-        return self._rows(*self._intervals_at(z))
+        F = self._rows_at(z)
+        n, nd = self.nodes, (self.nodes - 1) * self.ns
+        return F[:n], F[n:n + nd], F[n + nd:]
 
     def probes(self, base: np.ndarray, ZP: np.ndarray) -> np.ndarray:
         """The rows of `elements` (concatenated) at each finite-difference probe ZP[p] of `base`
@@ -364,18 +359,11 @@ class OCP:
 
     def _ref_of(self, base: np.ndarray) -> int:
         """The cache slot that holds exactly `base` (evaluating it first if it was overwritten)."""
-        r = K.find_point(self._ref_z, self._n_refs, base)
+        r = K.find_point(self._ref_z, self._ring[0], base)
         if r >= 0:
             return r
-        self._intervals_at(base, full=True)
-        return (self._next_ref - 1) % self._MAX_REFS
-
-    def _rows(self, X, U, T, E, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        F = np.empty(self._n_rows)
-        K.rows_into(X, U, T, E, q, self._track, self._ref_xy, self._w, self._w_art, self._goal,
-                    self.vehicle.a, self.vehicle.d, self.vehicle.back, self.vehicle.front, self.vehicle.width, F)
-        n, nd = self.nodes, (self.nodes - 1) * self.ns
-        return F[:n], F[n:n + nd], F[n + nd:]
+        self._rows_at(base, full=True)
+        return (int(self._ring[1]) - 1) % self._MAX_REFS
 
     def pattern(self) -> sp.csr_matrix:
         """Which variables each row of `elements` depends on: element and defect k on nodes k and
@@ -401,12 +389,6 @@ class OCP:
             cols.append(last)
         r, c = np.concatenate(rows), np.concatenate(cols)
         return sp.csr_matrix((np.ones(r.size, bool), (r, c)), shape=(n + (n - 1) * ns + n_in, self.size))
-
-    def _interval_collision(self, S: np.ndarray, ks: np.ndarray, q: np.ndarray) -> None:
-        v, o, b = self.vehicle, self.obstacles, self.barrier
-        K.interval_collision_cost(S, ks, v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.edges, o.centres, o.radii,
-                                  b.margin, b.W1, b.W2, b.q_inf, b.art_fraction * v.max_articulation, b.self_margin,
-                                  v.self_exempt, q)
 
     def problem(self, X0: np.ndarray, U0: np.ndarray, T0: float) -> Problem:
         lb, ub = self.bounds()

@@ -101,21 +101,22 @@ def test_probe_recomputes_only_its_intervals(ctx):
     assert ocp.full_evaluations == 1 and ocp.partial_evaluations == len(z)
 
 
-def test_a_state_probe_re_integrates_only_the_interval_it_starts(ctx, monkeypatch):
+def test_a_state_probe_re_integrates_only_the_interval_it_starts(ctx):
     """The defect of interval k - 1 sees node k's state only as X[k] - E[k-1]: moving every
-    other node's x re-integrates only the intervals those nodes start."""
-    from rtplan import kernels as K
+    other node's x re-integrates only the intervals those nodes start, and that partial
+    evaluation is the full one bit for bit."""
     ocp = _full_ocp(ctx)
     z = _random_z(ocp, np.random.default_rng(2))
     ocp.evaluate(z)
-    seen = []
-    real = K.ends_at
-    monkeypatch.setattr(K, "ends_at", lambda X, U, h, nsub, d0, tau, a, d, ks, E, S:
-                        (seen.append(ks.copy()), real(X, U, h, nsub, d0, tau, a, d, ks, E, S)))
     z1 = z.copy()
     z1[[(k - 1) * ocp.ns for k in (1, 3, 5)]] += 1e-6              # x of nodes 1, 3, 5
-    ocp.evaluate(z1)
-    assert [list(k) for k in seen] == [[1, 3, 5]]
+    moved, ks = np.zeros(ocp.nodes, np.bool_), np.empty(ocp.nodes - 1, np.int64)
+    r, m = K.probe_intervals(ocp._ref_z, int(ocp._ring[0]), z1, ocp._k_lo, ocp._k_hi, moved, ks)
+    assert r == 0 and list(ks[:m]) == [1, 3, 5]
+    part = ocp.evaluate(z1)
+    assert ocp.partial_evaluations == 1
+    full = _full_ocp(ctx).evaluate(z1)
+    assert part[0] == full[0] and np.array_equal(part[1], full[1]) and np.array_equal(part[2], full[2])
 
 
 def test_hessian0_is_the_exact_hessian_of_the_quadratic_terms(ctx):

@@ -255,7 +255,7 @@ class _SOLNP:
         for _ in range(10):
             d = np.append(self.gap(pa[:N]), pa[N])
             AD = Aa * d
-            y = _least_squares(AD @ AD.T, -c * d[N] ** 2, AD)
+            y = _least_squares(AD, -c * d[N] ** 2)
             v = d * (d * (np.eye(1, N + 1, N)[0] - Aa.T @ y))
             if v[N] <= 0:
                 break
@@ -466,7 +466,7 @@ def _restore_feasibility(S: _SOLNP, x: np.ndarray) -> np.ndarray:
     # variables at a bound (a steering or speed limit) are held there; the others move
     free = np.minimum(x - S.p.lb, S.p.ub - x) > 1e-8 * np.maximum(1.0, S.p.ub - S.p.lb)
     dx = np.zeros_like(x)
-    dx[free] = la.lstsq(J[:, free], rhs, lapack_driver="gelsd", check_finite=False)[0]
+    dx[free] = _min_norm(J[:, free], rhs)
     xn = x + dx
     if np.any(xn < S.p.lb) or np.any(xn > S.p.ub):
         return x
@@ -518,17 +518,34 @@ def _pinned_solve(ZH: np.ndarray, Z: np.ndarray, w: np.ndarray, r: np.ndarray) -
         raise _NotPositiveDefinite() from None
 
 
-def _least_squares(G: np.ndarray, rhs: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Solve G y = rhs with G = B B' by Cholesky, or by least squares on B' when G is singular."""
-    try:
-        cf = la.cho_factor(G, lower=True, check_finite=False)
-        y = la.cho_solve(cf, rhs, check_finite=False)
-        if np.all(np.isfinite(y)):
+def _least_squares(B: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve (B B') y = rhs by Cholesky (B B' formed by BLAS syrk, one triangle, half the flops of
+    a product), or by least squares when B B' is singular."""
+    G = blas.dsyrk(1.0, B.T, trans=1)              # upper triangle of B B'
+    c, info = lapack.dpotrf(G, lower=0, clean=0)
+    if info == 0:
+        y, info = lapack.dpotrs(c, rhs, lower=0)
+        if info == 0 and np.all(np.isfinite(y)):
             return y
-    except la.LinAlgError:
-        pass
+    G = np.triu(G) + np.triu(G, 1).T
     y, *_ = la.lstsq(G, rhs, cond=1e-14, check_finite=False)
     return y
+
+
+def _min_norm(J: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """The minimum-norm solution of the underdetermined J dx = rhs: dx = Q R^-T rhs from the QR of
+    J' when J has full row rank (LAPACK geqrf/ormqr, 3x cheaper than gelsd's SVD at 260 x 300),
+    else gelsd."""
+    r, n = J.shape
+    if r and r <= n:
+        qr, tau, _, info = lapack.dgeqrf(J.T)
+        d = np.abs(np.diag(qr))
+        if info == 0 and d.min() > 1e-10 * max(d.max(), 1e-300):
+            w = np.zeros((n, 1), order="F")
+            w[:r, 0] = la.solve_triangular(qr[:r], rhs, trans="T", lower=False, check_finite=False)
+            dx, _, _ = lapack.dormqr("L", "N", qr, tau, w, lwork=64)
+            return dx[:, 0]
+    return la.lstsq(J, rhs, lapack_driver="gelsd", check_finite=False)[0]
 
 
 def solve_solnp(problem: Problem, **options) -> Solution:
