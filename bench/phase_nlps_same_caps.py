@@ -2,6 +2,9 @@
 on both SOLNP backends with the same iteration caps, so both converge and the times compare the same
 work: seconds (CPU, best of three), evaluations, iterations, message, objective and violation.
 
+The two backends' runs of a phase alternate (ours, pysolnp, ours, ...): this machine's speed drifts
+by up to 40 % over minutes, and alternating keeps both under the same conditions.
+
     python bench/phase_nlps_same_caps.py [MAJOR MINOR]      (default 30 10)
 """
 import sys
@@ -16,29 +19,36 @@ from rtplan.path import shortest_path
 from rtplan.scenario import load_scenario
 
 HERE = Path(__file__).resolve().parent
-REPEATS = 3                 # best of: this machine's timings vary by +-25 % from run to run
+REPEATS = 3
+BACKENDS = ("solnp", "pysolnp")
 
 
 def main(major: int = 30, minor: int = 10) -> None:
     sc = load_scenario(HERE.parent / "examples" / "paper_like.toml")
     z = np.load(HERE / "data" / "paper_like_warm.npz")
     warm = {n: P.Trajectory(z[f"X_{n}"], z[f"U_{n}"], float(z[f"T_{n}"])) for n in (2, 3, 4, 5)}
-    for backend in ("solnp", "pysolnp"):
+    runs = {}
+    for backend in BACKENDS:
         st = sc.settings.with_backend(backend)
         st = replace(st, solver=replace(st.solver, max_major_iter=major, max_minor_iter=minor))
         ctx = P.make_context(sc, st, shortest_path(sc, st.kg, st.path_margin), None)
-        runs = {2: lambda: P.phase2_total_time(ctx), 3: lambda: P.phase3_velocity(ctx, warm[2]),
-                4: lambda: P.phase4_truck(ctx, warm[3]), 5: lambda: P.phase5_vehicle(ctx, warm[4]),
-                6: lambda: P.phase6_refine(ctx, warm[5], 40, 0.25)}
-        runs[2]()                                  # compile / load the kernels
-        for k, fn in runs.items():
-            best = float("inf")
-            for _ in range(REPEATS):
+        runs[backend] = {2: lambda c=ctx: P.phase2_total_time(c), 3: lambda c=ctx: P.phase3_velocity(c, warm[2]),
+                         4: lambda c=ctx: P.phase4_truck(c, warm[3]), 5: lambda c=ctx: P.phase5_vehicle(c, warm[4]),
+                         6: lambda c=ctx: P.phase6_refine(c, warm[5], 40, 0.25)}
+        runs[backend][2]()                                  # compile / load the kernels
+    for k in (2, 3, 4, 5, 6):
+        best = {b: float("inf") for b in BACKENDS}
+        sols = {}
+        for _ in range(REPEATS):
+            for b in BACKENDS:
                 t = time.process_time()
-                _, sol = fn()
-                best = min(best, time.process_time() - t)
-            print(f"{backend:8s} phase {k}: {best:6.3f} s  evals {sol.nfev:6d}  its {sol.nit:4d}  {sol.message[:28]:28s}"
+                _, sols[b] = runs[b][k]()
+                best[b] = min(best[b], time.process_time() - t)
+        for b in BACKENDS:
+            sol = sols[b]
+            print(f"{b:8s} phase {k}: {best[b]:6.3f} s  evals {sol.nfev:6d}  its {sol.nit:4d}  {sol.message[:28]:28s}"
                   f"  objective {sol.fun:.4f}  violation {max(sol.eq_residual, sol.ineq_violation):.1e}", flush=True)
+        print(f"         phase {k}: {best['pysolnp'] / best['solnp']:.1f}x", flush=True)
 
 
 if __name__ == "__main__":

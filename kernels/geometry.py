@@ -382,14 +382,18 @@ def rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
     feat = FEATURE_NONE
     if best > 0.0:
         kbest = -1
+        tie = 1e-12 * (1.0 + best)
         for k in range(i0, i0 + n):
             nx = E[k, 1]
             ny = -E[k, 0]
             c = cx * nx + cy * ny
             r = hl * abs(ex * nx + ey * ny) + hw * abs(-ey * nx + ex * ny)
             o = min(c + r, E[k, 4]) - max(c - r, E[k, 3])
-            if o < best:
-                best, kbest = o, k
+            # an obstacle normal takes over the feature only when clearly smaller: one that ties
+            # with a box axis is parallel to it, and the axis' term has no kink of |e.n| there
+            if o < (best - tie if kbest < 0 else best):
+                kbest = k
+            best = min(best, o)
             if best <= 0.0:
                 break
         if best > 0.0:
@@ -432,6 +436,52 @@ def rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
             if dk < d2:
                 d2, feat = dk, _feature(FEATURE_CORNER, k, corner)
     return math.sqrt(d2), feat
+
+
+@njit(cache=True)
+def rect_obstacle_distance_hinted(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap, feat):
+    """`rect_obstacle_distance`, trying first the feature `feat` found at a nearby pose
+    (`rect_obstacle_feature`), exact either way.
+
+    An apart feature's pair (an obstacle vertex and its nearest box point, or a box corner and
+    its nearest point inside an obstacle edge) is accepted when it is a mutual nearest pair: each
+    point is the other polygon's nearest to it (a Voronoi-region test, two or three dot
+    products).  For convex sets that makes it the closest pair (|p - q|^2 is convex and
+    differentiable, so optimality in p and in q separately is optimality in both), and its
+    distance is the one the full search finds, by the same formula.  Otherwise - an overlap, a
+    pair that moved off its feature - the full search runs.  A line search's points lie close to
+    the iterate whose features the Jacobian found, so most pairs pass (measured below)."""
+    kind = feat & 7
+    i = (feat >> 3) & ((1 << 20) - 1)
+    if kind == FEATURE_VERTEX:
+        px = V[i, 0] - cx
+        py = V[i, 1] - cy
+        u = px * ex + py * ey
+        v = -px * ey + py * ex
+        d2 = _box_distance2(u, v, hl, hw)
+        if d2 > 0.0:
+            wu = min(max(u, -hl), hl) - u           # nearest box point minus the vertex, box frame
+            wv = min(max(v, -hw), hw) - v
+            wx = wu * ex - wv * ey
+            wy = wu * ey + wv * ex
+            nx_ = i0 + (i - i0 + 1) % n
+            pv = i0 + (i - i0 + n - 1) % n
+            if (wx * (V[nx_, 0] - V[i, 0]) + wy * (V[nx_, 1] - V[i, 1]) <= 0.0
+                    and wx * (V[pv, 0] - V[i, 0]) + wy * (V[pv, 1] - V[i, 1]) <= 0.0):
+                return math.sqrt(d2)
+    elif kind == FEATURE_CORNER:
+        corner = feat >> 23
+        sa = -1.0 if corner < 2 else 1.0
+        sb = -1.0 if corner % 2 == 0 else 1.0
+        wx = cx + sa * hl * ex - sb * hw * ey - V[i, 0]
+        wy = cy + sa * hl * ey + sb * hw * ex - V[i, 1]
+        t = wx * E[i, 0] + wy * E[i, 1]
+        if 0.0 < t < E[i, 2] and wx * E[i, 1] - wy * E[i, 0] > 0.0:
+            qx = V[i, 0] + t * E[i, 0] - cx         # the edge point, relative to the centre
+            qy = V[i, 1] + t * E[i, 1] - cy
+            if sa * (qx * ex + qy * ey) >= hl and sb * (-qx * ey + qy * ex) >= hw:
+                return math.sqrt(_corner_edge_distance2(cx, cy, ex, ey, hl, hw, corner, V, E, i))
+    return rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap)
 
 
 @njit(cache=True)
@@ -508,7 +558,9 @@ def rect_obstacle_gradient(cx, cy, ex, ey, hl, hw, V, E, feat):
         r = hl * abs(en) + hw * abs(pn)
         a1 = 1.0 if sc + r < E[i, 4] else 0.0
         a2 = 1.0 if sc - r > E[i, 3] else 0.0
-        dr = hl * math.copysign(1.0, en) * pn - hw * math.copysign(1.0, pn) * en
+        # |.|'s derivative taken as 0 where its argument is 0 (an edge exactly parallel to a box
+        # axis: the symmetric choice, and the one that agrees with the tied box-axis term)
+        dr = hl * _sign(en) * pn - hw * _sign(pn) * en
         return -(a1 - a2) * nx, -(a1 - a2) * ny, -(a1 + a2) * dr
     if kind == FEATURE_AXIS_U or kind == FEATURE_AXIS_V:
         ax, ay = (ex, ey) if kind == FEATURE_AXIS_U else (px, py)
@@ -526,6 +578,11 @@ def rect_obstacle_gradient(cx, cy, ex, ey, hl, hw, V, E, feat):
                 gt -= sign * dth
         return gx, gy, gt
     return 0.0, 0.0, 0.0
+
+
+@njit(cache=True)
+def _sign(x):
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
 @njit(cache=True)
@@ -617,10 +674,20 @@ def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, ra
     by design), and every articulation beyond art_lim costs q_inf per radian: both hold between
     the nodes too, where the node bounds do not reach.
     """
+    _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
+                    self_margin, exempt, np.zeros((0, 0, 0), np.int64), out)
+
+
+@njit(cache=True)
+def _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
+                    self_margin, exempt, hint, out):
+    """`collision_cost`, with each body-obstacle pair's distance tried first on the feature
+    hint[m, b, o] (`rect_obstacle_distance_hinted`; exact either way) when hint has rows."""
     nb = back.shape[0]
     nobs = offs.shape[0] - 1
     fr = np.empty((nb, 6))
     reach = margin + W2
+    hinted = hint.shape[0] > 0
     for m in range(states.shape[0]):
         body_frames_into(states[m], a, d, back, front, width, fr)
         q = 0.0
@@ -630,10 +697,14 @@ def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, ra
             for o in range(nobs):
                 gx = cx - centres[o, 0]
                 gy = cy - centres[o, 1]
-                gap = math.sqrt(gx * gx + gy * gy) - rb - radii[o]
-                if gap >= reach:
+                far = reach + rb + radii[o]          # bounding circles farther apart than reach
+                if gx * gx + gy * gy >= far * far:
                     continue
-                sd = rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o], reach)
+                if hinted:
+                    sd = rect_obstacle_distance_hinted(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o],
+                                                       reach, hint[m, b, o])
+                else:
+                    sd = rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o], reach)
                 q += barrier(sd - margin, W1, W2, q_inf)
         out[m] = q + _self_cost(fr, states[m], q_inf, art_lim, self_margin, exempt)
 
@@ -660,23 +731,27 @@ def _self_cost(fr, s, q_inf, art_lim, self_margin, exempt):
 
 @njit(cache=True)
 def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf,
-                            art_lim, self_margin, exempt, q):
-    """q[k] = summed `collision_cost` of the sub-step states S[k] of each interval k in `ks`."""
+                            art_lim, self_margin, exempt, q, hint):
+    """q[k] = summed `collision_cost` of the sub-step states S[k] of each interval k in `ks`, the
+    pairs' features hint[k] (n_intervals, n_sub, n_bodies, n_obstacles) tried first when hint
+    has rows (`collision_linearisation` found them at a nearby point; exact either way)."""
     buf = np.empty(S.shape[1])
+    none = np.zeros((0, 0, 0), np.int64)
     for k in ks:
-        collision_cost(S[k], a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
-                       self_margin, exempt, buf)
+        _collision_cost(S[k], a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
+                        self_margin, exempt, hint[k] if hint.shape[0] else none, buf)
         q[k] = np.sum(buf)
 
 
 @njit(cache=True)
 def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, lin,
-                            q_obs):
+                            q_obs, feat):
     """The body-obstacle part of `collision_cost` at the sub-step states S (n_intervals, n_sub, ns)
     and its gradient in each body's pose: q_obs[k, j] the barrier sum of sample j of interval k,
     lin[k, j, b] = (cx, cy, ex, ey, dq/dcx, dq/dcy, dq/dtheta) of body b there (`body_frames_into`;
-    the gradient sums barrier_slope * `rect_obstacle_gradient` over the obstacles within reach).
-    `collision_probe` expands about it."""
+    the gradient sums barrier_slope * `rect_obstacle_gradient` over the obstacles within reach),
+    and feat[k, j, b, o] each pair's feature (FEATURE_NONE beyond reach), the hints of
+    `interval_collision_cost`.  `collision_probe` expands about it."""
     nb = back.shape[0]
     nobs = offs.shape[0] - 1
     fr = np.empty((nb, 6))
@@ -693,8 +768,10 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
                     hx = cx - centres[o, 0]
                     hy = cy - centres[o, 1]
                     if math.sqrt(hx * hx + hy * hy) - rb - radii[o] >= reach:
+                        feat[k, m, b, o] = FEATURE_NONE
                         continue
                     sd, f = rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o], reach)
+                    feat[k, m, b, o] = f
                     q += barrier(sd - margin, W1, W2, q_inf)
                     slope = barrier_slope(sd - margin, W1, W2, q_inf)
                     if slope != 0.0:

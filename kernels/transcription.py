@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .geometry import collision_probe, footprints, goal_coordinates, interval_collision_cost
+from .geometry import collision_probe, footprints_into, interval_collision_cost
 from .objective import moved_intervals, objective_elements, probe_intervals
 from .rk4 import ends_at
 
@@ -67,11 +67,17 @@ def rows_into(X, U, T, E, q, track, ref_xy, w, w_art, goal, a, d, back, front, w
         F[r + 1] = -px * s + py * c
         r += 2
     else:
-        P = goal_coordinates(footprints(xN, a, d, back, front, width), cx, cy, hd)
-        for m in range(P.shape[0]):
-            F[r] = P[m, 0]
-            F[r + 1] = P[m, 1]
-            r += 2
+        c = math.cos(hd)
+        s = math.sin(hd)
+        fp = np.empty((back.shape[0], 4, 2))
+        footprints_into(xN, a, d, back, front, width, fp)
+        for b in range(back.shape[0]):
+            for m in range(4):
+                px = fp[b, m, 0] - cx
+                py = fp[b, m, 1] - cy
+                F[r] = px * c + py * s               # `goal_coordinates`, without its array
+                F[r + 1] = -px * s + py * c
+                r += 2
     if goal[4] != 0.0:
         F[r] = xN[3]
         r += 1
@@ -91,12 +97,14 @@ def probe_rows(base, ZP, layout, u1_nodes, seg_intervals, of_interval, T_fixed, 
     ks = np.empty(n_int, np.int64)
     S = np.empty((n_int, nsub, X.shape[1]))
     h = h_fixed.copy()
+    E = np.empty_like(ref_E)
+    q = np.empty_like(ref_q)
     for p in range(ZP.shape[0]):
         z = ZP[p]
         T = unpack_into(z, layout, u1_nodes, seg_intervals, of_interval, T_fixed, X, U, h)
         m = moved_intervals(base, z, k_lo, k_hi, moved, ks)
-        E = ref_E.copy()
-        q = ref_q.copy()
+        E[:] = ref_E
+        q[:] = ref_q
         kk = ks[:m]
         ends_at(X, U, h, nsub, d0, tau, a, d, kk, E, S)
         if lin.shape[0]:
@@ -108,14 +116,16 @@ def probe_rows(base, ZP, layout, u1_nodes, seg_intervals, of_interval, T_fixed, 
 def evaluate_rows(z, full, layout, u1_nodes, seg_intervals, of_interval, T_fixed, h, k_lo, k_hi, X, U, ref_z,
                   ref_E, ref_q, ref_S, ref_linearised, ring, counts, S, nsub, d0, tau, a, d, back, front, width,
                   collide, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim, self_margin, exempt,
-                  track, ref_xy, w, w_art, goal, F):
+                  hint, track, ref_xy, w, w_art, goal, F):
     """The rows at z (`rows_into`), exact, with each interval integrated only where z differs from
     the nearest cached point (`probe_intervals`) in its start state, inputs or duration.
 
     The cache is a ring of points ref_z with their end states ref_E, collision costs ref_q and
     sub-step states ref_S; ring = [filled, next slot].  A full evaluation (every interval moved, no
     cached point yet, or `full`) becomes a cached point, its ref_linearised flag cleared; counts[0]
-    counts full evaluations, counts[1] partial ones.  Without `collide` the collision cost is 0.
+    counts full evaluations, counts[1] partial ones.  Without `collide` the collision cost is 0;
+    `hint` (features per interval, sub-step, body and obstacle, or no rows) speeds it up
+    (`interval_collision_cost`).
     """
     T = unpack_into(z, layout, u1_nodes, seg_intervals, of_interval, T_fixed, X, U, h)
     n_int = ref_E.shape[1]
@@ -138,7 +148,7 @@ def evaluate_rows(z, full, layout, u1_nodes, seg_intervals, of_interval, T_fixed
     ends_at(X, U, h, nsub, d0, tau, a, d, kk, E, S)
     if collide:
         interval_collision_cost(S, kk, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf,
-                                art_lim, self_margin, exempt, q)
+                                art_lim, self_margin, exempt, q, hint)
     if r < 0:
         i = ring[1]
         ref_z[i] = z

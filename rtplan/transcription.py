@@ -193,6 +193,8 @@ class OCP:
         nb, nobs = self.vehicle.n_trailers + 1, (0 if self.obstacles is None else len(self.obstacles.offs) - 1)
         self._ref_lin = np.empty((self._MAX_REFS, n - 1, self.nsub, nb, 7)) if nobs else None
         self._ref_q_obs = np.empty((self._MAX_REFS, n - 1, self.nsub)) if nobs else None
+        self._ref_feat = np.zeros((self._MAX_REFS, n - 1, self.nsub, nb, nobs), np.int64) if nobs else None
+        self._hint = np.zeros((0, self.nsub, nb, nobs), np.int64)      # none until a probe linearises a point
         self._ref_linearised = np.zeros(self._MAX_REFS, bool)
         self._no_lin = (np.empty((0, self.nsub, nb, 7)), np.empty((0, self.nsub)))   # no obstacles
         self._ring = np.zeros(2, np.int64)                 # [filled, next slot]
@@ -292,8 +294,8 @@ class OCP:
                         self._k_lo, self._k_hi, self._X, self._U, self._ref_z, self._ref_E, self._ref_q, self._ref_S,
                         self._ref_linearised, self._ring, self._counts, self._S, self.nsub, v.d0, v.tau, v.a, v.d,
                         v.back, v.front, v.width, self.obstacles is not None, *o, b.margin, b.W1, b.W2, b.q_inf,
-                        b.art_fraction * v.max_articulation, b.self_margin, v.self_exempt, self._track, self._ref_xy,
-                        self._w, self._w_art, self._goal, F)
+                        b.art_fraction * v.max_articulation, b.self_margin, v.self_exempt, self._hint, self._track,
+                        self._ref_xy, self._w, self._w_art, self._goal, F)
         return F
 
     @property
@@ -345,8 +347,11 @@ class OCP:
             o = self.obstacles
             K.collision_linearisation(self._ref_S[r], v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.edges,
                                       o.centres, o.radii, b.margin, b.W1, b.W2, b.q_inf, self._ref_lin[r],
-                                      self._ref_q_obs[r])
+                                      self._ref_q_obs[r], self._ref_feat[r])
             self._ref_linearised[r] = True
+        if self.obstacles is not None:
+            # the next points (a line search from base) try base's nearest features first
+            self._hint = self._ref_feat[r]
         lin, q_obs = (self._ref_lin[r], self._ref_q_obs[r]) if self.obstacles is not None else self._no_lin
         FP = np.empty((ZP.shape[0], self._n_rows))
         K.probe_rows(base, ZP, self._layout, self.u1_nodes, self._seg_intervals, self._of_interval, self.T,

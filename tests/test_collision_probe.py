@@ -54,6 +54,28 @@ def test_pose_gradient_matches_central_differences_of_the_shapely_twin(pose, B):
         assert g[i] == pytest.approx((fp - fm) / (2 * h), abs=1e-5)
 
 
+@settings(max_examples=400, deadline=None)
+@given(pose=poses, B=convex_polygons(), move=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
+       scale=st.sampled_from([0.0, 1e-6, 1e-3, 0.1, 1.0]), junk=st.integers(0, 2**40))
+def test_a_hinted_distance_is_the_distance_whatever_the_hint(pose, B, move, scale, junk):
+    """The feature found at one pose, or any code at all, as the hint at a moved pose: the
+    result is the full search's, to rounding (an accepted hint is the closest pair), below the
+    cap of 10 m; beyond it the full search returns a lower bound and both are at least the cap."""
+    cx, cy, th, L, W = pose
+    o = pack_obstacles([B])
+    f = K.rect_obstacle_feature(cx, cy, math.cos(th), math.sin(th), L / 2, W / 2, o.V, o.edges, 0, len(B))[1]
+    cx, cy, th = cx + scale * move[0], cy + scale * move[1], th + scale * move[2]
+    args = (cx, cy, math.cos(th), math.sin(th), L / 2, W / 2, o.V, o.edges, 0, len(B), 10.0)
+    exact = K.rect_obstacle_distance(*args)
+    fake = (junk % 6) | ((junk >> 3) % len(B)) << 3 | ((junk >> 30) % 4) << 23
+    for hint in (f, fake):
+        got = K.rect_obstacle_distance_hinted(*args, hint)
+        if exact < 10.0:
+            assert got == pytest.approx(exact, abs=1e-12)
+        else:                         # beyond the cap both are at least the cap: the barrier is 0
+            assert got >= 10.0
+
+
 OBST = [rect(12, 8, 0.3, 6, 3), rect(25, 4, -0.7, 4, 8), np.array([[2.0, 14], [8, 12], [9, 18], [4, 19]])]
 A_, D_ = np.array([0.3, 0.0, 0.0]), np.array([2.6, 2.6])
 BACK, FRONT, WIDTH = np.full(3, -0.5), np.array([2.6, 1.8, 1.6]), np.full(3, 1.6)
@@ -63,7 +85,7 @@ NO_EXEMPT = np.zeros((3, 3), bool)
 def _exact(S, o, margin):
     q = np.zeros(S.shape[0])
     K.interval_collision_cost(S, np.arange(S.shape[0]), A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres,
-                              o.radii, margin, 0.001, 10.0, 100.0, 0.9, 0.1, NO_EXEMPT, q)
+                              o.radii, margin, 0.001, 10.0, 100.0, 0.9, 0.1, NO_EXEMPT, q, np.zeros((0, 4, 3, 3), np.int64))
     return q
 
 
@@ -77,9 +99,9 @@ def test_a_probe_is_the_exact_cost_to_second_order(seed, margin):
     o = pack_obstacles(OBST)
     base = np.array([rng.uniform(0, 30), rng.uniform(0, 20), 0.0, rng.uniform(-3, 3), 0.0, 0.0])
     S = base + np.cumsum(rng.normal(scale=0.3, size=(3, 4, 6)), axis=1) * np.array([1, 1, 0.1, 0.1, 0.3, 0.3])
-    lin, q_obs = np.empty((3, 4, 3, 7)), np.empty((3, 4))
+    lin, q_obs, feat = np.empty((3, 4, 3, 7)), np.empty((3, 4)), np.empty((3, 4, 3, 3), np.int64)
     K.collision_linearisation(S, A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001,
-                              10.0, 100.0, lin, q_obs)
+                              10.0, 100.0, lin, q_obs, feat)
     q0 = _exact(S, o, margin)
     probe = lambda Sp: (lambda q: (K.collision_probe(Sp, np.arange(3), A_, D_, BACK, FRONT, WIDTH, 100.0, 0.9, 0.1,
                                                      NO_EXEMPT, lin, q_obs, q), q)[1])(np.zeros(3))
