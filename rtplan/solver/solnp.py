@@ -189,6 +189,7 @@ class _SOLNP:
         self.nit = 0                     # minor iterations (one Jacobian each)
         self.njac = 0
         self.hessian_resets = 0
+        self._zero_eq = np.zeros(self.m_eq)
         self.x_last = np.asarray(problem.x0, float)   # the last accepted iterate
 
     # ---- functions of p = [s; x] ------------------------------------------------------------
@@ -198,15 +199,19 @@ class _SOLNP:
 
     def constraint(self, F: np.ndarray, p: np.ndarray, sc: np.ndarray) -> np.ndarray:
         """c(p) = [eq(x); ineq(x) - s], divided by the row scales."""
-        _, eq, ineq = self.split(F)
-        return np.concatenate([eq, ineq - p[:self.m_in]]) / sc
+        c = F[self.n_el:] - np.concatenate([self._zero_eq, p[:self.m_in]])
+        c /= sc
+        return c
 
-    def merit(self, F: np.ndarray, p: np.ndarray, st: _State) -> float:
-        """f - y'r + rho ||r||^2 with r the departure from linearity (scaled)."""
-        f = self.split(F)[0] / st.sf
+    def merit(self, F: np.ndarray, p: np.ndarray, st: _State, Ap: np.ndarray | None = None) -> float:
+        """f - y'r + rho ||r||^2 with r the departure from linearity (scaled); Ap = A p where the
+        caller has it (the line search's points lie on one line)."""
+        f = float(np.sum(F[:self.n_el])) / st.sf
         if not self.m:
             return f
-        r = self.constraint(F, p, st.sc) - st.A @ p + st.b
+        r = self.constraint(F, p, st.sc)
+        r -= st.A @ p if Ap is None else Ap
+        r += st.b
         return f - st.y @ r + st.rho * (r @ r)
 
     def derivatives(self, p: np.ndarray, F: np.ndarray, sf: float, sc: np.ndarray,
@@ -347,14 +352,15 @@ class _SOLNP:
         tol = self.tol
         alp = [0.0, 0.0, 1.0]
         pts = [p, p, pn]
+        Ap0, Au = (st.A @ p, st.A @ (pn - p)) if self.m else (None, None)
         Fs = [F_p, F_p, self.rows(pn[self.m_in:])]
-        sob = [j, j, self.merit(Fs[2], pn, st)]
+        sob = [j, j, self.merit(Fs[2], pn, st, None if Ap0 is None else Ap0 + Au)]
         go = 1.0
         while go > tol:
             alp[1] = 0.5 * (alp[0] + alp[2])
             pts[1] = (1 - alp[1]) * p + alp[1] * pn
             Fs[1] = self.rows(pts[1][self.m_in:])
-            sob[1] = self.merit(Fs[1], pts[1], st)
+            sob[1] = self.merit(Fs[1], pts[1], st, None if Ap0 is None else Ap0 + alp[1] * Au)
             obm = max(sob)
             if obm < j:
                 go = tol * (obm - min(sob)) / (j - obm)
