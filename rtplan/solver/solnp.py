@@ -25,11 +25,14 @@ What we changed against Rsolnp and pysolnp (the numbers are on the paper-like ph
     objective's elements and of every constraint from 2q + 1 probes instead of n, and the
     gradient of the augmented Lagrangian follows from it analytically,
         grad L = [0; grad f - (J - A)'(y - 2 rho r)],
-    where SOLNP differences L itself one variable at a time.
-  * Dense algebra through LAPACK, never an explicit inverse: the interior step is solved in the
-    null space of A (one pivoted QR of A' per subproblem, then per Levenberg trial only a
-    Cholesky of the (N - m)-square reduced matrix), and the phase-1 system by Cholesky of
-    A D^2 A' (least squares as the fallback for a rank-deficient A).
+    where SOLNP differences L itself one variable at a time.  A problem with `probes` gets all
+    of a Jacobian's probe points in one call (the planner evaluates them in one kernel call and
+    may linearise costly terms about the base point: its collision cost).
+  * Dense algebra through LAPACK and BLAS, never an explicit inverse: the interior step is solved
+    in the null space of A (one Householder QR of A' per subproblem, pivoted only when A is
+    near rank-deficient; Z = Q [0; I] by ormqr; then per Levenberg trial only a Cholesky of the
+    (N - m)-square reduced matrix), the phase-1 system by Cholesky of A D^2 A' (syrk; least
+    squares as the fallback for a rank-deficient A), BFGS updates in place (ger).
   * The BFGS matrix may start from the problem's own curvature (`Problem.hessian0`, e.g. the exact
     Hessian of an objective's quadratic terms plus I) instead of I.
   * Warm starts: the `Solution` carries multipliers, Hessian, mu, rho and slacks
