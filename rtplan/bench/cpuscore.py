@@ -19,12 +19,13 @@ from numba import njit
 from .. import kernels as K
 
 # per-call seconds on the reference machine (2-core x86 CI box, 2026-12).  The collision kernel
-# became faster twice, and each time its reference was multiplied by the new/old ratio measured
+# became faster three times, and each time its reference was multiplied by the new/old ratio measured
 # side by side on one machine, so scores stay comparable with earlier reports: rectangle-frame
 # distances and precomputed obstacle edges (1.47e-3 s x 0.978 / 1.976 ms = 7.28e-4 s), then the
 # closed-form rectangle pair distance and pruned corners (x 0.43: 194 / 432 us and 196 / 479 us,
-# the minima of four runs each).
-REFERENCE = {"rk4_defects": 6.5e-05, "collision": 3.13e-04, "dense_lu": 7.5e-03}
+# the minima of four runs each), then the bounding-circle test on squared distances (x 0.939:
+# 170.5 / 181.6 us, minima of six alternating runs).
+REFERENCE = {"rk4_defects": 6.5e-05, "collision": 2.94e-04, "dense_lu": 7.5e-03}
 REFERENCE_NAME = "rtplan CI machine (2-core x86_64), 2026-12"
 
 
