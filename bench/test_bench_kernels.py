@@ -60,3 +60,38 @@ def teardown_module():
             if len(r) == 2:
                 print(f"  {name:48s} numba {r['numba'] * 1e6:9.2f} us   numpy {r['numpy'] * 1e6:9.2f} us   "
                       f"x{r['numpy'] / r['numba']:.0f}")
+
+
+# A Jacobian probe's collision cost three ways, on 25 intervals x 4 sub-steps of a two-trailer
+# train among the three obstacles: the exact kernel, the exact kernel with the base point's
+# nearest features as hints (a line-search point), and the first-order expansion about the base
+# point (a finite-difference probe).  The same states for all three, so the times compare.
+_S4 = np.empty((25, 4, 6))
+K.defects(X, U, 1.0, 4, 2.0, 0.5, A, D, np.empty((25, 6)), _S4)
+_KS = np.arange(25)
+_LIN, _QOBS, _FEAT = np.empty((25, 4, 3, 7)), np.empty((25, 4)), np.empty((25, 4, 3, 3), np.int64)
+K.collision_linearisation(_S4, A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O.centres, O.radii, 0.15, 0.001, 10.0,
+                          100.0, _LIN, _QOBS, _FEAT)
+_NOHINT = np.zeros((0, 4, 3, 3), np.int64)
+PROBE_CASES = {
+    "exact": lambda q: K.interval_collision_cost(_S4, _KS, A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O.centres,
+                                                 O.radii, 0.15, 0.001, 10.0, 100.0, 1.0, 0.1, np.zeros((3, 3), bool),
+                                                 q, _NOHINT),
+    "hinted": lambda q: K.interval_collision_cost(_S4, _KS, A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O.centres,
+                                                  O.radii, 0.15, 0.001, 10.0, 100.0, 1.0, 0.1, np.zeros((3, 3), bool),
+                                                  q, _FEAT),
+    "linearised probe": lambda q: K.collision_probe(_S4, _KS, A, D, BACK, FRONT, WIDTH, 100.0, 1.0, 0.1,
+                                                    np.zeros((3, 3), bool), _LIN, _QOBS, q),
+}
+
+
+@pytest.mark.parametrize("way", list(PROBE_CASES))
+def test_collision_of_a_probe(benchmark, way):
+    q = np.zeros(25)
+    fn = lambda: PROBE_CASES[way](q)
+    fn()
+    benchmark.group = "collision cost of 100 sub-step states (25 intervals)"
+    benchmark(fn)
+    exact = np.zeros(25)
+    PROBE_CASES["exact"](exact)
+    np.testing.assert_allclose(q, exact, rtol=1e-12, atol=1e-12)      # at the base point all three agree

@@ -24,7 +24,7 @@ from .rk4 import ends_at
 @njit(cache=True)
 def unpack_into(z, layout, u1_nodes, seg_intervals, of_interval, T_fixed, X, U, h):
     """X[1:], U and (with free segment durations) the intervals' steps h from z; returns T."""
-    ns, nx, i_u2, i_u1, i_T, free_time = layout[0], layout[1], layout[2], layout[3], layout[4], layout[5]
+    ns, i_u2, i_u1, i_T, free_time = layout[0], layout[2], layout[3], layout[4], layout[5]
     n = X.shape[0]
     for k in range(1, n):
         for i in range(ns):

@@ -187,7 +187,7 @@ class OCP:
         self._ref_z = np.empty((self._MAX_REFS, self.size))
         self._ref_E = np.empty((self._MAX_REFS, n - 1, ns))
         self._ref_q = np.zeros((self._MAX_REFS, n - 1))
-        # and for a probe's first-order collision cost (`probe`): each point's sub-step states, and
+        # and for a probe's first-order collision cost (`probes`): each point's sub-step states, and
         # once a probe asks for it, the body-obstacle barrier and its gradient in the body poses
         self._ref_S = np.empty((self._MAX_REFS, n - 1, self.nsub, ns))
         nb, nobs = self.vehicle.n_trailers + 1, (0 if self.obstacles is None else len(self.obstacles.offs) - 1)
@@ -228,7 +228,6 @@ class OCP:
         self._n_ineq = len(self.ineq_bounds()[0])
         self._goal = np.array([*self.goal_frame, float(self.goal_mode == "bodies"), float(self.heading_window is not None)])
         self._n_rows = n + (n - 1) * ns + self._n_ineq
-        self.probe_evaluations = 0
 
     def pack(self, X: np.ndarray, U: np.ndarray, T: float) -> np.ndarray:
         z = np.empty(self.size)
@@ -270,17 +269,6 @@ class OCP:
         return lb, ub
 
     # ---- evaluation ---------------------------------------------------------------------------
-    def final_points(self, xN: np.ndarray) -> np.ndarray:
-        """The points whose goal-frame coordinates the containment inequalities bound."""
-        cx, cy, hd = self.goal_frame
-        if self.goal_mode == "r0_box":
-            c, s = math.cos(hd), math.sin(hd)
-            px, py = xN[0] - cx, xN[1] - cy
-            return np.array([[px * c + py * s, -px * s + py * c]])
-        v = self.vehicle
-        rects = K.footprints(xN, v.a, v.d, v.back, v.front, v.width)
-        return K.goal_coordinates(rects, cx, cy, hd)
-
     _MAX_REFS = 8
 
     def _rows_at(self, z: np.ndarray, full: bool = False) -> np.ndarray:
@@ -359,7 +347,6 @@ class OCP:
                      q_obs, self.nsub, v.d0, v.tau, v.a, v.d, v.back, v.front, v.width, b.q_inf,
                      b.art_fraction * v.max_articulation, b.self_margin, v.self_exempt, self._track, self._ref_xy,
                      self._w, self._w_art, self._goal, FP)
-        self.probe_evaluations += ZP.shape[0]
         return FP
 
     def _ref_of(self, base: np.ndarray) -> int:
