@@ -441,16 +441,33 @@ def rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
 @njit(cache=True)
 def rect_obstacle_distance_hinted(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap, feat):
     """`rect_obstacle_distance`, trying first the feature `feat` found at a nearby pose
-    (`rect_obstacle_feature`), exact either way.
+    (`rect_obstacle_feature`), exact either way: the feature's distance where
+    `_verified_distance` accepts it, else the full search.  A line search's points lie close to
+    the iterate whose features the Jacobian found, so most pairs pass."""
+    sd = _verified_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, feat)
+    if sd >= 0.0:
+        return sd
+    return rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap)
 
-    An apart feature's pair (an obstacle vertex and its nearest box point, or a box corner and
-    its nearest point inside an obstacle edge) is accepted when it is a mutual nearest pair: each
-    point is the other polygon's nearest to it (a Voronoi-region test, two or three dot
-    products).  For convex sets that makes it the closest pair (|p - q|^2 is convex and
-    differentiable, so optimality in p and in q separately is optimality in both), and its
-    distance is the one the full search finds, by the same formula.  Otherwise - an overlap, a
-    pair that moved off its feature - the full search runs.  A line search's points lie close to
-    the iterate whose features the Jacobian found, so most pairs pass (measured below)."""
+
+@njit(cache=True)
+def rect_obstacle_feature_hinted(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap, feat):
+    """`rect_obstacle_feature`, trying first the feature `feat` found at a nearby pose (as
+    `rect_obstacle_distance_hinted`)."""
+    sd = _verified_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, feat)
+    if sd >= 0.0:
+        return sd, feat
+    return rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap)
+
+
+@njit(cache=True)
+def _verified_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, feat):
+    """The distance of an apart feature's pair (an obstacle vertex and its nearest box point, or
+    a box corner and its nearest point inside an obstacle edge) if it is a mutual nearest pair,
+    each point the other polygon's nearest to it (a Voronoi-region test, two or three dot
+    products); else -1.  For convex sets a mutual nearest pair is the closest pair (|p - q|^2 is
+    convex and differentiable, so optimality in p and in q separately is optimality in both), and
+    the distance is the one the full search finds, by the same formula."""
     kind = feat & 7
     i = (feat >> 3) & ((1 << 20) - 1)
     if kind == FEATURE_VERTEX:
@@ -481,7 +498,7 @@ def rect_obstacle_distance_hinted(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap, feat
             qy = V[i, 1] + t * E[i, 1] - cy
             if sa * (qx * ex + qy * ey) >= hl and sb * (-qx * ey + qy * ex) >= hw:
                 return math.sqrt(_corner_edge_distance2(cx, cy, ex, ey, hl, hw, corner, V, E, i))
-    return rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap)
+    return -1.0
 
 
 @njit(cache=True)
@@ -513,7 +530,10 @@ def rect_obstacle_gradient(cx, cy, ex, ey, hl, hw, V, E, feat):
     u_P dtheta.  Apart, the distance is |Q - P| between a box point Q and an obstacle point P and
     (envelope theorem) its gradient is that of |Q - P| with both held on their polygons; the
     penetration depths differentiate their min/max terms where they are not clamped.  Zero for
-    FEATURE_NONE and where the pair touches (distance 0: the gradient is not defined).
+    FEATURE_NONE and where the pair touches (distance 0: the gradient is not defined).  Where two
+    terms tie exactly (edges parallel to the box's axes at an exact overlap), it is the gradient
+    of the term `rect_obstacle_feature` chose, which may differ from the distance's own one-sided
+    derivatives: a probe there differentiates that term (a set of measure zero).
     """
     kind = feat & 7
     i = (feat >> 3) & ((1 << 20) - 1)
@@ -745,14 +765,17 @@ def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, edges, cen
 
 @njit(cache=True)
 def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, lin,
-                            q_obs, feat):
+                            q_obs, feat, hint):
     """The body-obstacle part of `collision_cost` at the sub-step states S (n_intervals, n_sub, ns)
     and its gradient in each body's pose: q_obs[k, j] the barrier sum of sample j of interval k,
     lin[k, j, b] = (cx, cy, ex, ey, dq/dcx, dq/dcy, dq/dtheta) of body b there (`body_frames_into`;
     the gradient sums barrier_slope * `rect_obstacle_gradient` over the obstacles within reach),
     and feat[k, j, b, o] each pair's feature (FEATURE_NONE beyond reach), the hints of
-    `interval_collision_cost`.  `collision_probe` expands about it."""
+    `interval_collision_cost`.  `collision_probe` expands about it.  `hint` (the same shape, or no
+    rows) holds features from a nearby point, tried first (`rect_obstacle_feature_hinted`); it may
+    be `feat` itself."""
     nb = back.shape[0]
+    hinted = hint.shape[0] > 0
     nobs = offs.shape[0] - 1
     fr = np.empty((nb, 6))
     reach = margin + W2
@@ -767,10 +790,16 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
                 for o in range(nobs):
                     hx = cx - centres[o, 0]
                     hy = cy - centres[o, 1]
-                    if math.sqrt(hx * hx + hy * hy) - rb - radii[o] >= reach:
+                    far = reach + rb + radii[o]
+                    if hx * hx + hy * hy >= far * far:
                         feat[k, m, b, o] = FEATURE_NONE
                         continue
-                    sd, f = rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o], reach)
+                    if hinted:
+                        sd, f = rect_obstacle_feature_hinted(cx, cy, ex, ey, hl, hw, V, edges, offs[o],
+                                                             offs[o + 1] - offs[o], reach, hint[k, m, b, o])
+                    else:
+                        sd, f = rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o],
+                                                      reach)
                     feat[k, m, b, o] = f
                     q += barrier(sd - margin, W1, W2, q_inf)
                     slope = barrier_slope(sd - margin, W1, W2, q_inf)
