@@ -87,7 +87,10 @@ def barrier(sd, W1, W2, q_inf, eps=1e-3):
 def signed_distance(A, B):
     """shapely distance when apart; minus the smallest edge-normal overlap when overlapping."""
     pa, pb = shapely.Polygon(A), shapely.Polygon(B)
-    if pa.intersection(pb).area <= 1e-12:
+    # GEOS can return an empty intersection for a polygon nested in another along a shared edge
+    # (seen: a 0.5 x 2 rectangle inside a 2 x 2 one, same centre and angle); it is one way round
+    # only, so the overlap area is the larger of both orders
+    if max(pa.intersection(pb).area, pb.intersection(pa).area) <= 1e-12 and not (pa.within(pb) or pb.within(pa)):
         return float(pa.distance(pb))
     best = np.inf
     for P in (np.asarray(A), np.asarray(B)):
