@@ -451,16 +451,6 @@ def rect_obstacle_distance_hinted(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap, feat
 
 
 @njit(cache=True)
-def rect_obstacle_feature_hinted(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap, feat):
-    """`rect_obstacle_feature`, trying first the feature `feat` found at a nearby pose (as
-    `rect_obstacle_distance_hinted`)."""
-    sd = _verified_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, feat)
-    if sd >= 0.0:
-        return sd, feat
-    return rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap)
-
-
-@njit(cache=True)
 def _verified_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, feat):
     """The distance of an apart feature's pair (an obstacle vertex and its nearest box point, or
     a box corner and its nearest point inside an obstacle edge) if it is a mutual nearest pair,
@@ -765,17 +755,16 @@ def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, edges, cen
 
 @njit(cache=True)
 def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, lin,
-                            q_obs, feat, hint):
+                            q_obs, feat):
     """The body-obstacle part of `collision_cost` at the sub-step states S (n_intervals, n_sub, ns)
     and its gradient in each body's pose: q_obs[k, j] the barrier sum of sample j of interval k,
     lin[k, j, b] = (cx, cy, ex, ey, dq/dcx, dq/dcy, dq/dtheta) of body b there (`body_frames_into`;
     the gradient sums barrier_slope * `rect_obstacle_gradient` over the obstacles within reach),
     and feat[k, j, b, o] each pair's feature (FEATURE_NONE beyond reach), the hints of
-    `interval_collision_cost`.  `collision_probe` expands about it.  `hint` (the same shape, or no
-    rows) holds features from a nearby point, tried first (`rect_obstacle_feature_hinted`); it may
-    be `feat` itself."""
+    `interval_collision_cost`.  `collision_probe` expands about it.  (Its own features are found
+    by the full search: trying the previous point's first saved ~3 % of a Phase 6 and changed
+    nothing measurable over 30 perturbed plans, so it was left out.)"""
     nb = back.shape[0]
-    hinted = hint.shape[0] > 0
     nobs = offs.shape[0] - 1
     fr = np.empty((nb, 6))
     reach = margin + W2
@@ -794,12 +783,8 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
                     if hx * hx + hy * hy >= far * far:
                         feat[k, m, b, o] = FEATURE_NONE
                         continue
-                    if hinted:
-                        sd, f = rect_obstacle_feature_hinted(cx, cy, ex, ey, hl, hw, V, edges, offs[o],
-                                                             offs[o + 1] - offs[o], reach, hint[k, m, b, o])
-                    else:
-                        sd, f = rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o],
-                                                      reach)
+                    sd, f = rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o],
+                                                  reach)
                     feat[k, m, b, o] = f
                     q += barrier(sd - margin, W1, W2, q_inf)
                     slope = barrier_slope(sd - margin, W1, W2, q_inf)

@@ -335,7 +335,7 @@ class OCP:
             o = self.obstacles
             K.collision_linearisation(self._ref_S[r], v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.edges,
                                       o.centres, o.radii, b.margin, b.W1, b.W2, b.q_inf, self._ref_lin[r],
-                                      self._ref_q_obs[r], self._ref_feat[r], self._hint)
+                                      self._ref_q_obs[r], self._ref_feat[r])
             self._ref_linearised[r] = True
         if self.obstacles is not None:
             # the next points (a line search from base) try base's nearest features first

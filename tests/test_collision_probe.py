@@ -75,25 +75,11 @@ def test_a_hinted_distance_is_the_distance_whatever_the_hint(pose, B, move, scal
     exact = K.rect_obstacle_distance(*args)
     fake = (junk % 6) | ((junk >> 3) % len(B)) << 3 | ((junk >> 30) % 4) << 23
     for hint in (f, fake):
-        for got in (K.rect_obstacle_distance_hinted(*args, hint), K.rect_obstacle_feature_hinted(*args, hint)[0]):
-            if exact < 10.0:
-                assert got == pytest.approx(exact, abs=1e-12)
-            else:                     # beyond the cap both are at least the cap: the barrier is 0
-                assert got >= 10.0
-        # the feature it returns gives the distance's pose gradient wherever that is defined
-        sd, used = K.rect_obstacle_feature_hinted(*args, hint)
-        if exact < 9.0 and abs(sd) > 1e-3:
-            g = K.rect_obstacle_gradient(*args[:8], used)
-            for i in range(3):
-                dist = lambda t: K.rect_obstacle_distance(cx + t * (i == 0), cy + t * (i == 1),
-                                                          math.cos(th + t * (i == 2)), math.sin(th + t * (i == 2)),
-                                                          *args[4:])
-                fp, f0, fm = dist(1e-6), dist(0.0), dist(-1e-6)
-                near = [K.rect_obstacle_feature(cx + t * (i == 0), cy + t * (i == 1), math.cos(th + t * (i == 2)),
-                                                math.sin(th + t * (i == 2)), *args[4:])[1] for t in (-1e-7, 1e-7)]
-                # smooth here, and not where two terms tie (the deciding term changes within 1e-7)
-                if abs((fp - f0) - (f0 - fm)) < 1e-10 and near[0] == near[1]:
-                    assert g[i] == pytest.approx((fp - fm) / 2e-6, abs=1e-5)
+        got = K.rect_obstacle_distance_hinted(*args, hint)
+        if exact < 10.0:
+            assert got == pytest.approx(exact, abs=1e-12)
+        else:                         # beyond the cap both are at least the cap: the barrier is 0
+            assert got >= 10.0
 
 
 OBST = [rect(12, 8, 0.3, 6, 3), rect(25, 4, -0.7, 4, 8), np.array([[2.0, 14], [8, 12], [9, 18], [4, 19]])]
@@ -121,7 +107,7 @@ def test_a_probe_is_the_exact_cost_to_second_order(seed, margin):
     S = base + np.cumsum(rng.normal(scale=0.3, size=(3, 4, 6)), axis=1) * np.array([1, 1, 0.1, 0.1, 0.3, 0.3])
     lin, q_obs, feat = np.empty((3, 4, 3, 7)), np.empty((3, 4)), np.empty((3, 4, 3, 3), np.int64)
     K.collision_linearisation(S, A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001,
-                              10.0, 100.0, lin, q_obs, feat, np.zeros((0, 4, 3, 3), np.int64))
+                              10.0, 100.0, lin, q_obs, feat)
     q0 = _exact(S, o, margin)
     probe = lambda Sp: (lambda q: (K.collision_probe(Sp, np.arange(3), A_, D_, BACK, FRONT, WIDTH, 100.0, 0.9, 0.1,
                                                      NO_EXEMPT, lin, q_obs, q), q)[1])(np.zeros(3))
