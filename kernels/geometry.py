@@ -270,6 +270,26 @@ def _box_distance2(u, v, hl, hw):
 
 
 @njit(cache=True)
+def _box_frame_extent(cx, cy, ex, ey, V, i0, n):
+    """(u min, u max, v min, v max) of the polygon V[i0:i0+n] in the frame of a box centred at
+    (cx, cy) with axis (ex, ey): its bounding box there."""
+    umin = np.inf
+    umax = -np.inf
+    vmin = np.inf
+    vmax = -np.inf
+    for k in range(i0, i0 + n):
+        px = V[k, 0] - cx
+        py = V[k, 1] - cy
+        u = px * ex + py * ey
+        v = -px * ey + py * ex
+        umin = min(umin, u)
+        umax = max(umax, u)
+        vmin = min(vmin, v)
+        vmax = max(vmax, v)
+    return umin, umax, vmin, vmax
+
+
+@njit(cache=True)
 def rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
     """`signed_distance` of a rectangle (centre, unit axis e, half-length hl, half-width hw) and
     the convex obstacle V[i0:i0+n] with its precomputed edge table E (`obstacle_edges`).
@@ -286,19 +306,7 @@ def rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
     when the obstacle's bounding box in this frame reaches that corner's normal cone (otherwise
     the obstacle cannot touch the quadrant in which the corner would be nearest).
     """
-    umin = np.inf
-    umax = -np.inf
-    vmin = np.inf
-    vmax = -np.inf
-    for k in range(i0, i0 + n):
-        px = V[k, 0] - cx
-        py = V[k, 1] - cy
-        u = px * ex + py * ey
-        v = -px * ey + py * ex
-        umin = min(umin, u)
-        umax = max(umax, u)
-        vmin = min(vmin, v)
-        vmax = max(vmax, v)
+    umin, umax, vmin, vmax = _box_frame_extent(cx, cy, ex, ey, V, i0, n)
     best = min(min(umax, hl) - max(umin, -hl), min(vmax, hw) - max(vmin, -hw))
     if best > 0.0:
         for k in range(i0, i0 + n):
@@ -320,25 +328,11 @@ def rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
         px = V[k, 0] - cx
         py = V[k, 1] - cy
         d2 = min(d2, _box_distance2(px * ex + py * ey, -px * ey + py * ex, hl, hw))
-    for sa in (-1.0, 1.0):
-        if (umax < hl) if sa > 0.0 else (umin > -hl):
+    for corner in range(4):
+        if not _corner_reachable(corner, umin, umax, vmin, vmax, hl, hw):
             continue
-        for sb in (-1.0, 1.0):
-            if (vmax < hw) if sb > 0.0 else (vmin > -hw):
-                continue
-            qx = cx + sa * hl * ex - sb * hw * ey
-            qy = cy + sa * hl * ey + sb * hw * ex
-            for k in range(i0, i0 + n):
-                wx = qx - V[k, 0]
-                wy = qy - V[k, 1]
-                t = wx * E[k, 0] + wy * E[k, 1]
-                if t < 0.0:
-                    t = 0.0
-                elif t > E[k, 2]:
-                    t = E[k, 2]
-                dx = wx - t * E[k, 0]
-                dy = wy - t * E[k, 1]
-                d2 = min(d2, dx * dx + dy * dy)
+        for k in range(i0, i0 + n):
+            d2 = min(d2, _corner_edge_distance2(cx, cy, ex, ey, hl, hw, corner, V, E, k))
     return math.sqrt(d2)
 
 
@@ -363,19 +357,7 @@ def rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
     which term of its minimum attains it (the FEATURE_* codes), for `rect_obstacle_gradient`.
     A separate function because keeping track of the minimising term made the distance itself
     25 % slower (measured on the paper-like Phase 6), and only the linearisation needs it."""
-    umin = np.inf
-    umax = -np.inf
-    vmin = np.inf
-    vmax = -np.inf
-    for k in range(i0, i0 + n):
-        px = V[k, 0] - cx
-        py = V[k, 1] - cy
-        u = px * ex + py * ey
-        v = -px * ey + py * ex
-        umin = min(umin, u)
-        umax = max(umax, u)
-        vmin = min(vmin, v)
-        vmax = max(vmax, v)
+    umin, umax, vmin, vmax = _box_frame_extent(cx, cy, ex, ey, V, i0, n)
     ou = min(umax, hl) - max(umin, -hl)
     ov = min(vmax, hw) - max(vmin, -hw)
     best = min(ou, ov)
@@ -425,11 +407,7 @@ def rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, E, i0, n, cap=np.inf):
         if dk < d2:
             d2, feat = dk, _feature(FEATURE_VERTEX, k, 0)
     for corner in range(4):
-        sa = -1.0 if corner < 2 else 1.0
-        sb = -1.0 if corner % 2 == 0 else 1.0
-        if (umax < hl) if sa > 0.0 else (umin > -hl):
-            continue
-        if (vmax < hw) if sb > 0.0 else (vmin > -hw):
+        if not _corner_reachable(corner, umin, umax, vmin, vmax, hl, hw):
             continue
         for k in range(i0, i0 + n):
             dk = _corner_edge_distance2(cx, cy, ex, ey, hl, hw, corner, V, E, k)
@@ -489,6 +467,16 @@ def _verified_distance(cx, cy, ex, ey, hl, hw, V, E, i0, n, feat):
             if sa * (qx * ex + qy * ey) >= hl and sb * (-qx * ey + qy * ex) >= hw:
                 return math.sqrt(_corner_edge_distance2(cx, cy, ex, ey, hl, hw, corner, V, E, i))
     return -1.0
+
+
+@njit(cache=True)
+def _corner_reachable(corner, umin, umax, vmin, vmax, hl, hw):
+    """Whether an obstacle whose bounding box in the box's frame is [umin, umax] x [vmin, vmax]
+    reaches the normal cone of box corner `corner` (`_corner_edge_distance2`'s numbering), the
+    only place where that corner can be the nearest point to it."""
+    sa = -1.0 if corner < 2 else 1.0
+    sb = -1.0 if corner % 2 == 0 else 1.0
+    return not (((umax < hl) if sa > 0.0 else (umin > -hl)) or ((vmax < hw) if sb > 0.0 else (vmin > -hw)))
 
 
 @njit(cache=True)
