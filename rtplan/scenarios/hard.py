@@ -402,6 +402,19 @@ def _state_at(w: dict, t: float) -> np.ndarray:
     return w["X"][int(np.argmin(np.abs(w["t"] - t)))]
 
 
+def witness_corridor(rng: np.random.Generator, p: _Params, X: np.ndarray, gpoly: shapely.Polygon,
+                     narrow: tuple[float, float]):
+    """(swept, c_narrow, c_clutter, corridor, keep): every body's footprint over the witness's
+    nodes united, the corridor margin c_narrow drawn from `narrow` and the clutter margin from
+    0.9-1.5 m (in that order), the swept path buffered by c_narrow, and that with the goal area
+    (grown by 0.1 m): the region no obstacle may touch."""
+    swept = shapely.union_all([b for s in X for b in body_polygons(p, s)])
+    c_narrow = float(rng.uniform(*narrow))
+    c_clutter = float(rng.uniform(0.9, 1.5))
+    corridor = swept.buffer(c_narrow)
+    return swept, c_narrow, c_clutter, corridor, corridor.union(gpoly.buffer(0.1))
+
+
 def workspace_around(rng: np.random.Generator, swept: shapely.Geometry) -> tuple[float, float, float, float]:
     """(x0, x1, y0, y1): the swept path's bounding box grown by 3-6 m on each side."""
     x0, y0, x1, y1 = swept.bounds
@@ -466,11 +479,7 @@ def hard_yard(seed: int, n_trailers: int | None = None, slot: str | None = None)
             break
     X = w["X"]
     # 6. the corridor: every body's swept footprint (every node), buffered
-    swept = shapely.union_all([b for s in X for b in body_polygons(p, s)])
-    c_narrow = float(rng.uniform(0.5, 0.8))
-    c_clutter = float(rng.uniform(0.9, 1.5))
-    corridor = swept.buffer(c_narrow)
-    keep = corridor.union(gpoly.buffer(0.1))
+    swept, c_narrow, c_clutter, corridor, keep = witness_corridor(rng, p, X, gpoly, (0.5, 0.8))
     pitch = goal["width"] + float(rng.uniform(0.4, 1.0))     # of the slot row
     obstacles: list[shapely.Polygon] = []
 

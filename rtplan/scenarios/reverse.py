@@ -81,7 +81,7 @@ import shapely.affinity
 
 from .hard import (ART_SPARE, ATTEMPTS, DT_NODE, GOAL_SPARE, SELF_GAP, _Params, _rect, _self_clear,
                    _vehicle as _drawbar_vehicle, body_polygons, rk4_interval, scatter_clutter, shift_to_origin,
-                   witness_plan, workspace_around, yard_document)
+                   witness_corridor, witness_plan, workspace_around, yard_document)
 
 __all__ = ["KINDS", "VEHICLES", "ReverseYard", "reverse_yard", "reverse_scenario", "reverse_scenarios", "witness_plan"]
 
@@ -587,11 +587,7 @@ def reverse_yard(seed: int, n_trailers: int | None = None, kind: str | None = No
             break
     X = w["X"]
     # 7. the corridor
-    swept = shapely.union_all([b for s in X for b in body_polygons(p, s)])
-    c_narrow = float(rng.uniform(0.4, 0.7))
-    c_clutter = float(rng.uniform(0.9, 1.5))
-    corridor = swept.buffer(c_narrow)
-    keep = corridor.union(gpoly.buffer(0.1))
+    swept, c_narrow, c_clutter, corridor, keep = witness_corridor(rng, p, X, gpoly, (0.4, 0.7))
     # 8. obstacles
     u = np.array([math.cos(aisle), math.sin(aisle)])
     line = X[w["aisle_node"], :2]          # a point of the aisle (road) the forward leg drove along
