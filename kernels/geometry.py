@@ -820,17 +820,22 @@ def goal_coordinates(rects, cx, cy, heading):
 
     rects (nb, 4, 2) -> (nb * 4, 2); the goal rectangle is centred at (cx, cy), long side along heading.
     """
+    out = np.empty((rects.shape[0] * 4, 2))
+    goal_frame_into(rects.reshape((rects.shape[0] * 4, 2)), cx, cy, heading, out)
+    return out
+
+
+@njit(cache=True)
+def goal_frame_into(P, cx, cy, heading, out):
+    """out[m] = point P[m] (m, 2) in the frame of the goal centred at (cx, cy) with its long side
+    along heading: (along, across)."""
     ex = math.cos(heading)
     ey = math.sin(heading)
-    nb = rects.shape[0]
-    out = np.empty((nb * 4, 2))
-    for b in range(nb):
-        for k in range(4):
-            px = rects[b, k, 0] - cx
-            py = rects[b, k, 1] - cy
-            out[4 * b + k, 0] = px * ex + py * ey
-            out[4 * b + k, 1] = -px * ey + py * ex
-    return out
+    for m in range(P.shape[0]):
+        px = P[m, 0] - cx
+        py = P[m, 1] - cy
+        out[m, 0] = px * ex + py * ey
+        out[m, 1] = -px * ey + py * ex
 
 
 @njit(cache=True)

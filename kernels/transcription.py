@@ -11,12 +11,10 @@ are preset by the caller and never written here.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
-from .geometry import collision_probe, footprints_into, interval_collision_cost
+from .geometry import collision_probe, footprints_into, goal_frame_into, interval_collision_cost
 from .objective import moved_intervals, objective_elements, probe_intervals
 from .rk4 import ends_at
 
@@ -56,28 +54,15 @@ def rows_into(X, U, T, E, q, track, ref_xy, w, w_art, goal, a, d, back, front, w
         for i in range(ns):
             F[r] = X[k + 1, i] - E[k, i]
             r += 1
-    cx, cy, hd = goal[0], goal[1], goal[2]
     xN = X[n - 1]
     if goal[3] == 0.0:
-        c = math.cos(hd)
-        s = math.sin(hd)
-        px = xN[0] - cx
-        py = xN[1] - cy
-        F[r] = px * c + py * s
-        F[r + 1] = -px * s + py * c
-        r += 2
+        P = xN[:2].reshape((1, 2))
     else:
-        c = math.cos(hd)
-        s = math.sin(hd)
         fp = np.empty((back.shape[0], 4, 2))
         footprints_into(xN, a, d, back, front, width, fp)
-        for b in range(back.shape[0]):
-            for m in range(4):
-                px = fp[b, m, 0] - cx
-                py = fp[b, m, 1] - cy
-                F[r] = px * c + py * s               # `goal_coordinates`, without its array
-                F[r + 1] = -px * s + py * c
-                r += 2
+        P = fp.reshape((back.shape[0] * 4, 2))
+    goal_frame_into(P, goal[0], goal[1], goal[2], F[r:r + 2 * P.shape[0]].reshape((P.shape[0], 2)))
+    r += 2 * P.shape[0]
     if goal[4] != 0.0:
         F[r] = xN[3]
         r += 1
