@@ -457,9 +457,10 @@ class _SOLNP:
 
 def _restore_feasibility(S: _SOLNP, x: np.ndarray) -> np.ndarray:
     """x moved by the minimum-norm Gauss-Newton step onto eq(x) = 0 that holds every
-    inequality at or beyond its limit on that limit and every variable at a bound on it, if the
-    step lowers max|eq|, stays inside the bounds, leaves the inequalities no further outside
-    their limits than x and changes f by at most tol (1 + |f|); otherwise x itself."""
+    inequality at or beyond its limit on that limit and every variable at (or pushed past) a
+    bound where it is, if the step lowers max|eq|, stays inside the bounds, leaves the
+    inequalities no further outside their limits than x and changes f by at most tol (1 + |f|);
+    otherwise x itself."""
     F = S.rows(x)
     f, eq, ineq = S.split(F)
     viol = float(np.max(np.abs(eq)))
@@ -472,12 +473,18 @@ def _restore_feasibility(S: _SOLNP, x: np.ndarray) -> np.ndarray:
     act = np.flatnonzero(np.minimum(ineq - ilo, ihi - ineq) < 1e-6) if S.m_in else np.zeros(0, int)
     J = np.vstack([JF[S.n_el:S.n_el + S.m_eq], JF[S.n_el + S.m_eq + act]])
     rhs = np.concatenate([-eq, np.clip(ineq[act], ilo[act], ihi[act]) - ineq[act]])
-    # variables at a bound (a steering or speed limit) are held there; the others move
+    # variables at a bound (a steering or speed limit) are held there, and so are those the step
+    # would push past one (re-solved without them, at most three times); the others move
     free = np.minimum(x - S.p.lb, S.p.ub - x) > 1e-8 * np.maximum(1.0, S.p.ub - S.p.lb)
-    dx = np.zeros_like(x)
-    dx[free] = _min_norm(J[:, free], rhs)
-    xn = x + dx
-    if np.any(xn < S.p.lb) or np.any(xn > S.p.ub):
+    for _ in range(4):
+        dx = np.zeros_like(x)
+        dx[free] = _min_norm(J[:, free], rhs)
+        xn = x + dx
+        over = (xn < S.p.lb) | (xn > S.p.ub)
+        if not over.any():
+            break
+        free &= ~over
+    else:
         return x
     fn, eqn, ineqn = S.split(S.rows(xn))
     out = lambda v: float(max(0.0, np.max(ilo - v), np.max(v - ihi))) if S.m_in else 0.0
