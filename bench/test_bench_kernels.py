@@ -30,7 +30,7 @@ CASES = {
     "footprints": (lambda: K.footprints(S, A, D, BACK, FRONT, WIDTH), lambda: ref.footprints(S, A, D, BACK, FRONT, WIDTH)),
     "signed distance": (lambda: K.signed_distance(R1, 4, OBST[1], 4), lambda: ref.signed_distance(R1, OBST[1])),
     "collision cost (1 state, 3 bodies, 3 obstacles)": (
-        lambda: K.collision_cost(S[None], A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O.centres, O.radii, 0.15, 0.001, 10.0,
+        lambda: K.collision_cost(S[None], A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O.centres, O.radii, O.frames, 0.15, 0.001, 10.0,
                                  100.0, 1.0, 0.1, np.zeros((3, 3), bool), np.empty(1)),
         lambda: ref.collision_cost(S, A, D, BACK, FRONT, WIDTH, OBST, 0.15, 0.001, 10.0, 100.0, 1.0, 0.1)),
 }
@@ -75,10 +75,10 @@ K.collision_linearisation(_S4, A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O
 _NOHINT = np.zeros((0, 4, 3, 3), np.int64)
 PROBE_CASES = {
     "exact": lambda q: K.interval_collision_cost(_S4, _KS, A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O.centres,
-                                                 O.radii, 0.15, 0.001, 10.0, 100.0, 1.0, 0.1, np.zeros((3, 3), bool),
+                                                 O.radii, O.frames, 0.15, 0.001, 10.0, 100.0, 1.0, 0.1, np.zeros((3, 3), bool),
                                                  q, _NOHINT),
     "hinted": lambda q: K.interval_collision_cost(_S4, _KS, A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O.centres,
-                                                  O.radii, 0.15, 0.001, 10.0, 100.0, 1.0, 0.1, np.zeros((3, 3), bool),
+                                                  O.radii, O.frames, 0.15, 0.001, 10.0, 100.0, 1.0, 0.1, np.zeros((3, 3), bool),
                                                   q, _FEAT),
     "linearised probe": lambda q: K.collision_probe(_S4, _KS, A, D, BACK, FRONT, WIDTH, 100.0, 1.0, 0.1,
                                                     np.zeros((3, 3), bool), _LIN, _QOBS, q),

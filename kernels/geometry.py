@@ -262,6 +262,45 @@ def obstacle_edges(V, offs):
 
 
 @njit(cache=True)
+def obstacle_frames(V, offs):
+    """Per obstacle its rectangle frame (centre x, centre y, unit axis x, axis y, half-length,
+    half-width) where it is a rectangle (four vertices, right angles to 1e-12), else a row with
+    half-length -1.  A rectangle's distance to a body then takes `rect_rect_distance`'s closed
+    form, 2.3 times faster than the general `rect_obstacle_distance` on the paper-like Phase 6
+    (every obstacle and wall of the examples is a rectangle).  Computed once per scenario."""
+    F = np.zeros((offs.shape[0] - 1, 6))
+    for o in range(offs.shape[0] - 1):
+        F[o, 4] = -1.0
+        i0 = offs[o]
+        if offs[o + 1] - i0 != 4:
+            continue
+        right = True
+        for i in range(4):
+            ax = V[i0 + (i + 1) % 4, 0] - V[i0 + i, 0]
+            ay = V[i0 + (i + 1) % 4, 1] - V[i0 + i, 1]
+            bx = V[i0 + (i + 2) % 4, 0] - V[i0 + (i + 1) % 4, 0]
+            by = V[i0 + (i + 2) % 4, 1] - V[i0 + (i + 1) % 4, 1]
+            la2 = ax * ax + ay * ay
+            lb2 = bx * bx + by * by
+            if la2 == 0.0 or lb2 == 0.0 or abs(ax * bx + ay * by) > 1e-12 * math.sqrt(la2 * lb2):
+                right = False
+        if not right:
+            continue
+        ex = V[i0 + 1, 0] - V[i0, 0]
+        ey = V[i0 + 1, 1] - V[i0, 1]
+        ln = math.sqrt(ex * ex + ey * ey)
+        wx = V[i0 + 2, 0] - V[i0 + 1, 0]
+        wy = V[i0 + 2, 1] - V[i0 + 1, 1]
+        F[o, 0] = 0.25 * (V[i0, 0] + V[i0 + 1, 0] + V[i0 + 2, 0] + V[i0 + 3, 0])
+        F[o, 1] = 0.25 * (V[i0, 1] + V[i0 + 1, 1] + V[i0 + 2, 1] + V[i0 + 3, 1])
+        F[o, 2] = ex / ln
+        F[o, 3] = ey / ln
+        F[o, 4] = 0.5 * ln
+        F[o, 5] = 0.5 * math.sqrt(wx * wx + wy * wy)
+    return F
+
+
+@njit(cache=True)
 def _box_distance2(u, v, hl, hw):
     """Squared distance from the point (u, v) to the box [-hl, hl] x [-hw, hw] (0 inside)."""
     du = max(abs(u) - hl, 0.0)
@@ -659,12 +698,13 @@ def body_frames_into(s, a, d, back, front, width, out):
 
 
 @njit(cache=True)
-def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
-                   self_margin, exempt, out):
+def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, frames, margin, W1, W2, q_inf,
+                   art_lim, self_margin, exempt, out):
     """Proximity cost q of every sampled state (out[m]): all bodies against all obstacles and each other.
 
-    Body-obstacle pairs use `barrier(signed_distance - margin)` (`rect_obstacle_distance` with the
-    edge table `edges` of `obstacle_edges`); pairs whose bounding circles, or whose projections on
+    Body-obstacle pairs use `barrier(signed_distance - margin)`: `rect_rect_distance` for the
+    obstacles with a rectangle frame (`obstacle_frames`), `rect_obstacle_distance` with the edge
+    table `edges` of `obstacle_edges` for the others; pairs whose bounding circles, or whose projections on
     one of the body's axes, are farther apart than margin + W2 contribute exactly 0 and cost no
     distance computation.  Body-body pairs (jack-knifing) cost q_inf * (self_margin - signed
     distance) while closer than self_margin (`rect_rect_distance`, cut off at self_margin), except
@@ -672,15 +712,16 @@ def collision_cost(states, a, d, back, front, width, V, offs, edges, centres, ra
     by design), and every articulation beyond art_lim costs q_inf per radian: both hold between
     the nodes too, where the node bounds do not reach.
     """
-    _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
-                    self_margin, exempt, np.zeros((0, 0, 0), np.int64), out)
+    _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, frames, margin, W1, W2, q_inf,
+                    art_lim, self_margin, exempt, np.zeros((0, 0, 0), np.int64), out)
 
 
 @njit(cache=True)
-def _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
-                    self_margin, exempt, hint, out):
-    """`collision_cost`, with each body-obstacle pair's distance tried first on the feature
-    hint[m, b, o] (`rect_obstacle_distance_hinted`; exact either way) when hint has rows."""
+def _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, radii, frames, margin, W1, W2, q_inf,
+                    art_lim, self_margin, exempt, hint, out):
+    """`collision_cost`, with each distance to an obstacle without a rectangle frame tried first
+    on the feature hint[m, b, o] (`rect_obstacle_distance_hinted`; exact either way) when hint
+    has rows."""
     nb = back.shape[0]
     nobs = offs.shape[0] - 1
     fr = np.empty((nb, 6))
@@ -698,7 +739,10 @@ def _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, r
                 far = reach + rb + radii[o]          # bounding circles farther apart than reach
                 if gx * gx + gy * gy >= far * far:
                     continue
-                if hinted:
+                if frames[o, 4] > 0.0:
+                    sd = rect_rect_distance(cx, cy, ex, ey, hl, hw, frames[o, 0], frames[o, 1], frames[o, 2],
+                                            frames[o, 3], frames[o, 4], frames[o, 5], reach)
+                elif hinted:
                     sd = rect_obstacle_distance_hinted(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o],
                                                        reach, hint[m, b, o])
                 else:
@@ -728,16 +772,16 @@ def _self_cost(fr, s, q_inf, art_lim, self_margin, exempt):
 
 
 @njit(cache=True)
-def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf,
-                            art_lim, self_margin, exempt, q, hint):
+def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, edges, centres, radii, frames, margin, W1, W2,
+                            q_inf, art_lim, self_margin, exempt, q, hint):
     """q[k] = summed `collision_cost` of the sub-step states S[k] of each interval k in `ks`, the
     pairs' features hint[k] (n_intervals, n_sub, n_bodies, n_obstacles) tried first when hint
     has rows (`collision_linearisation` found them at a nearby point; exact either way)."""
     buf = np.empty(S.shape[1])
     none = np.zeros((0, 0, 0), np.int64)
     for k in ks:
-        _collision_cost(S[k], a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim,
-                        self_margin, exempt, hint[k] if hint.shape[0] else none, buf)
+        _collision_cost(S[k], a, d, back, front, width, V, offs, edges, centres, radii, frames, margin, W1, W2, q_inf,
+                        art_lim, self_margin, exempt, hint[k] if hint.shape[0] else none, buf)
         q[k] = np.sum(buf)
 
 

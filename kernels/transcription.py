@@ -100,7 +100,7 @@ def probe_rows(base, ZP, layout, u1_nodes, seg_intervals, of_interval, T_fixed, 
 @njit(cache=True)
 def evaluate_rows(z, full, layout, u1_nodes, seg_intervals, of_interval, T_fixed, h, k_lo, k_hi, X, U, ref_z,
                   ref_E, ref_q, ref_S, ref_linearised, ring, counts, S, nsub, d0, tau, a, d, back, front, width,
-                  collide, V, offs, edges, centres, radii, margin, W1, W2, q_inf, art_lim, self_margin, exempt,
+                  collide, V, offs, edges, centres, radii, frames, margin, W1, W2, q_inf, art_lim, self_margin, exempt,
                   hint, track, ref_xy, w, w_art, goal, F):
     """The rows at z (`rows_into`), exact, with each interval integrated only where z differs from
     the nearest cached point (`probe_intervals`) in its start state, inputs or duration.
@@ -132,7 +132,7 @@ def evaluate_rows(z, full, layout, u1_nodes, seg_intervals, of_interval, T_fixed
     kk = ks[:m]
     ends_at(X, U, h, nsub, d0, tau, a, d, kk, E, S)
     if collide:
-        interval_collision_cost(S, kk, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf,
+        interval_collision_cost(S, kk, a, d, back, front, width, V, offs, edges, centres, radii, frames, margin, W1, W2, q_inf,
                                 art_lim, self_margin, exempt, q, hint)
     if r < 0:
         i = ring[1]

@@ -412,17 +412,19 @@ class ObstacleArrays:
     edges: np.ndarray      # per edge: unit direction, length, projection on its normal (kernels.obstacle_edges)
     centres: np.ndarray
     radii: np.ndarray
+    frames: np.ndarray     # per obstacle its rectangle frame, half-length -1 if not a rectangle (kernels.obstacle_frames)
 
 
 def pack_obstacles(polys: list[np.ndarray]) -> ObstacleArrays:
     from . import kernels as K
     if not polys:
-        return ObstacleArrays(np.zeros((0, 2)), np.zeros(1, np.int64), np.zeros((0, 5)), np.zeros((0, 2)), np.zeros(0))
+        return ObstacleArrays(np.zeros((0, 2)), np.zeros(1, np.int64), np.zeros((0, 5)), np.zeros((0, 2)), np.zeros(0),
+                              np.zeros((0, 6)))
     V = np.ascontiguousarray(np.concatenate(polys), dtype=float)
     offs = np.cumsum([0] + [len(p) for p in polys]).astype(np.int64)
     centres = np.array([p.mean(axis=0) for p in polys])
     radii = np.array([np.max(np.hypot(*(p - c).T)) for p, c in zip(polys, centres)])
-    return ObstacleArrays(V, offs, K.obstacle_edges(V, offs), centres, radii)
+    return ObstacleArrays(V, offs, K.obstacle_edges(V, offs), centres, radii, K.obstacle_frames(V, offs))
 
 
 def workspace_walls(workspace, thickness: float = 5.0) -> list[np.ndarray]:

@@ -200,9 +200,9 @@ class OCP:
         self._ring = np.zeros(2, np.int64)                 # [filled, next slot]
         self._counts = np.zeros(2, np.int64)               # full and partial evaluations
         self._obstacle_arrays = ((self.obstacles.V, self.obstacles.offs, self.obstacles.edges, self.obstacles.centres,
-                                  self.obstacles.radii) if self.obstacles is not None else
+                                  self.obstacles.radii, self.obstacles.frames) if self.obstacles is not None else
                                  (np.zeros((0, 2)), np.zeros(1, np.int64), np.zeros((0, 5)), np.zeros((0, 2)),
-                                  np.zeros(0)))
+                                  np.zeros(0), np.zeros((0, 6))))
         self._S = np.empty((n - 1, self.nsub, ns))
         # the node each variable belongs to (-1: T), and the intervals it moves: a node's state
         # starts interval k = node (the defect of k - 1 sees it only as X[k] - E[k-1]); its inputs

@@ -91,7 +91,7 @@ NO_EXEMPT = np.zeros((3, 3), bool)
 def _exact(S, o, margin):
     q = np.zeros(S.shape[0])
     K.interval_collision_cost(S, np.arange(S.shape[0]), A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres,
-                              o.radii, margin, 0.001, 10.0, 100.0, 0.9, 0.1, NO_EXEMPT, q, np.zeros((0, 4, 3, 3), np.int64))
+                              o.radii, o.frames, margin, 0.001, 10.0, 100.0, 0.9, 0.1, NO_EXEMPT, q, np.zeros((0, 4, 3, 3), np.int64))
     return q
 
 

@@ -116,10 +116,38 @@ def test_collision_cost_matches_twin(x, y, th, p1, p2, margin):
     back, front, width = np.full(3, -0.5), np.array([2.6, 1.8, 1.6]), np.full(3, 1.6)
     s = np.array([x, y, 0.0, th, p1 * 2.5, p2 * 2.5])
     out = np.empty(1)
-    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001, 10.0, 100.0,
+    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, o.frames, margin, 0.001, 10.0, 100.0,
                      0.9, 0.1, drawbars(back), out)
     expect = ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0, 0.9, 0.1)
     np.testing.assert_allclose(out[0], expect, rtol=1e-9, atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(cx=coord, cy=coord, th=st.floats(-4, 4), L=st.floats(0.5, 8), W=st.floats(0.5, 4), start=st.integers(0, 3),
+       x=st.floats(-15, 15), y=st.floats(-15, 15), heading=st.floats(-3.2, 3.2), margin=st.floats(0, 0.4))
+def test_rectangle_frames_give_the_general_distance(cx, cy, th, L, W, start, x, y, heading, margin):
+    """`obstacle_frames` finds a rectangle's centre, axis and half-sizes whichever vertex its
+    polygon starts at, marks a kite and a pentagon as no rectangle, and the collision cost through
+    the rectangle's closed form equals the general polygon distance's (frames switched off)."""
+    R = np.roll(rect(cx, cy, th, L, W), -start, axis=0)
+    kite = np.array([[0.0, -1], [3, 0], [0, 1], [-1, 0]])
+    pent = np.array([[0.0, 0], [2, 0], [3, 1], [1, 3], [-1, 1]])
+    o = pack_obstacles([R, kite + [cx, cy], pent + [cx, cy]])
+    F = o.frames
+    assert F[1, 4] == -1.0 and F[2, 4] == -1.0
+    np.testing.assert_allclose(F[0, :2], [cx, cy], atol=1e-12)
+    e = R[1] - R[0]
+    np.testing.assert_allclose(F[0, 2:4], e / np.linalg.norm(e), atol=1e-12)
+    np.testing.assert_allclose(F[0, 4:6], [L / 2, W / 2] if start % 2 == 0 else [W / 2, L / 2], rtol=1e-12)
+    a, d = np.array([0.3, 0.0]), np.array([2.6])
+    back, front, width = np.full(2, -0.5), np.array([2.6, 1.8]), np.full(2, 1.6)
+    s = np.array([[x, y, 0.0, heading, 0.4]])
+    out, general = np.empty(1), np.empty(1)
+    args = (margin, 0.001, 10.0, 100.0, 0.9, 0.1, np.zeros((2, 2), bool))
+    K.collision_cost(s, a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, o.frames, *args, out)
+    K.collision_cost(s, a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, np.full_like(F, -1.0), *args,
+                     general)
+    np.testing.assert_allclose(out[0], general[0], rtol=1e-9, atol=1e-9)
 
 
 def test_goal_coordinates_rotate_into_goal_frame():
@@ -144,7 +172,7 @@ def test_extreme_states_stay_finite_and_agree():
         obst = [rect(s[0] + 3, s[1] + 4, 0.2, 2, 2)]
         o = pack_obstacles(obst)
         out = np.empty(1)
-        K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, 0.1, 0.001, 10.0, 100.0,
+        K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, o.frames, 0.1, 0.001, 10.0, 100.0,
                          0.97 * lim, 0.1, drawbars(back), out)
         assert np.isfinite(out[0])
         np.testing.assert_allclose(out[0], ref.collision_cost(s, a, d, back, front, width, obst, 0.1, 0.001, 10.0, 100.0,
@@ -257,7 +285,7 @@ def test_collision_cost_finite_and_equal_to_its_twin_in_degenerate_geometry(x, y
             "edge": [truck + (truck[3] - truck[0])]}[kind]
     o = pack_obstacles(obst)
     out = np.empty(1)
-    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001, 10.0,
+    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, o.frames, margin, 0.001, 10.0,
                      100.0, 1.0, 0.1, drawbars(back), out)
     assert np.isfinite(out[0])
     np.testing.assert_allclose(out[0], ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0,
@@ -277,7 +305,7 @@ NO_OBST = pack_obstacles([])
 def _semi_cost(s, exempt, art_lim=1.0, self_margin=0.1):
     out = np.empty(1)
     K.collision_cost(np.asarray(s, float)[None], SEMI_A, SEMI_D, SEMI_BACK, SEMI_FRONT, SEMI_WIDTH, NO_OBST.V, NO_OBST.offs,
-                     NO_OBST.edges, NO_OBST.centres, NO_OBST.radii, 0.1, 0.001, 10.0, 100.0, art_lim, self_margin,
+                     NO_OBST.edges, NO_OBST.centres, NO_OBST.radii, NO_OBST.frames, 0.1, 0.001, 10.0, 100.0, art_lim, self_margin,
                      exempt, out)
     return out[0]
 
@@ -334,7 +362,7 @@ def test_pairs_other_than_the_fifth_wheel_one_still_count():
     obst = [rect(30.0, 30.0, 0.0, 2.0, 2.0)]
     o = pack_obstacles(obst)
     out = np.empty(1)
-    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, 0.1, 0.001, 10.0, 100.0,
+    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, o.frames, 0.1, 0.001, 10.0, 100.0,
                      3.0, 0.1, _pairs_mask(3, [0]), out)
     expect = ref.collision_cost(s, a, d, back, front, width, obst, 0.1, 0.001, 10.0, 100.0, 3.0, 0.1, rides_over=(0,))
     assert out[0] > 100.0
@@ -354,7 +382,7 @@ def test_collision_cost_with_any_couplings_matches_twin(x, y, th, arts, rides_ov
     back, front, width = np.array([-0.8, -1.5, -0.5, -0.5]), np.array([4.7, 5.5, 2.0, 1.6]), np.array([2.5, 2.5, 2.4, 2.0])
     s = np.array([x, y, 0.0, th] + [p * 2.5 for p in arts])
     out = np.empty(1)
-    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001, 10.0,
+    K.collision_cost(s[None], a, d, back, front, width, o.V, o.offs, o.edges, o.centres, o.radii, o.frames, margin, 0.001, 10.0,
                      100.0, 0.9, 0.1, _pairs_mask(4, rides_over), out)
     expect = ref.collision_cost(s, a, d, back, front, width, obst, margin, 0.001, 10.0, 100.0, 0.9, 0.1,
                                 rides_over=tuple(rides_over))

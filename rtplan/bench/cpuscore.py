@@ -77,12 +77,13 @@ def _workloads():
     cen = np.array([p.mean(axis=0) for p in polys])
     rad = np.full(14, 2.5)
     edges = K.obstacle_edges(V, offs)
+    general = np.full((14, 6), -1.0)     # no rectangle frames: the general distance, as the reference timed it
     q = np.empty(200)
     A = rng.normal(size=(300, 300)) + 300 * np.eye(300)
     b = rng.normal(size=300)
     return {
         "rk4_defects": lambda: K.defects(X, U, 1.0, 4, 2.0, 0.5, a, d, D, S),
-        "collision": lambda: K.collision_cost(states, a, d, back, front, width, V, offs, edges, cen, rad, 0.15, 0.001, 10.0,
+        "collision": lambda: K.collision_cost(states, a, d, back, front, width, V, offs, edges, cen, rad, general, 0.15, 0.001, 10.0,
                                               100.0, 1.0, 0.1, np.zeros((3, 3), bool), q),
         "dense_lu": lambda: lu_solve(A, b),
     }
