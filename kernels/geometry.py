@@ -677,6 +677,104 @@ def rect_rect_distance(c1x, c1y, e1x, e1y, hl1, hw1, c2x, c2y, e2x, e2y, hl2, hw
 
 
 @njit(cache=True)
+def _overlap_slope(h, c, r, dc, dr):
+    """d `_interval_overlap`(h, c, r) for changes dc of c and dr of r (the clamped ends do not move)."""
+    return (dc + dr if c + r < h else 0.0) - (dc - dr if c - r > -h else 0.0)
+
+
+@njit(cache=True)
+def rect_rect_gradient(c1x, c1y, e1x, e1y, hl1, hw1, c2x, c2y, e2x, e2y, hl2, hw2, cap=np.inf):
+    """(signed distance, d sd/d c1x, d sd/d c1y, d sd/d theta1): `rect_rect_distance` (the same
+    terms in the same order, so the same value to the bit) and its gradient in rectangle 1's pose,
+    rectangle 2 held, on the term of its minimum that attains it (the first of equal ones).
+
+    With d = c2 - c1, e1' = d e1/d theta1 = e1_perp and (cs, sn) = (cos, sin)(theta2 - theta1):
+    u2 = d.e1 and v2 = d.e1_perp move by -e1.dc1 + v2 dtheta and -e1_perp.dc1 - u2 dtheta,
+    u1 = -d.e2 and v1 = -d.e2_perp by e2.dc1 and e2_perp.dc1, and dcs = sn dtheta, dsn = -cs
+    dtheta; an overlap term min(h, c + r) - max(-h, c - r) moves with the unclamped ends.  Apart,
+    the distance is that of a corner to the other box, |(du, dv)| with du = max(|u| - h, 0), whose
+    gradient follows from the corner's (u, v).  Zero beyond cap and where the two touch.
+    """
+    dx = c2x - c1x
+    dy = c2y - c1y
+    cs = e1x * e2x + e1y * e2y
+    sn = e1x * e2y - e1y * e2x
+    acs = abs(cs)
+    asn = abs(sn)
+    u2 = dx * e1x + dy * e1y
+    v2 = -dx * e1y + dy * e1x
+    u1 = -(dx * e2x + dy * e2y)
+    v1 = -(-dx * e2y + dy * e2x)
+    r1 = hl2 * acs + hw2 * asn
+    r2 = hl2 * asn + hw2 * acs
+    r3 = hl1 * acs + hw1 * asn
+    r4 = hl1 * asn + hw1 * acs
+    o1 = _interval_overlap(hl1, u2, r1)
+    o2 = _interval_overlap(hw1, v2, r2)
+    o3 = _interval_overlap(hl2, u1, r3)
+    o4 = _interval_overlap(hw2, v1, r4)
+    depth = min(min(o1, o2), min(o3, o4))
+    if depth > 0.0 or -depth >= cap:
+        if -depth >= cap:
+            return -depth, 0.0, 0.0, 0.0
+        # d|cs|/dtheta = sign(cs) sn, d|sn|/dtheta = -sign(sn) cs
+        dacs = _sign(cs) * sn
+        dasn = -_sign(sn) * cs
+        if o1 == depth:
+            gx = _overlap_slope(hl1, u2, r1, -e1x, 0.0)
+            gy = _overlap_slope(hl1, u2, r1, -e1y, 0.0)
+            gt = _overlap_slope(hl1, u2, r1, v2, hl2 * dacs + hw2 * dasn)
+        elif o2 == depth:
+            gx = _overlap_slope(hw1, v2, r2, e1y, 0.0)
+            gy = _overlap_slope(hw1, v2, r2, -e1x, 0.0)
+            gt = _overlap_slope(hw1, v2, r2, -u2, hl2 * dasn + hw2 * dacs)
+        elif o3 == depth:
+            gx = _overlap_slope(hl2, u1, r3, e2x, 0.0)
+            gy = _overlap_slope(hl2, u1, r3, e2y, 0.0)
+            gt = _overlap_slope(hl2, u1, r3, 0.0, hl1 * dacs + hw1 * dasn)
+        else:
+            gx = _overlap_slope(hw2, v1, r4, -e2y, 0.0)
+            gy = _overlap_slope(hw2, v1, r4, e2x, 0.0)
+            gt = _overlap_slope(hw2, v1, r4, 0.0, hl1 * dasn + hw1 * dacs)
+        return -depth, -gx, -gy, -gt
+    d2 = np.inf
+    best_u = best_v = 0.0
+    best_h = best_w = 0.0
+    mine = False            # the nearest corner is rectangle 1's (in frame 2), else rectangle 2's
+    bsa = bsb = 0.0
+    for sa in (-1.0, 1.0):
+        for sb in (-1.0, 1.0):
+            u = u2 + sa * hl2 * cs - sb * hw2 * sn
+            v = v2 + sa * hl2 * sn + sb * hw2 * cs
+            t = _box_distance2(u, v, hl1, hw1)
+            if t < d2:
+                d2, best_u, best_v, best_h, best_w, mine = t, u, v, hl1, hw1, False
+            u = u1 + sa * hl1 * cs + sb * hw1 * sn
+            v = v1 - sa * hl1 * sn + sb * hw1 * cs
+            t = _box_distance2(u, v, hl2, hw2)
+            if t < d2:
+                d2, best_u, best_v, best_h, best_w, mine = t, u, v, hl2, hw2, True
+                bsa, bsb = sa, sb
+    dist = math.sqrt(d2)
+    if dist == 0.0 or dist >= cap:
+        return dist, 0.0, 0.0, 0.0
+    du = max(abs(best_u) - best_h, 0.0)
+    dv = max(abs(best_v) - best_w, 0.0)
+    gu = math.copysign(du, best_u) / dist
+    gv = math.copysign(dv, best_v) / dist
+    if not mine:
+        # a corner P of rectangle 2 in frame 1: du = -e1.dc1 + v dtheta, dv = -e1_perp.dc1 - u dtheta
+        return dist, -gu * e1x + gv * e1y, -gu * e1y - gv * e1x, gu * best_v - gv * best_u
+    # a corner Q = c1 + sa hl1 e1 + sb hw1 e1_perp of rectangle 1 in frame 2: dQ = dc1 + (sa hl1
+    # e1_perp - sb hw1 e1) dtheta, du = e2.dQ, dv = e2_perp.dQ
+    qx = -bsa * hl1 * e1y - bsb * hw1 * e1x
+    qy = bsa * hl1 * e1x - bsb * hw1 * e1y
+    gx = gu * e2x - gv * e2y
+    gy = gu * e2y + gv * e2x
+    return dist, gx, gy, gx * qx + gy * qy
+
+
+@njit(cache=True)
 def body_frames_into(s, a, d, back, front, width, out):
     """Each body as (centre x, centre y, axis x, axis y, half-length, half-width) in out (nb, 6):
     the rectangles of `footprints_into` in the form the distance kernels take."""
@@ -786,14 +884,15 @@ def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, edges, cen
 
 
 @njit(cache=True)
-def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres, radii, margin, W1, W2, q_inf, lin,
-                            q_obs, feat):
+def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres, radii, frames, margin, W1, W2, q_inf,
+                            lin, q_obs, feat):
     """The body-obstacle part of `collision_cost` at the sub-step states S (n_intervals, n_sub, ns)
     and its gradient in each body's pose: q_obs[k, j] the barrier sum of sample j of interval k,
     lin[k, j, b] = (cx, cy, ex, ey, dq/dcx, dq/dcy, dq/dtheta) of body b there (`body_frames_into`;
-    the gradient sums barrier_slope * `rect_obstacle_gradient` over the obstacles within reach),
-    and feat[k, j, b, o] each pair's feature (FEATURE_NONE beyond reach), the hints of
-    `interval_collision_cost`.  `collision_probe` expands about it.  (Its own features are found
+    the gradient sums barrier_slope times the distance's pose gradient over the obstacles within
+    reach: `rect_rect_gradient` for those with a rectangle frame, `rect_obstacle_gradient` for the
+    others), and feat[k, j, b, o] each polygon pair's feature (FEATURE_NONE beyond reach and for
+    rectangles), the hints of `interval_collision_cost`.  `collision_probe` expands about it.  (Its own features are found
     by the full search: trying the previous point's first saved ~3 % of a Phase 6 and changed
     nothing measurable over 30 perturbed plans, so it was left out.)"""
     nb = back.shape[0]
@@ -815,13 +914,22 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
                     if hx * hx + hy * hy >= far * far:
                         feat[k, m, b, o] = FEATURE_NONE
                         continue
-                    sd, f = rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o],
-                                                  reach)
-                    feat[k, m, b, o] = f
-                    q += barrier(sd - margin, W1, W2, q_inf)
-                    slope = barrier_slope(sd - margin, W1, W2, q_inf)
+                    dx = dy = dt = 0.0
+                    if frames[o, 4] > 0.0:
+                        sd, dx, dy, dt = rect_rect_gradient(cx, cy, ex, ey, hl, hw, frames[o, 0], frames[o, 1],
+                                                            frames[o, 2], frames[o, 3], frames[o, 4], frames[o, 5], reach)
+                        feat[k, m, b, o] = FEATURE_NONE        # no hint needed: the closed form is exact
+                        q += barrier(sd - margin, W1, W2, q_inf)
+                        slope = barrier_slope(sd - margin, W1, W2, q_inf)
+                    else:
+                        sd, f = rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o],
+                                                      reach)
+                        feat[k, m, b, o] = f
+                        q += barrier(sd - margin, W1, W2, q_inf)
+                        slope = barrier_slope(sd - margin, W1, W2, q_inf)
+                        if slope != 0.0:
+                            dx, dy, dt = rect_obstacle_gradient(cx, cy, ex, ey, hl, hw, V, edges, f)
                     if slope != 0.0:
-                        dx, dy, dt = rect_obstacle_gradient(cx, cy, ex, ey, hl, hw, V, edges, f)
                         gx += slope * dx
                         gy += slope * dy
                         gt += slope * dt

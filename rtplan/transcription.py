@@ -334,7 +334,7 @@ class OCP:
         if self.obstacles is not None and not self._ref_linearised[r]:
             o = self.obstacles
             K.collision_linearisation(self._ref_S[r], v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.edges,
-                                      o.centres, o.radii, b.margin, b.W1, b.W2, b.q_inf, self._ref_lin[r],
+                                      o.centres, o.radii, o.frames, b.margin, b.W1, b.W2, b.q_inf, self._ref_lin[r],
                                       self._ref_q_obs[r], self._ref_feat[r])
             self._ref_linearised[r] = True
         if self.obstacles is not None:

@@ -106,8 +106,8 @@ def test_a_probe_is_the_exact_cost_to_second_order(seed, margin):
     base = np.array([rng.uniform(0, 30), rng.uniform(0, 20), 0.0, rng.uniform(-3, 3), 0.0, 0.0])
     S = base + np.cumsum(rng.normal(scale=0.3, size=(3, 4, 6)), axis=1) * np.array([1, 1, 0.1, 0.1, 0.3, 0.3])
     lin, q_obs, feat = np.empty((3, 4, 3, 7)), np.empty((3, 4)), np.empty((3, 4, 3, 3), np.int64)
-    K.collision_linearisation(S, A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres, o.radii, margin, 0.001,
-                              10.0, 100.0, lin, q_obs, feat)
+    K.collision_linearisation(S, A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres, o.radii, o.frames, margin,
+                              0.001, 10.0, 100.0, lin, q_obs, feat)
     q0 = _exact(S, o, margin)
     probe = lambda Sp: (lambda q: (K.collision_probe(Sp, np.arange(3), A_, D_, BACK, FRONT, WIDTH, 100.0, 0.9, 0.1,
                                                      NO_EXEMPT, lin, q_obs, q), q)[1])(np.zeros(3))
@@ -184,3 +184,34 @@ def test_grouped_jacobian_from_batched_probes_matches_plain_differences(ctx):
         plain[:, j] = (rows(zp) - F0) / 1e-6
     assert np.max(np.abs(plain)) > 1.0
     np.testing.assert_allclose(J, plain, atol=2e-4 * np.max(np.abs(plain)))
+
+
+@settings(max_examples=400, deadline=None)
+@given(pose=poses, other=poses, cap=st.sampled_from([np.inf, 1.0, 10.1]))
+def test_rectangle_pair_gradient_matches_central_differences(pose, other, cap):
+    """`rect_rect_gradient`: the value of `rect_rect_distance` to the bit, and away from kinks
+    (one-sided differences that disagree) and ties (the deciding term changes within 1e-7 of the
+    pose) its pose gradient equals the central difference of the independent shapely twin,
+    overlapping or apart."""
+    cx, cy, th, L, W = pose
+    B = rect(*other)
+    ox, oy, oth, OL, OW = other
+    frame2 = (ox, oy, math.cos(oth), math.sin(oth), OL / 2, OW / 2)
+    grad = lambda x, y, t: K.rect_rect_gradient(x, y, math.cos(t), math.sin(t), L / 2, W / 2, *frame2, cap)
+    sd, *g = grad(cx, cy, th)
+    assert sd == K.rect_rect_distance(cx, cy, math.cos(th), math.sin(th), L / 2, W / 2, *frame2, cap)
+    if sd >= cap:
+        assert g == [0.0, 0.0, 0.0]
+        return
+    assume(abs(sd) > 1e-3)
+    for dx, dy, dt in ((1e-7, 0, 0), (-1e-7, 0, 0), (0, 1e-7, 0), (0, -1e-7, 0), (0, 0, 1e-7), (0, 0, -1e-7)):
+        assume(np.allclose(grad(cx + dx, cy + dy, th + dt)[1:], g, atol=1e-4))
+    h = 1e-6
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = h
+        f0 = _twin(cx, cy, th, L, W, B)
+        fp = _twin(cx + d[0], cy + d[1], th + d[2], L, W, B)
+        fm = _twin(cx - d[0], cy - d[1], th - d[2], L, W, B)
+        assume(abs((fp - f0) - (f0 - fm)) < 1e-9)          # smooth here
+        assert g[i] == pytest.approx((fp - fm) / (2 * h), abs=1e-5)
