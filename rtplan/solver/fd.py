@@ -97,6 +97,15 @@ def jacobian(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: floa
 
     Each column steps by +delta, or by -delta where +delta would leave its upper bound.
     """
+    _, r, c = groups.entries
+    J = np.zeros(groups.shape)
+    J[r, c] = differences(rows_at, x, F0, groups, delta, lb, ub, rows_many)
+    return J
+
+
+def differences(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: float,
+                lb: np.ndarray, ub: np.ndarray, rows_many=None) -> np.ndarray:
+    """`jacobian`'s non-zero entries only, in the order of `groups.entries`."""
     m, n = groups.shape
     step = np.where(x + delta <= ub, delta, -delta)
     step = np.where((step < 0) & (x - delta < lb), delta, step)
@@ -106,6 +115,4 @@ def jacobian(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: floa
     dF = rows_many(XP) if rows_many is not None else np.array([rows_at(xp) for xp in XP]).reshape(groups.count, m)
     dF -= F0
     g, r, c = groups.entries
-    J = np.zeros((m, n))
-    J[r, c] = dF[g, r] / step[c]
-    return J
+    return dF[g, r] / step[c]
