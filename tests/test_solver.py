@@ -384,3 +384,39 @@ def test_a_calm_last_major_iteration_converges():
     sol = solve(problem, "solnp", max_major_iter=1, max_minor_iter=50, delta=1e-7, tolerance=1e-6)
     assert sol.status == 0 and sol.extra["major_iterations"] == 1
     np.testing.assert_allclose(sol.x, [0.0, 1.0], atol=1e-4)
+
+
+@pytest.mark.parametrize("singular", [False, True])
+def test_the_basic_null_space_is_the_null_space(paper_like, singular):
+    """A Phase-5 NLP with inequalities: the null space from the states' sparse LU (`Problem.basic`)
+    is orthonormal, spans the same space as SciPy's SVD-based `null_space` of the dense
+    linearisation, and its lsq is NumPy's least-squares solution of A'y = v.  Naming a singular
+    block (every basic variable an input column's twin) falls back to the dense QR, with the same
+    results."""
+    import scipy.linalg as la
+    from rtplan import phases as P
+    from rtplan.path import shortest_path
+    from rtplan.settings import Settings
+    from rtplan.solver.solnp import _Rows, _SOLNP
+    ctx = P.make_context(paper_like, Settings(), shortest_path(paper_like), None)
+    n = 8
+    ocp = P._full_ocp(ctx, n, 30.0, 0.15, weights=P.Weights(du1=10, du2=10, length=1, ref=1), ref_xy=np.zeros((n, 2)))
+    g = P.phase2_initial_guess(ctx, n)
+    problem = ocp.problem(np.hstack([g.X, np.zeros((n, ocp.ns - g.X.shape[1]))]), g.U, 30.0)
+    if singular:
+        problem.basic = np.full(problem.n_eq, ocp.i_u2)       # one column named n_eq times: no basis
+    S = _SOLNP(problem, _Rows(problem, None, None), 1e-6, 1e-4)
+    assert (S._basis is None) == singular
+    x = problem.x0
+    F = S.rows(x)
+    p = np.concatenate([np.asarray(S.split(F)[2]), x])
+    _, A = S.derivatives(p, F, 1.0, np.ones(S.m))
+    if not singular:
+        assert S._basic_null_space() is not None          # the sparse path passes its own check
+    Z, lsq = S.null_space(A)
+    ref = la.null_space(A)
+    assert Z.shape == ref.shape
+    np.testing.assert_allclose(Z.T @ Z, np.eye(Z.shape[1]), atol=1e-12)
+    np.testing.assert_allclose(Z @ Z.T, ref @ ref.T, atol=1e-9)
+    v = np.random.default_rng(0).standard_normal(S.N)
+    np.testing.assert_allclose(lsq(v), np.linalg.lstsq(A.T, v, rcond=None)[0], rtol=1e-8, atol=1e-8)

@@ -18,6 +18,7 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -61,18 +62,12 @@ def colour_columns(pattern: sp.spmatrix) -> Groups:
     """
     P = sp.csc_matrix(pattern, dtype=bool)
     P.eliminate_zeros()
+    P.sort_indices()
     m, n = P.shape
-    colour = np.full(n, -1, np.int64)
-    row_colours: list[set[int]] = [set() for _ in range(m)]
-    for j in range(n):
-        rows = P.indices[P.indptr[j]:P.indptr[j + 1]]
-        used = set().union(*(row_colours[r] for r in rows)) if rows.size else set()
-        c = 0
-        while c in used:
-            c += 1
-        colour[j] = c
-        for r in rows:
-            row_colours[r].add(c)
+    R = P.tocsr()
+    R.sort_indices()
+    colour = _greedy_colours(P.indptr.astype(np.int64), P.indices.astype(np.int64), R.indptr.astype(np.int64),
+                             R.indices.astype(np.int64), n)
     k = int(colour.max()) + 1 if n else 0
     columns, rows_g, cols_g = [], [], []
     coo = P.tocoo()
@@ -83,6 +78,26 @@ def colour_columns(pattern: sp.spmatrix) -> Groups:
         rows_g.append(coo.row[sel].astype(np.int64))
         cols_g.append(coo.col[sel].astype(np.int64))
     return Groups(columns, rows_g, cols_g, (m, n))
+
+
+@njit(cache=True)
+def _greedy_colours(col_ptr, col_rows, row_ptr, row_cols, n):
+    """Each column j, in order, takes the smallest colour that no earlier column sharing a row
+    with it has (columns of the pattern in CSC, its rows in CSR)."""
+    colour = np.full(n, -1, np.int64)
+    mark = np.full(n + 1, -1, np.int64)          # mark[c] == j: colour c is taken for column j
+    for j in range(n):
+        for a in range(col_ptr[j], col_ptr[j + 1]):
+            r = col_rows[a]
+            for b in range(row_ptr[r], row_ptr[r + 1]):
+                c = colour[row_cols[b]]
+                if c >= 0:
+                    mark[c] = j
+        c = 0
+        while mark[c] == j:
+            c += 1
+        colour[j] = c
+    return colour
 
 
 def dense_groups(m: int, n: int) -> Groups:

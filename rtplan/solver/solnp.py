@@ -64,6 +64,7 @@ from typing import Callable
 import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from scipy.linalg import blas, lapack
 from threadpoolctl import threadpool_limits
 
@@ -208,6 +209,7 @@ class _SOLNP:
         As = sp.csr_matrix((np.arange(1.0, ar.size + 1.0), (ar, ac)), shape=(self.m, self.N))
         self._As_order = As.data.astype(np.int64) - 1
         self._As = As
+        self._basis = self._basis_template(problem.basic, ar, ac) if problem.basic is not None else None
         self.nit = 0                     # minor iterations (one Jacobian each)
         self.njac = 0
         self.hessian_resets = 0
@@ -308,9 +310,65 @@ class _SOLNP:
                 break
         return pa[:N]
 
+    def _basis_template(self, basic: np.ndarray, ar: np.ndarray, ac: np.ndarray):
+        """Where A's entries (rows ar, columns ac over p = [s; x]) go in the basic block B (CSC;
+        the slacks and the problem's `basic` variables) and in the dense non-basic block."""
+        basic = np.concatenate([np.arange(self.m_in), self.m_in + np.asarray(basic, np.int64)])
+        if basic.size != self.m or np.unique(basic).size != self.m:
+            return None
+        nonbasic = np.setdiff1d(np.arange(self.N), basic)
+        pos = np.full(self.N, -1)
+        pos[basic] = np.arange(self.m)
+        posn = np.full(self.N, -1)
+        posn[nonbasic] = np.arange(nonbasic.size)
+        inb = pos[ac] >= 0
+        B = sp.csc_matrix((np.arange(1.0, inb.sum() + 1.0), (ar[inb], pos[ac[inb]])), shape=(self.m, self.m))
+        entry = np.empty(ar.size, np.int64)              # entry i of A's entries is As.data[entry[i]]
+        entry[self._As_order] = np.arange(ar.size)
+        return dict(basic=basic, nonbasic=nonbasic, B=B, B_from=entry[np.flatnonzero(inb)[B.data.astype(np.int64) - 1]],
+                    N_rows=ar[~inb], N_cols=posn[ac[~inb]], N_from=entry[np.flatnonzero(~inb)])
+
+    def _basic_null_space(self):
+        """`null_space` from the basic block B of the sparse A (`self.A_sparse`): the basis
+        [-B^-1 N; I] of {A u = 0} (one sparse LU of B, SuperLU), orthonormalised by a QR of that
+        N x (N - m) matrix; lsq(v) solves B'y = w_B for the part w = v - ZZ'v of v in the range of
+        A', which is the least-squares solution when A has full row rank.  Twice as fast as the
+        QR of the dense A' at N = 337, m = 259 (measured).  None when B is singular or the
+        basis fails its check |A Z| <= 1e-8 max |A|."""
+        t = self._basis
+        data = self._As.data
+        B = t["B"]
+        B.data[:] = data[t["B_from"]]
+        k = t["nonbasic"].size
+        Nd = np.zeros((self.m, k))
+        Nd[t["N_rows"], t["N_cols"]] = data[t["N_from"]]
+        try:
+            lu = spla.splu(B, permc_spec="COLAMD")
+        except RuntimeError:                                      # exactly singular
+            return None
+        Zb = np.zeros((self.N, k))
+        Zb[t["basic"]] = -lu.solve(Nd)
+        Zb[t["nonbasic"]] = np.eye(k)
+        qr, tau, _, info = lapack.dgeqrf(Zb)
+        if info != 0:
+            return None
+        Z, _, info = lapack.dorgqr(qr, tau)
+        scale = float(np.max(np.abs(data))) if data.size else 1.0
+        if info != 0 or not np.all(np.isfinite(Z)) or np.max(np.abs(self._As @ Z)) > 1e-8 * max(scale, 1.0):
+            return None
+        basic = t["basic"]
+
+        def lsq(v):
+            w = v - Z @ (Z.T @ v)
+            return lu.solve(np.ascontiguousarray(w[basic]), trans="T")
+        return Z, lsq
+
     def null_space(self, A: np.ndarray):
         """(Z, lsq): an orthonormal basis Z of {u : A u = 0} and lsq(v), the least-squares solution
-        y of A'y = v, both from one QR factorisation of A'.
+        y of A'y = v.
+
+        From the problem's basic variables where it names them (`Problem.basic`,
+        `_basic_null_space`), else from one QR factorisation of A':
 
         Householder QR without pivoting (LAPACK geqrf; Z = Q [0; I] by ormqr, never the whole Q)
         when A has full row rank, as a transcription's constraints do (each defect has its own
@@ -319,6 +377,10 @@ class _SOLNP:
         N, m = self.N, self.m
         if not m:
             return np.eye(N), lambda v: np.zeros(0)
+        if self._basis is not None and m < N:
+            basis = self._basic_null_space()
+            if basis is not None:
+                return basis
         if m < N:
             qr, tau, _, info = lapack.dgeqrf(A.T)
             d = np.abs(np.diag(qr))
