@@ -420,3 +420,16 @@ def test_the_basic_null_space_is_the_null_space(paper_like, singular):
     np.testing.assert_allclose(Z @ Z.T, ref @ ref.T, atol=1e-9)
     v = np.random.default_rng(0).standard_normal(S.N)
     np.testing.assert_allclose(lsq(v), np.linalg.lstsq(A.T, v, rcond=None)[0], rtol=1e-8, atol=1e-8)
+
+
+@settings(max_examples=50, deadline=None)
+@given(m=st.integers(1, 12), n=st.integers(1, 20), seed=st.integers(0, 10_000))
+def test_normal_matrix_is_a_d2_a_transpose(m, n, seed):
+    """`linalg.normal_matrix` of a random sparse A (CSC) and weights w is the dense A diag(w) A'."""
+    from rtplan.solver.linalg import normal_matrix
+    rng = np.random.default_rng(seed)
+    A = sp.random(m, n, density=0.3, random_state=seed, format="csc")
+    w = rng.uniform(0.0, 2.0, n)
+    dense = A.toarray()
+    np.testing.assert_allclose(normal_matrix(A.indptr, A.indices, A.data, w, m), (dense * w) @ dense.T,
+                               rtol=1e-12, atol=1e-12)

@@ -70,6 +70,7 @@ from threadpoolctl import threadpool_limits
 
 from . import BudgetExceeded, Problem, Solution, keep_start_if_diverged
 from .fd import Groups, colour_columns, dense_groups, differences, jacobian
+from .linalg import normal_matrix
 
 _EPS = np.finfo(float).eps
 # Convergence needs the tolerance met in this many consecutive major iterations: one calm major
@@ -193,20 +194,17 @@ class _SOLNP:
         self.groups = rows.groups()
         self.n_el = rows.n_el
         # where each differenced entry goes: the objective's elements sum into grad f; the
-        # constraints' entries fill A (dense, per major iteration) or the sparse Jx (per minor)
+        # constraints' entries (rows _con_r, columns _con_c of the x part) fill A (dense, per
+        # major iteration) or stay a list of entries (per minor iteration)
         _, r, c = self.groups.entries
         el = r < self.n_el
         self._el, self._el_cols = np.flatnonzero(el), c[el]
         self._con = np.flatnonzero(~el)
         self._con_r, self._con_c = r[self._con] - self.n_el, c[self._con]
-        Jx = sp.csr_matrix((np.arange(1.0, self._con.size + 1.0), (self._con_r, self._con_c)), shape=(self.m, self.n))
-        self._Jx_order = self._con[Jx.data.astype(np.int64) - 1]
-        self._Jx_rows = np.repeat(np.arange(self.m), np.diff(Jx.indptr))
-        self._Jx = Jx
         # and A over p = [s; x] as a sparse matrix too, for phase 1's normal equations
         ar = np.concatenate([self._con_r, self.m_eq + np.arange(self.m_in)])
         ac = np.concatenate([self.m_in + self._con_c, np.arange(self.m_in)])
-        As = sp.csr_matrix((np.arange(1.0, ar.size + 1.0), (ar, ac)), shape=(self.m, self.N))
+        As = sp.csc_matrix((np.arange(1.0, ar.size + 1.0), (ar, ac)), shape=(self.m, self.N))
         self._As_order = As.data.astype(np.int64) - 1
         self._As = As
         self._basis = self._basis_template(problem.basic, ar, ac) if problem.basic is not None else None
@@ -241,9 +239,10 @@ class _SOLNP:
     def derivatives(self, p: np.ndarray, F: np.ndarray, sf: float, sc: np.ndarray,
                     full: bool = True) -> tuple[np.ndarray, np.ndarray | sp.csr_matrix]:
         """(grad f, dc/dp), both over p = [s; x] and scaled, from one grouped Jacobian at p (dc/dp
-        dense, and in `self.A_sparse` sparse); with `full` False the constraints' Jacobian in x
-        only, sparse (the slack columns are -I in every linearisation, so a minor iteration's
-        gradient does not need them).  The sparse matrices are overwritten by the next call."""
+        dense, and in `self.A_sparse` sparse, overwritten by the next call); with `full` False
+        the constraints' Jacobian in x only, as the values of its entries at (_con_r, _con_c)
+        (the slack columns are -I in every linearisation, so a minor iteration's gradient does
+        not need them)."""
         x = p[self.m_in:]
         vals = differences(self.rows, x, F, self.groups, self.delta, self.p.lb, self.p.ub, self.rows.probes(x))
         self.njac += 1
@@ -251,8 +250,7 @@ class _SOLNP:
         g = np.zeros(self.N)
         g[mi:] = np.bincount(self._el_cols, weights=vals[self._el], minlength=self.n) / sf
         if not full:
-            self._Jx.data[:] = vals[self._Jx_order] / sc[self._Jx_rows]
-            return g, self._Jx
+            return g, vals[self._con] / sc[self._con_r]
         A = np.zeros((self.m, self.N))
         entries = vals[self._con] / sc[self._con_r]
         A[self._con_r, mi + self._con_c] = entries
@@ -276,23 +274,22 @@ class _SOLNP:
         return np.minimum(p - self.lo, self.hi - p)
 
     # ---- the subproblem -----------------------------------------------------------------------
-    def phase1(self, p: np.ndarray, A: np.ndarray, As: sp.csr_matrix, c: np.ndarray) -> np.ndarray:
+    def phase1(self, p: np.ndarray, A: np.ndarray, As: sp.csc_matrix, c: np.ndarray) -> np.ndarray:
         """Affine-scaling steps towards A p = A p0 - c inside the bounds (Rsolnp's phase 1).
 
         The artificial variable t scales the remaining infeasibility: [A, -c] [p; t] = A p0 - c
         holds with t = 1 at p0; each step reduces t with the bounds' gaps D as the scaling and
         solves the normal equations [A, -c] D^2 [A, -c]' y = rhs, whose matrix is the sparse
-        product A D^2 A' (As is A, sparse) plus the rank-one d_t^2 c c' (with its Cholesky 12 %
-        cheaper than a dense syrk of [A, -c] D at N = 337, m = 259; measured).
+        product A D^2 A' (`normal_matrix`, As is A in CSC form) plus the rank-one d_t^2 c c'
+        (with its Cholesky 1.6x cheaper than a dense syrk of [A, -c] D at N = 337, m = 259;
+        measured).
         """
         N = self.N
         pa = np.append(p, 1.0)
         e_t = np.eye(1, N + 1, N)[0]
         for _ in range(10):
             d = np.append(self.gap(pa[:N]), pa[N])
-            B = As.copy()
-            B.data *= d[B.indices] ** 2
-            G = (B @ As.T).toarray()
+            G = normal_matrix(As.indptr, As.indices, As.data, d[:N] ** 2, self.m)
             G += d[N] ** 2 * np.outer(c, c)
             y = _solve_normal(G, -c * d[N] ** 2)
             v = d * (d * (e_t - np.append(A.T @ y, -c @ y)))
@@ -507,9 +504,10 @@ class _SOLNP:
                 self.nit += 1
                 if self.m:
                     # grad L = grad f - (J - A)'(y - 2 rho r); J and A share their slack columns
-                    # (v @ A: a product with the contiguous A; A[:, m_in:].T @ v copied it)
+                    # (J'v summed over J's entries; v @ A a product with the contiguous A)
                     v = ys - 2.0 * rho * (self.constraint(F, p, sc) - A @ p + b)
-                    g[self.m_in:] -= Jx.T @ v - (v @ A)[self.m_in:]
+                    Jv = np.bincount(self._con_c, weights=Jx * v[self._con_r], minlength=self.n)
+                    g[self.m_in:] -= Jv - (v @ A)[self.m_in:]
                 g[:self.m_in] = 0.0
             if sx is not None:
                 ds, dg = p - sx, g - yg
