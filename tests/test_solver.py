@@ -425,11 +425,28 @@ def test_the_basic_null_space_is_the_null_space(paper_like, singular):
 @settings(max_examples=50, deadline=None)
 @given(m=st.integers(1, 12), n=st.integers(1, 20), seed=st.integers(0, 10_000))
 def test_normal_matrix_is_a_d2_a_transpose(m, n, seed):
-    """`linalg.normal_matrix` of a random sparse A (CSC) and weights w is the dense A diag(w) A'."""
-    from rtplan.solver.linalg import normal_matrix
+    """`jit.normal_matrix` of a random sparse A (CSC) and weights w is the dense A diag(w) A'."""
+    from rtplan.solver.jit import normal_matrix
     rng = np.random.default_rng(seed)
     A = sp.random(m, n, density=0.3, random_state=seed, format="csc")
     w = rng.uniform(0.0, 2.0, n)
     dense = A.toarray()
     np.testing.assert_allclose(normal_matrix(A.indptr, A.indices, A.data, w, m), (dense * w) @ dense.T,
                                rtol=1e-12, atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(m_eq=st.integers(0, 6), m_in=st.integers(0, 6), n_el=st.integers(1, 5), seed=st.integers(0, 10_000),
+       alpha=st.floats(0.0, 1.0))
+def test_merit_kernel_is_the_augmented_lagrangian(m_eq, m_in, n_el, seed, alpha):
+    """`jit.merit_on_line` against SOLNP's merit written out with NumPy: f/sf - y'r + rho r'r,
+    r = [eq; ineq - s] / sc - A p + b, with A p = Ap0 + alpha Au."""
+    from rtplan.solver.jit import merit_on_line
+    rng = np.random.default_rng(seed)
+    m = m_eq + m_in
+    F, p = rng.normal(size=n_el + m), rng.normal(size=m_in + 4)
+    sc, Ap0, Au, b, y = rng.uniform(0.5, 2, m), rng.normal(size=m), rng.normal(size=m), rng.normal(size=m), rng.normal(size=m)
+    rho, sf = float(rng.uniform(0, 3)), float(rng.uniform(0.5, 2))
+    r = (F[n_el:] - np.concatenate([np.zeros(m_eq), p[:m_in]])) / sc - (Ap0 + alpha * Au) + b
+    expect = F[:n_el].sum() / sf - y @ r + rho * (r @ r)
+    assert merit_on_line(F, p, n_el, m_eq, sc, Ap0, Au, alpha, b, y, rho, sf) == pytest.approx(expect, rel=1e-12, abs=1e-12)

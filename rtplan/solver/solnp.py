@@ -70,7 +70,7 @@ from threadpoolctl import threadpool_limits
 
 from . import BudgetExceeded, Problem, Solution, keep_start_if_diverged
 from .fd import Groups, colour_columns, dense_groups, differences, jacobian
-from .linalg import normal_matrix
+from .jit import merit_on_line, normal_matrix
 
 _EPS = np.finfo(float).eps
 # Convergence needs the tolerance met in this many consecutive major iterations: one calm major
@@ -225,16 +225,15 @@ class _SOLNP:
         c /= sc
         return c
 
-    def merit(self, F: np.ndarray, p: np.ndarray, st: _State, Ap: np.ndarray | None = None) -> float:
-        """f - y'r + rho ||r||^2 with r the departure from linearity (scaled); Ap = A p where the
-        caller has it (the line search's points lie on one line)."""
-        f = float(np.sum(F[:self.n_el])) / st.sf
-        if not self.m:
-            return f
-        r = self.constraint(F, p, st.sc)
-        r -= st.A @ p if Ap is None else Ap
-        r += st.b
-        return f - st.y @ r + st.rho * (r @ r)
+    def merit(self, F: np.ndarray, p: np.ndarray, st: _State, Ap0: np.ndarray | None = None,
+              Au: np.ndarray | None = None, alpha: float = 0.0) -> float:
+        """f - y'r + rho ||r||^2 with r the departure from linearity (scaled), in one kernel call
+        (`jit.merit_on_line`); A p = Ap0 + alpha Au where the caller has them (the line search's
+        points lie on one line), else A p is computed."""
+        if Ap0 is None:
+            Ap0 = st.A @ p if self.m else self._zero_eq
+            Au, alpha = Ap0, 0.0
+        return merit_on_line(F, p, self.n_el, self.m_eq, st.sc, Ap0, Au, alpha, st.b, st.y, st.rho, st.sf)
 
     def derivatives(self, p: np.ndarray, F: np.ndarray, sf: float, sc: np.ndarray,
                     full: bool = True) -> tuple[np.ndarray, np.ndarray | sp.csr_matrix]:
@@ -445,13 +444,13 @@ class _SOLNP:
         pts = [p, p, pn]
         Ap0, Au = (st.A @ p, st.A @ (pn - p)) if self.m else (None, None)
         Fs = [F_p, F_p, self.rows(pn[self.m_in:])]
-        sob = [j, j, self.merit(Fs[2], pn, st, None if Ap0 is None else Ap0 + Au)]
+        sob = [j, j, self.merit(Fs[2], pn, st, Ap0, Au, 1.0)]
         go = 1.0
         while go > tol:
             alp[1] = 0.5 * (alp[0] + alp[2])
             pts[1] = (1 - alp[1]) * p + alp[1] * pn
             Fs[1] = self.rows(pts[1][self.m_in:])
-            sob[1] = self.merit(Fs[1], pts[1], st, None if Ap0 is None else Ap0 + alp[1] * Au)
+            sob[1] = self.merit(Fs[1], pts[1], st, Ap0, Au, alp[1])
             obm = max(sob)
             if obm < j:
                 go = tol * (obm - min(sob)) / (j - obm)
