@@ -2,7 +2,7 @@
 
 Arrays and floats in, arrays and floats out; nothing here imports the rest of rtplan.
 """
-from .geometry import (barrier, barrier_slope, body_frames_into, boundary_distance, collision_cost,
+from .geometry import (barrier, barrier_factor, barrier_slope, body_frames_into, boundary_distance, collision_cost,
                        collision_linearisation, collision_probe, convex_overlap, footprints,
                        footprints_into, goal_coordinates, interval_collision_cost, nearest_approach, obstacle_edges,
                        obstacle_frames,
@@ -16,7 +16,7 @@ from .transcription import evaluate_rows, probe_rows, rows_into, unpack_into
 from .search import drive, expand, follow, in_goal, track_reverse, vehicle_free
 
 __all__ = [
-    "barrier", "barrier_slope", "boundary_distance", "collision_cost", "collision_linearisation", "collision_probe", "convex_overlap", "footprints", "footprints_into",
+    "barrier", "barrier_factor", "barrier_slope", "boundary_distance", "collision_cost", "collision_linearisation", "collision_probe", "convex_overlap", "footprints", "footprints_into",
     "goal_coordinates", "interval_collision_cost", "nearest_approach", "obstacle_edges", "obstacle_frames", "penetration_depth",
     "rect_obstacle_distance", "rect_obstacle_distance_hinted", "rect_obstacle_feature", "rect_obstacle_gradient", "rect_rect_distance", "rect_rect_gradient", "body_frames_into", "point_in_convex", "point_segment_distance", "signed_distance", "vertex_in_quad", "rhs", "rhs_into", "steady_articulation",
     "find_point", "moved_intervals", "objective_elements", "probe_intervals", "evaluate_rows", "probe_rows", "rows_into", "unpack_into", "defects", "defects_at", "ends_at", "rk4_interval", "simulate", "simulate_at",

@@ -232,6 +232,24 @@ def barrier(sd, W1, W2, q_inf, eps=1e-3):
 
 
 @njit(cache=True)
+def barrier_factor(sd, W2, q_inf, eps=1e-3):
+    """(f, l) with `barrier`(sd, W1, W2, q_inf, eps) = -W1 log(f) + l: a sum of barriers is then
+    -W1 log(product of the f) + sum of the l, one logarithm per sample instead of one per pair
+    (a logarithm cost as much as a rectangle-pair distance)."""
+    if sd >= W2:
+        return 1.0, 0.0
+    if sd > eps:
+        return sd / W2, 0.0
+    return eps / W2, q_inf * (eps - sd)
+
+
+@njit(cache=True)
+def _barrier_total(prod, logs, lin, W1):
+    """The barrier sum accumulated as (product of factors, logarithms taken so far, linear part)."""
+    return lin - W1 * (logs + math.log(prod))
+
+
+@njit(cache=True)
 def obstacle_edges(V, offs):
     """Per obstacle edge (one row per vertex, the edge from it to the next): unit direction
     (tx, ty), length, and the obstacle's projection [lo, hi] on the edge's outward unit normal
@@ -827,7 +845,9 @@ def _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, r
     hinted = hint.shape[0] > 0
     for m in range(states.shape[0]):
         body_frames_into(states[m], a, d, back, front, width, fr)
-        q = 0.0
+        # the barriers' sum as -W1 log(product of factors) + linear parts (`barrier_factor`): one
+        # logarithm per sample; a product near underflow is folded into logs
+        prod, logs, lin = 1.0, 0.0, 0.0
         for b in range(nb):
             cx, cy, ex, ey, hl, hw = fr[b, 0], fr[b, 1], fr[b, 2], fr[b, 3], fr[b, 4], fr[b, 5]
             rb = math.sqrt(hl * hl + hw * hw)
@@ -845,8 +865,13 @@ def _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, r
                                                        reach, hint[m, b, o])
                 else:
                     sd = rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o], reach)
-                q += barrier(sd - margin, W1, W2, q_inf)
-        out[m] = q + _self_cost(fr, states[m], q_inf, art_lim, self_margin, exempt)
+                f, l = barrier_factor(sd - margin, W2, q_inf)
+                prod *= f
+                lin += l
+                if prod < 1e-250:
+                    logs += math.log(prod)
+                    prod = 1.0
+        out[m] = _barrier_total(prod, logs, lin, W1) + _self_cost(fr, states[m], q_inf, art_lim, self_margin, exempt)
 
 
 @njit(cache=True)
@@ -902,7 +927,7 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
     for k in range(S.shape[0]):
         for m in range(S.shape[1]):
             body_frames_into(S[k, m], a, d, back, front, width, fr)
-            q = 0.0
+            prod, logs, lin_part = 1.0, 0.0, 0.0           # as in `_collision_cost`, same order
             for b in range(nb):
                 cx, cy, ex, ey, hl, hw = fr[b, 0], fr[b, 1], fr[b, 2], fr[b, 3], fr[b, 4], fr[b, 5]
                 rb = math.sqrt(hl * hl + hw * hw)
@@ -919,13 +944,11 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
                         sd, dx, dy, dt = rect_rect_gradient(cx, cy, ex, ey, hl, hw, frames[o, 0], frames[o, 1],
                                                             frames[o, 2], frames[o, 3], frames[o, 4], frames[o, 5], reach)
                         feat[k, m, b, o] = FEATURE_NONE        # no hint needed: the closed form is exact
-                        q += barrier(sd - margin, W1, W2, q_inf)
                         slope = barrier_slope(sd - margin, W1, W2, q_inf)
                     else:
                         sd, f = rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o],
                                                       reach)
                         feat[k, m, b, o] = f
-                        q += barrier(sd - margin, W1, W2, q_inf)
                         slope = barrier_slope(sd - margin, W1, W2, q_inf)
                         if slope != 0.0:
                             dx, dy, dt = rect_obstacle_gradient(cx, cy, ex, ey, hl, hw, V, edges, f)
@@ -933,6 +956,12 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
                         gx += slope * dx
                         gy += slope * dy
                         gt += slope * dt
+                    f_b, l_b = barrier_factor(sd - margin, W2, q_inf)
+                    prod *= f_b
+                    lin_part += l_b
+                    if prod < 1e-250:
+                        logs += math.log(prod)
+                        prod = 1.0
                 lin[k, m, b, 0] = cx
                 lin[k, m, b, 1] = cy
                 lin[k, m, b, 2] = ex
@@ -940,7 +969,7 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
                 lin[k, m, b, 4] = gx
                 lin[k, m, b, 5] = gy
                 lin[k, m, b, 6] = gt
-            q_obs[k, m] = q
+            q_obs[k, m] = _barrier_total(prod, logs, lin_part, W1)
 
 
 @njit(cache=True)

@@ -106,6 +106,23 @@ def test_barrier_shape_and_continuity():
     assert np.all(np.diff(vals) <= 1e-15)      # never increases as the body moves away
 
 
+@given(sds=st.lists(st.floats(-2, 12), min_size=1, max_size=300))
+def test_barrier_factors_sum_the_barriers(sds):
+    """-W1 log(product of `barrier_factor`s) + their linear parts is the sum of `barrier`s, with
+    the product folded into logarithms before it underflows (300 pairs at 1e-4 each)."""
+    W1, W2, q = 0.001, 10.0, 100.0
+    prod, logs, lin = 1.0, 0.0, 0.0
+    for sd in sds:
+        f, l = K.barrier_factor(sd, W2, q)
+        prod *= f
+        lin += l
+        if prod < 1e-250:
+            logs += math.log(prod)
+            prod = 1.0
+    assert lin - W1 * (logs + math.log(prod)) == pytest.approx(sum(K.barrier(sd, W1, W2, q) for sd in sds),
+                                                                rel=1e-12, abs=1e-12)
+
+
 @settings(max_examples=40, deadline=None)
 @given(x=st.floats(0, 30), y=st.floats(0, 20), th=st.floats(-3.2, 3.2), p1=st.floats(-1, 1), p2=st.floats(-1, 1),
        margin=st.floats(0, 0.4))
