@@ -69,9 +69,10 @@ def teardown_module():
 _S4 = np.empty((25, 4, 6))
 K.defects(X, U, 1.0, 4, 2.0, 0.5, A, D, np.empty((25, 6)), _S4)
 _KS = np.arange(25)
-_LIN, _QOBS, _FEAT = np.empty((25, 4, 3, 7)), np.empty((25, 4)), np.empty((25, 4, 3, 3), np.int64)
+_GRAD, _QOBS, _NEAR, _FEAT = (np.empty((25, 4, 6)), np.empty((25, 4)), np.empty((25, 4), bool),
+                              np.empty((25, 4, 3, 3), np.int64))
 K.collision_linearisation(_S4, A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O.centres, O.radii, O.frames, 0.15,
-                          0.001, 10.0, 100.0, _LIN, _QOBS, _FEAT)
+                          0.001, 10.0, 100.0, 0.1, np.zeros((3, 3), bool), _GRAD, _QOBS, _NEAR, _FEAT)
 _NOHINT = np.zeros((0, 4, 3, 3), np.int64)
 PROBE_CASES = {
     "exact": lambda q: K.interval_collision_cost(_S4, _KS, A, D, BACK, FRONT, WIDTH, O.V, O.offs, O.edges, O.centres,
@@ -81,7 +82,7 @@ PROBE_CASES = {
                                                   O.radii, O.frames, 0.15, 0.001, 10.0, 100.0, 1.0, 0.1, np.zeros((3, 3), bool),
                                                   q, _FEAT),
     "linearised probe": lambda q: K.collision_probe(_S4, _KS, A, D, BACK, FRONT, WIDTH, 100.0, 1.0, 0.1,
-                                                    np.zeros((3, 3), bool), _LIN, _QOBS, q),
+                                                    np.zeros((3, 3), bool), _S4, _GRAD, _QOBS, _NEAR, q),
 }
 
 

@@ -877,6 +877,12 @@ def _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, r
 @njit(cache=True)
 def _self_cost(fr, s, q_inf, art_lim, self_margin, exempt):
     """The body-body and articulation terms of `collision_cost` for one state s with body frames fr."""
+    return _body_pairs_cost(fr, q_inf, self_margin, exempt) + _articulation_cost(s, fr.shape[0], q_inf, art_lim)
+
+
+@njit(cache=True)
+def _body_pairs_cost(fr, q_inf, self_margin, exempt):
+    """q_inf * (self_margin - signed distance) over the body pairs closer than self_margin."""
     q = 0.0
     nb = fr.shape[0]
     for b in range(nb):
@@ -887,11 +893,56 @@ def _self_cost(fr, s, q_inf, art_lim, self_margin, exempt):
                                     fr[c, 2], fr[c, 3], fr[c, 4], fr[c, 5], self_margin)
             if sd < self_margin:
                 q += q_inf * (self_margin - sd)
-        if b > 0:
-            over = abs(s[3 + b]) - art_lim
-            if over > 0.0:
-                q += q_inf * over
     return q
+
+
+@njit(cache=True)
+def _articulation_cost(s, nb, q_inf, art_lim):
+    """q_inf per radian of every articulation beyond art_lim."""
+    q = 0.0
+    for b in range(1, nb):
+        over = abs(s[3 + b]) - art_lim
+        if over > 0.0:
+            q += q_inf * over
+    return q
+
+
+# A probe reuses its base's body-body terms (all zero) where every pair there is this much beyond
+# self_margin and no state of the sample moved by more than PROBE_REACH: a body then moves by less
+# than PROBE_REACH times its lever arm (tens of metres), far below the guard.
+SELF_GUARD = 0.01
+PROBE_REACH = 1e-4
+
+
+@njit(cache=True)
+def _pose_to_state_gradient(fr, g, a, d, back, front, out):
+    """out = dq/ds for a state s whose bodies have frames fr and pose gradients g[b] = (dq/dcx,
+    dq/dcy, dq/dtheta_b) (theta_b turning body b about its centre c_b).
+
+    With theta_b = theta_0 - phi_1 - ... - phi_b and c_b = R0 + sum_{j<=b} kappa_bj e(theta_j),
+    kappa_bj = -a_j - d_{j-1} (j < b; d_{-1} = 0), kappa_bb = mid_b - d_{b-1} (`_towed_axle`):
+    dq/dx, dq/dy sum the g's; with w_j = g_j,theta + e_perp(theta_j).sum_{b>=j} kappa_bj g_b,xy,
+    dq/dtheta_0 = sum_j w_j and dq/dphi_i = -sum_{j>=i} w_j; the steering angle moves no body."""
+    nb = fr.shape[0]
+    out[:] = 0.0
+    tail = 0.0
+    for j in range(nb - 1, -1, -1):
+        sx = 0.0
+        sy = 0.0
+        for b in range(j, nb):
+            if b == j:
+                kap = 0.5 * (back[b] + front[b]) - (d[b - 1] if b > 0 else 0.0)
+            else:
+                kap = -a[j] - (d[j - 1] if j > 0 else 0.0)
+            sx += kap * g[b, 0]
+            sy += kap * g[b, 1]
+        w = g[j, 2] - fr[j, 3] * sx + fr[j, 2] * sy          # e_perp = (-ey, ex)
+        tail += w
+        if j > 0:
+            out[3 + j] = -tail
+        out[0] += g[j, 0]
+        out[1] += g[j, 1]
+    out[3] = tail
 
 
 @njit(cache=True)
@@ -910,19 +961,22 @@ def interval_collision_cost(S, ks, a, d, back, front, width, V, offs, edges, cen
 
 @njit(cache=True)
 def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres, radii, frames, margin, W1, W2, q_inf,
-                            lin, q_obs, feat):
+                            self_margin, exempt, grad, q_obs, near, feat):
     """The body-obstacle part of `collision_cost` at the sub-step states S (n_intervals, n_sub, ns)
-    and its gradient in each body's pose: q_obs[k, j] the barrier sum of sample j of interval k,
-    lin[k, j, b] = (cx, cy, ex, ey, dq/dcx, dq/dcy, dq/dtheta) of body b there (`body_frames_into`;
-    the gradient sums barrier_slope times the distance's pose gradient over the obstacles within
-    reach: `rect_rect_gradient` for those with a rectangle frame, `rect_obstacle_gradient` for the
-    others), and feat[k, j, b, o] each polygon pair's feature (FEATURE_NONE beyond reach and for
-    rectangles), the hints of `interval_collision_cost`.  `collision_probe` expands about it.  (Its own features are found
+    and its gradient in the state: q_obs[k, j] the barrier sum of sample j of interval k and
+    grad[k, j] = d q_obs / d S[k, j] (the pose gradient of each body, barrier_slope times the
+    distance's pose gradient over the obstacles within reach - `rect_rect_gradient` for those
+    with a rectangle frame, `rect_obstacle_gradient` for the others - taken to the state by
+    `_pose_to_state_gradient`); near[k, j] whether a body pair there is within self_margin +
+    SELF_GUARD (its body-body term must be evaluated at a probe); feat[k, j, b, o] each polygon
+    pair's feature (FEATURE_NONE beyond reach and for rectangles), the hints of
+    `interval_collision_cost`.  `collision_probe` expands about it.  (Its own features are found
     by the full search: trying the previous point's first saved ~3 % of a Phase 6 and changed
     nothing measurable over 30 perturbed plans, so it was left out.)"""
     nb = back.shape[0]
     nobs = offs.shape[0] - 1
     fr = np.empty((nb, 6))
+    gp = np.empty((nb, 3))
     reach = margin + W2
     for k in range(S.shape[0]):
         for m in range(S.shape[1]):
@@ -962,36 +1016,41 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
                     if prod < 1e-250:
                         logs += math.log(prod)
                         prod = 1.0
-                lin[k, m, b, 0] = cx
-                lin[k, m, b, 1] = cy
-                lin[k, m, b, 2] = ex
-                lin[k, m, b, 3] = ey
-                lin[k, m, b, 4] = gx
-                lin[k, m, b, 5] = gy
-                lin[k, m, b, 6] = gt
+                gp[b, 0] = gx
+                gp[b, 1] = gy
+                gp[b, 2] = gt
             q_obs[k, m] = _barrier_total(prod, logs, lin_part, W1)
+            _pose_to_state_gradient(fr, gp, a, d, back, front, grad[k, m])
+            near[k, m] = _body_pairs_cost(fr, 1.0, self_margin + SELF_GUARD, exempt) > 0.0
 
 
 @njit(cache=True)
-def collision_probe(S, ks, a, d, back, front, width, q_inf, art_lim, self_margin, exempt, lin, q_obs, q):
-    """q[k] for each interval k in `ks` at sub-step states S near those `collision_linearisation`
-    expanded about: the body-obstacle barrier to first order in each body's pose change (dtheta
-    from the cross product of the two axes, sin dtheta = dtheta to O(dtheta^3)), the body-body
-    and articulation terms exactly.  For finite-difference probes: a step of 1e-5 leaves an
+def collision_probe(S, ks, a, d, back, front, width, q_inf, art_lim, self_margin, exempt, S_base, grad, q_obs, near,
+                    q):
+    """q[k] for each interval k in `ks` at sub-step states S near the states S_base that
+    `collision_linearisation` expanded about: the body-obstacle barrier to first order in the
+    state, q_obs + grad.(S - S_base), the articulation terms exactly, and the body-body terms
+    exactly where they can be non-zero (near, or a state moved by more than PROBE_REACH; else
+    they are 0 at base and stay 0).  For finite-difference probes: a step of 1e-5 leaves an
     error of O(1e-5) in the difference quotient, the order of the forward difference's own, at
-    the cost of the body frames instead of every body-obstacle distance."""
+    the cost of a dot product per sample instead of every body-obstacle distance (and of the
+    body frames, whose sines and cosines cost more than the expansion in the bodies' poses)."""
     nb = back.shape[0]
+    ns = S.shape[2]
     fr = np.empty((nb, 6))
     for k in ks:
         total = 0.0
         for m in range(S.shape[1]):
-            body_frames_into(S[k, m], a, d, back, front, width, fr)
             dq = 0.0
-            for b in range(nb):
-                L = lin[k, m, b]
-                dq += (L[4] * (fr[b, 0] - L[0]) + L[5] * (fr[b, 1] - L[1])
-                       + L[6] * (L[2] * fr[b, 3] - L[3] * fr[b, 2]))
-            total += q_obs[k, m] + dq + _self_cost(fr, S[k, m], q_inf, art_lim, self_margin, exempt)
+            moved = 0.0
+            for i in range(ns):
+                ds = S[k, m, i] - S_base[k, m, i]
+                dq += grad[k, m, i] * ds
+                moved = max(moved, abs(ds))
+            total += q_obs[k, m] + dq + _articulation_cost(S[k, m], nb, q_inf, art_lim)
+            if near[k, m] or moved > PROBE_REACH:
+                body_frames_into(S[k, m], a, d, back, front, width, fr)
+                total += _body_pairs_cost(fr, q_inf, self_margin, exempt)
         q[k] = total
 
 

@@ -71,12 +71,13 @@ def rows_into(X, U, T, E, q, track, ref_xy, w, w_art, goal, a, d, back, front, w
 
 @njit(cache=True)
 def probe_rows(base, ZP, layout, u1_nodes, seg_intervals, of_interval, T_fixed, h_fixed, k_lo, k_hi, X, U,
-               ref_E, ref_q, lin, q_obs, nsub, d0, tau, a, d, back, front, width, q_inf, art_lim, self_margin,
+               ref_E, ref_q, ref_S, grad, q_obs, near, nsub, d0, tau, a, d, back, front, width, q_inf, art_lim,
+               self_margin,
                exempt, track, ref_xy, w, w_art, goal, FP):
     """FP[p] = the rows (`rows_into`) at each probe ZP[p] of `base`, from base's per-interval end
     states ref_E and collision costs ref_q: the intervals a probe moves are re-integrated, their
-    collision cost expanded about base (`collision_probe` with base's linearisation lin, q_obs;
-    lin with no rows: no obstacles, the cost stays ref_q)."""
+    collision cost expanded about base's sub-step states ref_S (`collision_probe` with base's
+    linearisation grad, q_obs, near; grad with no rows: no obstacles, the cost stays ref_q)."""
     n_int = ref_E.shape[0]
     moved = np.zeros(n_int + 1, np.bool_)
     ks = np.empty(n_int, np.int64)
@@ -92,8 +93,9 @@ def probe_rows(base, ZP, layout, u1_nodes, seg_intervals, of_interval, T_fixed, 
         q[:] = ref_q
         kk = ks[:m]
         ends_at(X, U, h, nsub, d0, tau, a, d, kk, E, S)
-        if lin.shape[0]:
-            collision_probe(S, kk, a, d, back, front, width, q_inf, art_lim, self_margin, exempt, lin, q_obs, q)
+        if grad.shape[0]:
+            collision_probe(S, kk, a, d, back, front, width, q_inf, art_lim, self_margin, exempt, ref_S, grad, q_obs,
+                            near, q)
         rows_into(X, U, T, E, q, track, ref_xy, w, w_art, goal, a, d, back, front, width, FP[p])
 
 

@@ -191,12 +191,13 @@ class OCP:
         # once a probe asks for it, the body-obstacle barrier and its gradient in the body poses
         self._ref_S = np.empty((self._MAX_REFS, n - 1, self.nsub, ns))
         nb, nobs = self.vehicle.n_trailers + 1, (0 if self.obstacles is None else len(self.obstacles.offs) - 1)
-        self._ref_lin = np.empty((self._MAX_REFS, n - 1, self.nsub, nb, 7)) if nobs else None
+        self._ref_grad = np.empty((self._MAX_REFS, n - 1, self.nsub, ns)) if nobs else None
+        self._ref_near = np.zeros((self._MAX_REFS, n - 1, self.nsub), bool) if nobs else None
         self._ref_q_obs = np.empty((self._MAX_REFS, n - 1, self.nsub)) if nobs else None
         self._ref_feat = np.zeros((self._MAX_REFS, n - 1, self.nsub, nb, nobs), np.int64) if nobs else None
         self._hint = np.zeros((0, self.nsub, nb, nobs), np.int64)      # none until a probe linearises a point
         self._ref_linearised = np.zeros(self._MAX_REFS, bool)
-        self._no_lin = (np.empty((0, self.nsub, nb, 7)), np.empty((0, self.nsub)))   # no obstacles
+        self._no_lin = (np.empty((0, self.nsub, ns)), np.empty((0, self.nsub)), np.zeros((0, self.nsub), bool))
         self._ring = np.zeros(2, np.int64)                 # [filled, next slot]
         self._counts = np.zeros(2, np.int64)               # full and partial evaluations
         self._obstacle_arrays = ((self.obstacles.V, self.obstacles.offs, self.obstacles.edges, self.obstacles.centres,
@@ -323,28 +324,31 @@ class OCP:
         (a point `elements` was called at), all in one call into the kernels (`probe_rows`).
 
         The intervals a probe moves are re-integrated exactly; their collision cost is the
-        body-obstacle barrier to first order in the bodies' poses about base's
-        (`kernels.collision_probe`, with its pose gradient from each pair's nearest features) plus
-        the exact body-body and articulation terms.  For a step of 1e-5 that leaves an error of
-        O(1e-10) in the cost, below the forward difference's own truncation error, and a probe
-        costs the body frames instead of every body-obstacle distance (13x less on the
-        paper-like Phase 6)."""
+        body-obstacle barrier to first order in the sub-step states about base's
+        (`kernels.collision_probe`, with its gradient from each pair's nearest features taken
+        through the bodies' poses to the state) plus the exact articulation terms and the
+        body-body terms (exactly zero where base's pairs are clear of each other).  For a step of
+        1e-5 that leaves an error of O(1e-10) in the cost, below the forward difference's own
+        truncation error, and a probe costs a dot product per sample instead of every
+        body-obstacle distance."""
         r = self._ref_of(base)
         v, b = self.vehicle, self.barrier
         if self.obstacles is not None and not self._ref_linearised[r]:
             o = self.obstacles
             K.collision_linearisation(self._ref_S[r], v.a, v.d, v.back, v.front, v.width, o.V, o.offs, o.edges,
-                                      o.centres, o.radii, o.frames, b.margin, b.W1, b.W2, b.q_inf, self._ref_lin[r],
-                                      self._ref_q_obs[r], self._ref_feat[r])
+                                      o.centres, o.radii, o.frames, b.margin, b.W1, b.W2, b.q_inf, b.self_margin,
+                                      v.self_exempt, self._ref_grad[r], self._ref_q_obs[r], self._ref_near[r],
+                                      self._ref_feat[r])
             self._ref_linearised[r] = True
         if self.obstacles is not None:
             # the next points (a line search from base) try base's nearest features first
             self._hint = self._ref_feat[r]
-        lin, q_obs = (self._ref_lin[r], self._ref_q_obs[r]) if self.obstacles is not None else self._no_lin
+        grad, q_obs, near = ((self._ref_grad[r], self._ref_q_obs[r], self._ref_near[r]) if self.obstacles is not None
+                             else self._no_lin)
         FP = np.empty((ZP.shape[0], self._n_rows))
         K.probe_rows(base, ZP, self._layout, self.u1_nodes, self._seg_intervals, self._of_interval, self.T,
-                     self._h_fixed, self._k_lo, self._k_hi, self._X, self._U, self._ref_E[r], self._ref_q[r], lin,
-                     q_obs, self.nsub, v.d0, v.tau, v.a, v.d, v.back, v.front, v.width, b.q_inf,
+                     self._h_fixed, self._k_lo, self._k_hi, self._X, self._U, self._ref_E[r], self._ref_q[r],
+                     self._ref_S[r], grad, q_obs, near, self.nsub, v.d0, v.tau, v.a, v.d, v.back, v.front, v.width, b.q_inf,
                      b.art_fraction * v.max_articulation, b.self_margin, v.self_exempt, self._track, self._ref_xy,
                      self._w, self._w_art, self._goal, FP)
         return FP

@@ -88,6 +88,40 @@ BACK, FRONT, WIDTH = np.full(3, -0.5), np.array([2.6, 1.8, 1.6]), np.full(3, 1.6
 NO_EXEMPT = np.zeros((3, 3), bool)
 
 
+def _linearise(S, o, margin):
+    grad, q_obs = np.empty(S.shape), np.empty(S.shape[:2])
+    near, feat = np.empty(S.shape[:2], bool), np.empty(S.shape[:2] + (3, len(o.offs) - 1), np.int64)
+    K.collision_linearisation(S, A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres, o.radii, o.frames, margin,
+                              0.001, 10.0, 100.0, 0.1, NO_EXEMPT, grad, q_obs, near, feat)
+    return grad, q_obs, near, feat
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), margin=st.floats(0.0, 0.4))
+def test_the_state_gradient_is_the_derivative_of_the_barrier_sum(seed, margin):
+    """`collision_linearisation`'s grad against central differences of its own barrier sum q_obs
+    in each state component of a two-trailer train among a polygon and two rectangles (where the
+    one-sided differences agree: off the kinks); near marks the samples with a body pair within
+    self_margin + SELF_GUARD, as `rect_rect_distance` of the footprints says."""
+    rng = np.random.default_rng(seed)
+    o = pack_obstacles(OBST)
+    s = np.array([rng.uniform(0, 30), rng.uniform(0, 20), rng.uniform(-0.5, 0.5), rng.uniform(-3, 3),
+                  rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2)])
+    S = s[None, None].copy()
+    grad, q0, near, _ = _linearise(S, o, margin)
+    fr = np.empty((3, 6))
+    K.body_frames_into(s, A_, D_, BACK, FRONT, WIDTH, fr)
+    close = min(K.rect_rect_distance(*fr[b], *fr[c]) for b, c in ((0, 1), (0, 2), (1, 2)))
+    assert near[0, 0] == (close < 0.1 + K.geometry.SELF_GUARD)
+    h = 1e-6
+    for i in range(6):
+        d = np.zeros(6)
+        d[i] = h
+        qp, qm = _linearise(S + d, o, margin)[1][0, 0], _linearise(S - d, o, margin)[1][0, 0]
+        assume(abs((qp - q0[0, 0]) - (q0[0, 0] - qm)) < 1e-9)          # smooth here
+        assert grad[0, 0, i] == pytest.approx((qp - qm) / (2 * h), rel=1e-4, abs=1e-6)
+
+
 def _exact(S, o, margin):
     q = np.zeros(S.shape[0])
     K.interval_collision_cost(S, np.arange(S.shape[0]), A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres,
@@ -105,12 +139,10 @@ def test_a_probe_is_the_exact_cost_to_second_order(seed, margin):
     o = pack_obstacles(OBST)
     base = np.array([rng.uniform(0, 30), rng.uniform(0, 20), 0.0, rng.uniform(-3, 3), 0.0, 0.0])
     S = base + np.cumsum(rng.normal(scale=0.3, size=(3, 4, 6)), axis=1) * np.array([1, 1, 0.1, 0.1, 0.3, 0.3])
-    lin, q_obs, feat = np.empty((3, 4, 3, 7)), np.empty((3, 4)), np.empty((3, 4, 3, 3), np.int64)
-    K.collision_linearisation(S, A_, D_, BACK, FRONT, WIDTH, o.V, o.offs, o.edges, o.centres, o.radii, o.frames, margin,
-                              0.001, 10.0, 100.0, lin, q_obs, feat)
+    grad, q_obs, near, feat = _linearise(S, o, margin)
     q0 = _exact(S, o, margin)
     probe = lambda Sp: (lambda q: (K.collision_probe(Sp, np.arange(3), A_, D_, BACK, FRONT, WIDTH, 100.0, 0.9, 0.1,
-                                                     NO_EXEMPT, lin, q_obs, q), q)[1])(np.zeros(3))
+                                                     NO_EXEMPT, S, grad, q_obs, near, q), q)[1])(np.zeros(3))
     np.testing.assert_allclose(probe(S), q0, rtol=1e-12, atol=1e-12)
     direction = rng.normal(size=S.shape) * np.array([1, 1, 0, 0.2, 0.2, 0.2])
     errs = []
