@@ -391,7 +391,7 @@ class OCP:
         ilo, ihi = self.ineq_bounds()
         return Problem(self.evaluate, self.pack(X0, U0, T0), lb, ub, ilo, ihi, (self.nodes - 1) * self.ns,
                        elements=self.elements, pattern=self.pattern(), hessian0=self.hessian0(), probes=self.probes,
-                       basic=np.arange(self.nx))
+                       basic=np.arange(self.nx), rows=self._rows_at)
 
     def hessian0(self) -> np.ndarray:
         """I plus the exact Hessian of the objective's quadratic terms: the smoothness terms of

@@ -450,3 +450,11 @@ def test_merit_kernel_is_the_augmented_lagrangian(m_eq, m_in, n_el, seed, alpha)
     r = (F[n_el:] - np.concatenate([np.zeros(m_eq), p[:m_in]])) / sc - (Ap0 + alpha * Au) + b
     expect = F[:n_el].sum() / sf - y @ r + rho * (r @ r)
     assert merit_on_line(F, p, n_el, m_eq, sc, Ap0, Au, alpha, b, y, rho, sf) == pytest.approx(expect, rel=1e-12, abs=1e-12)
+
+
+@given(p=st.lists(st.floats(-2, 2) | st.just(float("nan")) | st.just(1.0), min_size=1, max_size=8))
+def test_strictly_inside_is_the_open_box(p):
+    from rtplan.solver.jit import strictly_inside
+    p = np.array(p)
+    lo, hi = -np.ones(p.size), np.ones(p.size)
+    assert strictly_inside(p, lo, hi) == bool(np.all((lo < p) & (p < hi)))

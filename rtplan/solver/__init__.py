@@ -10,7 +10,8 @@ each of those rows depends on.  rtplan's SOLNP then differences whole groups of 
 (`fd`); pysolnp ignores the structure.  `probes(base, XP)`, where given, returns those rows (as
 one vector each) at every finite-difference probe XP[i] of a point `base` it was evaluated at, in
 one call, and may linearise costly parts of the rows about base to first order (an error below
-the difference's own truncation error).  `basic`, where given, names n_eq variables in which the
+the difference's own truncation error); `rows(x)`, where given, returns `elements`' three parts
+as one vector (saving their split and concatenation at every point).  `basic`, where given, names n_eq variables in which the
 equalities' Jacobian is a nonsingular square block (a transcription's states: each defect has
 its own next state); rtplan's SOLNP then finds the null space of the linearised constraints from
 a sparse LU of that block instead of a dense QR.
@@ -46,6 +47,7 @@ class Problem:
     pattern: sp.spmatrix | None = None   # rows [objective elements; eq; ineq] x variables
     hessian0: np.ndarray | None = None   # positive definite start of the BFGS matrix (default I)
     probes: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None   # (base, XP) -> rows per probe
+    rows: Callable[[np.ndarray], np.ndarray] | None = None   # elements' three parts as one vector
     basic: np.ndarray | None = None      # n_eq variables in which the equalities' Jacobian is nonsingular
 
     def residuals(self, x: np.ndarray) -> dict[str, float]:

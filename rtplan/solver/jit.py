@@ -45,3 +45,12 @@ def merit_on_line(F, p, n_el, m_eq, sc, Ap0, Au, alpha, b, y, rho, sf):
         yr += y[i] * r
         rr += r * r
     return f - yr + rho * rr
+
+
+@njit(cache=True)
+def strictly_inside(p, lo, hi):
+    """Whether lo < p < hi in every coordinate (SOLNP's interior step must not touch a bound)."""
+    for i in range(p.shape[0]):
+        if not (lo[i] < p[i] < hi[i]):
+            return False
+    return True

@@ -70,7 +70,7 @@ from threadpoolctl import threadpool_limits
 
 from . import BudgetExceeded, Problem, Solution, keep_start_if_diverged
 from .fd import Groups, colour_columns, dense_groups, differences, jacobian
-from .jit import merit_on_line, normal_matrix
+from .jit import merit_on_line, normal_matrix, strictly_inside
 
 _EPS = np.finfo(float).eps
 # Convergence needs the tolerance met in this many consecutive major iterations: one calm major
@@ -117,7 +117,10 @@ class _Rows:
         self.problem = problem
         self.deadline, self.should_stop = deadline, should_stop
         self.nfev = 0
-        if problem.elements is not None:
+        if problem.rows is not None and problem.elements is not None:
+            self._rows = problem.rows
+            self.n_el = int(problem.pattern.shape[0] - problem.n_eq - len(problem.ineq_lb))
+        elif problem.elements is not None:
             self._rows = lambda x: np.concatenate(problem.elements(x))
             self.n_el = int(problem.pattern.shape[0] - problem.n_eq - len(problem.ineq_lb))
         else:
@@ -151,7 +154,7 @@ class _Rows:
         self._check()
         F = self._rows(x)
         self.nfev += 1
-        if not np.all(np.isfinite(F)):
+        if not math.isfinite(F.sum()):          # NaN and inf propagate into the sum
             raise _NonFinite()
         return F
 
@@ -414,8 +417,10 @@ class _SOLNP:
         Returns (p + u, u, mu, D^2) (the last three for `multipliers`).
         """
         Z = basis[0]
-        d2 = 1.0 / (self.gap(p) + math.sqrt(_EPS)) ** 2
-        ZD = (Z.T * d2) @ Z
+        gap = self.gap(p) + math.sqrt(_EPS)
+        d2 = 1.0 / gap ** 2
+        # Z'D^2Z = X'X with X = D Z: one triangle by syrk (the lower one, which potrf reads)
+        ZD = blas.dsyrk(1.0, Z / gap[:, None], trans=1, lower=1)
         gz = Z.T @ g
         mu = max(mu / 10.0, _MU_MIN)
         for _ in range(60):
@@ -426,7 +431,7 @@ class _SOLNP:
             else:
                 u = -Z @ _pinned_solve(ZH, Z, mu * d2, gz)
             pn = p + u
-            if np.min(self.gap(pn)) > 0:
+            if strictly_inside(pn, self.lo, self.hi):
                 return pn, u, mu, d2
             mu *= 3.0
         raise _Singular("no interior step found")
