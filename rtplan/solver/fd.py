@@ -122,12 +122,32 @@ def differences(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: f
                 lb: np.ndarray, ub: np.ndarray, rows_many=None) -> np.ndarray:
     """`jacobian`'s non-zero entries only, in the order of `groups.entries`."""
     m, n = groups.shape
-    step = np.where(x + delta <= ub, delta, -delta)
-    step = np.where((step < 0) & (x - delta < lb), delta, step)
-    XP = np.repeat(x[None], groups.count, axis=0)
     pg, pc = groups.perturbed
-    XP[pg, pc] += step[pc]
-    dF = rows_many(XP) if rows_many is not None else np.array([rows_at(xp) for xp in XP]).reshape(groups.count, m)
-    dF -= F0
+    XP, step = _probe_points(x, delta, lb, ub, pg, pc, groups.count)
+    FP = rows_many(XP) if rows_many is not None else np.array([rows_at(xp) for xp in XP]).reshape(groups.count, m)
     g, r, c = groups.entries
-    return dF[g, r] / step[c]
+    return _quotients(FP, F0, g, r, c, step)
+
+
+@njit(cache=True)
+def _probe_points(x, delta, lb, ub, pg, pc, count):
+    """The probes XP[i] = x + step on group i's columns, and the steps: +delta, or -delta where
+    +delta would leave the upper bound (and -delta would not leave the lower one)."""
+    step = np.empty_like(x)
+    for j in range(x.shape[0]):
+        step[j] = delta if (x[j] + delta <= ub[j] or x[j] - delta < lb[j]) else -delta
+    XP = np.empty((count, x.shape[0]))
+    for i in range(count):
+        XP[i] = x
+    for e in range(pg.shape[0]):
+        XP[pg[e], pc[e]] += step[pc[e]]
+    return XP, step
+
+
+@njit(cache=True)
+def _quotients(FP, F0, g, r, c, step):
+    """(FP[g, r] - F0[r]) / step[c] for every entry (group g, row r, column c)."""
+    out = np.empty(g.shape[0])
+    for e in range(g.shape[0]):
+        out[e] = (FP[g[e], r[e]] - F0[r[e]]) / step[c[e]]
+    return out

@@ -145,7 +145,7 @@ class _Rows:
             self._check()
             FP = self.problem.probes(base, XP)
             self.nfev += XP.shape[0]
-            if not np.all(np.isfinite(FP)):
+            if not math.isfinite(FP.sum()):
                 raise _NonFinite()
             return FP
         return rows_many
@@ -419,12 +419,15 @@ class _SOLNP:
         Z = basis[0]
         gap = self.gap(p) + math.sqrt(_EPS)
         d2 = 1.0 / gap ** 2
-        # Z'D^2Z = X'X with X = D Z: one triangle by syrk (the lower one, which potrf reads)
+        # Z'D^2Z = X'X with X = D Z: one triangle by syrk (the lower one, which potrf reads; Z and
+        # so X are Fortran-ordered, as LAPACK made them), and every trial's matrix Fortran-ordered
+        # (ZH is symmetric, so ZH.T is ZH), so that no LAPACK call copies its argument
         ZD = blas.dsyrk(1.0, Z / gap[:, None], trans=1, lower=1)
+        ZHf = ZH.T
         gz = Z.T @ g
         mu = max(mu / 10.0, _MU_MIN)
         for _ in range(60):
-            c, info = lapack.dpotrf(ZH + mu * ZD, lower=1, clean=0)
+            c, info = lapack.dpotrf(ZHf + mu * ZD, lower=1, clean=0, overwrite_a=1)
             if info == 0:
                 w, _ = lapack.dpotrs(c, gz, lower=1)
                 u = -Z @ w
