@@ -527,7 +527,8 @@ class _SOLNP:
                     blas.dger(-1.0 / sHs, Hd, Hd, a=Hs.T, overwrite_a=True)
                     blas.dger(1.0 / sy, dg, dg, a=Hs.T, overwrite_a=True)
                     a, c2 = Z.T @ Hd, Z.T @ dg
-                    ZH = ZH - np.outer(a, a) / sHs + np.outer(c2, c2) / sy
+                    ZH = blas.dger(-1.0 / sHs, a, a, a=ZH.T, overwrite_a=True).T
+                    ZH = blas.dger(1.0 / sy, c2, c2, a=ZH.T, overwrite_a=True).T
             try:
                 pn, u, mu, d2 = self.step(p, g, ZH, basis, mu)
             except _NotPositiveDefinite:
