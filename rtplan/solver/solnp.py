@@ -21,19 +21,23 @@ Subproblem (`_subproblem`, Robinson's linearly constrained Lagrangian):
      three-point line search on the merit function.
 
 What we changed against Rsolnp and pysolnp (the numbers are on the paper-like phases):
-  * Derivatives come from grouped forward differences (`fd.jacobian`): the Jacobian of the
+  * Derivatives come from grouped forward differences (`fd.differences`): the Jacobian of the
     objective's elements and of every constraint from 2q + 1 probes instead of n, and the
     gradient of the augmented Lagrangian follows from it analytically,
         grad L = [0; grad f - (J - A)'(y - 2 rho r)],
     where SOLNP differences L itself one variable at a time.  A problem with `probes` gets all
     of a Jacobian's probe points in one call (the planner evaluates them in one kernel call and
     may linearise costly terms about the base point: its collision cost).
-  * Dense algebra through LAPACK and BLAS, never an explicit inverse: the interior step is solved
-    in the null space of A (one Householder QR of A' per subproblem, pivoted only when A is
-    near rank-deficient; Z = Q [0; I] by ormqr; then per Levenberg trial only a Cholesky of the
-    (N - m)-square reduced matrix), the phase-1 system by Cholesky of A D^2 A' (formed by a
-    sparse product; least squares as the fallback for a rank-deficient A), BFGS updates in place
-    (ger), and a minor iteration's gradient from the sparse Jacobian.
+  * Linear algebra for the structure, never an explicit inverse: the interior step is solved in
+    the null space of A, one basis per subproblem - from a sparse LU of the block of A in the
+    problem's basic variables (`Problem.basic`, a transcription's states) and a QR of the
+    resulting N x (N - m) basis, or else from a Householder QR of the dense A' (pivoted only when
+    A is near rank-deficient) - and then per Levenberg trial only a Cholesky of the (N - m)-square
+    reduced matrix (its Z'D^2Z by syrk); the phase-1 system by Cholesky of A D^2 A' (formed over
+    A's sparse columns; least squares as the fallback for a rank-deficient A); BFGS updates of H
+    and Z'HZ in place (ger); a minor iteration's gradient from the Jacobian's entries; the merit,
+    the interior test and the probe points in small Numba kernels (`jit`), where NumPy's call
+    overhead exceeded the arithmetic.
   * The BFGS matrix may start from the problem's own curvature (`Problem.hessian0`, e.g. the exact
     Hessian of an objective's quadratic terms plus I) instead of I.
   * Warm starts: the `Solution` carries multipliers, Hessian, mu, rho and slacks
