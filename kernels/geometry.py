@@ -244,6 +244,19 @@ def barrier_factor(sd, W2, q_inf, eps=1e-3):
 
 
 @njit(cache=True)
+def _barrier_add(prod, logs, lin, sd, W2, q_inf):
+    """(prod, logs, lin) with the barrier at sd added (`barrier_factor`): the product of factors
+    folded into logs before it can underflow (a sample has at most bodies x obstacles pairs, each
+    factor >= 1e-4)."""
+    f, l = barrier_factor(sd, W2, q_inf)
+    prod *= f
+    if prod < 1e-250:
+        logs += math.log(prod)
+        prod = 1.0
+    return prod, logs, lin + l
+
+
+@njit(cache=True)
 def _barrier_total(prod, logs, lin, W1):
     """The barrier sum accumulated as (product of factors, logarithms taken so far, linear part)."""
     return lin - W1 * (logs + math.log(prod))
@@ -865,12 +878,7 @@ def _collision_cost(states, a, d, back, front, width, V, offs, edges, centres, r
                                                        reach, hint[m, b, o])
                 else:
                     sd = rect_obstacle_distance(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o], reach)
-                f, l = barrier_factor(sd - margin, W2, q_inf)
-                prod *= f
-                lin += l
-                if prod < 1e-250:
-                    logs += math.log(prod)
-                    prod = 1.0
+                prod, logs, lin = _barrier_add(prod, logs, lin, sd - margin, W2, q_inf)
         out[m] = _barrier_total(prod, logs, lin, W1) + _self_cost(fr, states[m], q_inf, art_lim, self_margin, exempt)
 
 
@@ -1010,12 +1018,7 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
                         gx += slope * dx
                         gy += slope * dy
                         gt += slope * dt
-                    f_b, l_b = barrier_factor(sd - margin, W2, q_inf)
-                    prod *= f_b
-                    lin_part += l_b
-                    if prod < 1e-250:
-                        logs += math.log(prod)
-                        prod = 1.0
+                    prod, logs, lin_part = _barrier_add(prod, logs, lin_part, sd - margin, W2, q_inf)
                 gp[b, 0] = gx
                 gp[b, 1] = gy
                 gp[b, 2] = gt

@@ -24,6 +24,19 @@ def _twin(cx, cy, th, L, W, B):
     return ref.signed_distance(rect(cx, cy, th, L, W), B)
 
 
+def _assert_central_differences(g, cx, cy, th, L, W, B, h=1e-6):
+    """g = d sd / d(cx, cy, theta) of the L x W rectangle and polygon B, against central
+    differences of the shapely twin where it is smooth (the one-sided differences agree)."""
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = h
+        f0 = _twin(cx, cy, th, L, W, B)
+        fp = _twin(cx + d[0], cy + d[1], th + d[2], L, W, B)
+        fm = _twin(cx - d[0], cy - d[1], th - d[2], L, W, B)
+        assume(abs((fp - f0) - (f0 - fm)) < 1e-9)          # smooth here
+        assert g[i] == pytest.approx((fp - fm) / (2 * h), abs=1e-5)
+
+
 @settings(max_examples=300, deadline=None)
 @given(pose=poses, B=convex_polygons(), cap=st.sampled_from([np.inf, 1.0, 10.1]))
 def test_feature_distance_is_the_distance(pose, B, cap):
@@ -49,15 +62,7 @@ def test_pose_gradient_matches_central_differences_of_the_shapely_twin(pose, B):
     for dx, dy, dt in ((1e-7, 0, 0), (-1e-7, 0, 0), (0, 1e-7, 0), (0, -1e-7, 0), (0, 0, 1e-7), (0, 0, -1e-7)):
         assume(feature(cx + dx, cy + dy, th + dt)[1] == feat)
     g = K.rect_obstacle_gradient(cx, cy, math.cos(th), math.sin(th), L / 2, W / 2, o.V, o.edges, feat)
-    h = 1e-6
-    for i in range(3):
-        d = np.zeros(3)
-        d[i] = h
-        f0 = _twin(cx, cy, th, L, W, B)
-        fp = _twin(cx + d[0], cy + d[1], th + d[2], L, W, B)
-        fm = _twin(cx - d[0], cy - d[1], th - d[2], L, W, B)
-        assume(abs((fp - f0) - (f0 - fm)) < 1e-9)          # smooth here
-        assert g[i] == pytest.approx((fp - fm) / (2 * h), abs=1e-5)
+    _assert_central_differences(g, cx, cy, th, L, W, B)
 
 
 @settings(max_examples=400, deadline=None)
@@ -238,12 +243,4 @@ def test_rectangle_pair_gradient_matches_central_differences(pose, other, cap):
     assume(abs(sd) > 1e-3)
     for dx, dy, dt in ((1e-7, 0, 0), (-1e-7, 0, 0), (0, 1e-7, 0), (0, -1e-7, 0), (0, 0, 1e-7), (0, 0, -1e-7)):
         assume(np.allclose(grad(cx + dx, cy + dy, th + dt)[1:], g, atol=1e-4))
-    h = 1e-6
-    for i in range(3):
-        d = np.zeros(3)
-        d[i] = h
-        f0 = _twin(cx, cy, th, L, W, B)
-        fp = _twin(cx + d[0], cy + d[1], th + d[2], L, W, B)
-        fm = _twin(cx - d[0], cy - d[1], th - d[2], L, W, B)
-        assume(abs((fp - f0) - (f0 - fm)) < 1e-9)          # smooth here
-        assert g[i] == pytest.approx((fp - fm) / (2 * h), abs=1e-5)
+    _assert_central_differences(g, cx, cy, th, L, W, B)

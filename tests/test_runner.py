@@ -58,12 +58,14 @@ def test_budget_exhausted_names_the_phase(paper_like):
 
 @pytest.mark.parametrize("backend", ["solnp", "pysolnp"])
 def test_nan_in_a_kernel_fails_that_phase(paper_like, monkeypatch, backend):
-    real = transcription.OCP.elements
+    real = transcription.OCP._rows_at
 
-    def poisoned(self, z):          # OCP.evaluate sums these elements, so both backends see the NaN
-        e, eq, ineq = real(self, z)
-        return (e * np.nan if self.zero_end_speed and self.obstacles is None else e), eq, ineq   # Phase 3 only
-    monkeypatch.setattr(transcription.OCP, "elements", poisoned)
+    def poisoned(self, z, full=False):   # every row of every point comes from here, for both backends
+        F = real(self, z, full)
+        if self.zero_end_speed and self.obstacles is None:                      # Phase 3 only
+            F[:self.nodes] *= np.nan
+        return F
+    monkeypatch.setattr(transcription.OCP, "_rows_at", poisoned)
     res = runner.plan(paper_like, FAST.with_backend(backend))
     assert res.status == "failed"
     assert res.message == "phase 3 (velocity profile): a kernel returned NaN or inf"
