@@ -223,12 +223,10 @@ def barrier(sd, W1, W2, q_inf, eps=1e-3):
     sd >= W2: 0;   eps < sd < W2: -W1 log(sd / W2);
     sd <= eps: -W1 log(eps / W2) + q_inf (eps - sd)   (q_inf per metre of penetration).
     Continuous everywhere, so a forward difference across the obstacle boundary stays bounded.
+    (The branches live in `barrier_factor`.)
     """
-    if sd >= W2:
-        return 0.0
-    if sd > eps:
-        return -W1 * math.log(sd / W2)
-    return -W1 * math.log(eps / W2) + q_inf * (eps - sd)
+    f, l = barrier_factor(sd, W2, q_inf, eps)
+    return -W1 * math.log(f) + l
 
 
 @njit(cache=True)
@@ -1001,20 +999,20 @@ def collision_linearisation(S, a, d, back, front, width, V, offs, edges, centres
                     if hx * hx + hy * hy >= far * far:
                         feat[k, m, b, o] = FEATURE_NONE
                         continue
+                    rect = frames[o, 4] > 0.0
                     dx = dy = dt = 0.0
-                    if frames[o, 4] > 0.0:
+                    f = FEATURE_NONE                           # rectangles need no hint: the closed form is exact
+                    if rect:
                         sd, dx, dy, dt = rect_rect_gradient(cx, cy, ex, ey, hl, hw, frames[o, 0], frames[o, 1],
                                                             frames[o, 2], frames[o, 3], frames[o, 4], frames[o, 5], reach)
-                        feat[k, m, b, o] = FEATURE_NONE        # no hint needed: the closed form is exact
-                        slope = barrier_slope(sd - margin, W1, W2, q_inf)
                     else:
                         sd, f = rect_obstacle_feature(cx, cy, ex, ey, hl, hw, V, edges, offs[o], offs[o + 1] - offs[o],
                                                       reach)
-                        feat[k, m, b, o] = f
-                        slope = barrier_slope(sd - margin, W1, W2, q_inf)
-                        if slope != 0.0:
-                            dx, dy, dt = rect_obstacle_gradient(cx, cy, ex, ey, hl, hw, V, edges, f)
+                    feat[k, m, b, o] = f
+                    slope = barrier_slope(sd - margin, W1, W2, q_inf)
                     if slope != 0.0:
+                        if not rect:
+                            dx, dy, dt = rect_obstacle_gradient(cx, cy, ex, ey, hl, hw, V, edges, f)
                         gx += slope * dx
                         gy += slope * dy
                         gt += slope * dt

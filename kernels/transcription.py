@@ -72,8 +72,7 @@ def rows_into(X, U, T, E, q, track, ref_xy, w, w_art, goal, a, d, back, front, w
 @njit(cache=True)
 def probe_rows(base, ZP, layout, u1_nodes, seg_intervals, of_interval, T_fixed, h_fixed, k_lo, k_hi, X, U,
                ref_E, ref_q, ref_S, grad, q_obs, near, nsub, d0, tau, a, d, back, front, width, q_inf, art_lim,
-               self_margin,
-               exempt, track, ref_xy, w, w_art, goal, FP):
+               self_margin, exempt, track, ref_xy, w, w_art, goal, FP):
     """FP[p] = the rows (`rows_into`) at each probe ZP[p] of `base`, from base's per-interval end
     states ref_E and collision costs ref_q: the intervals a probe moves are re-integrated, their
     collision cost expanded about base's sub-step states ref_S (`collision_probe` with base's
@@ -134,8 +133,8 @@ def evaluate_rows(z, full, layout, u1_nodes, seg_intervals, of_interval, T_fixed
     kk = ks[:m]
     ends_at(X, U, h, nsub, d0, tau, a, d, kk, E, S)
     if collide:
-        interval_collision_cost(S, kk, a, d, back, front, width, V, offs, edges, centres, radii, frames, margin, W1, W2, q_inf,
-                                art_lim, self_margin, exempt, q, hint)
+        interval_collision_cost(S, kk, a, d, back, front, width, V, offs, edges, centres, radii, frames, margin, W1, W2,
+                                q_inf, art_lim, self_margin, exempt, q, hint)
     if r < 0:
         i = ring[1]
         ref_z[i] = z

@@ -11,10 +11,10 @@ each of those rows depends on.  rtplan's SOLNP then differences whole groups of 
 one vector each) at every finite-difference probe XP[i] of a point `base` it was evaluated at, in
 one call, and may linearise costly parts of the rows about base to first order (an error below
 the difference's own truncation error); `rows(x)`, where given, returns `elements`' three parts
-as one vector (saving their split and concatenation at every point).  `basic`, where given, names n_eq variables in which the
-equalities' Jacobian is a nonsingular square block (a transcription's states: each defect has
-its own next state); rtplan's SOLNP then finds the null space of the linearised constraints from
-a sparse LU of that block instead of a dense QR.
+as one vector (saving their split and concatenation at every point).  `basic`, where given,
+names n_eq variables in which the equalities' Jacobian is a nonsingular square block (a
+transcription's states: each defect has its own next state); rtplan's SOLNP then finds the null
+space of the linearised constraints from a sparse LU of that block instead of a dense QR.
 
 Backends, one module each:  "solnp" (`solnp.py`, ours)  and  "pysolnp" (`pysolnp_backend.py`, the
 reference).

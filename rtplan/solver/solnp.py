@@ -121,11 +121,8 @@ class _Rows:
         self.problem = problem
         self.deadline, self.should_stop = deadline, should_stop
         self.nfev = 0
-        if problem.rows is not None and problem.elements is not None:
-            self._rows = problem.rows
-            self.n_el = int(problem.pattern.shape[0] - problem.n_eq - len(problem.ineq_lb))
-        elif problem.elements is not None:
-            self._rows = lambda x: np.concatenate(problem.elements(x))
+        if problem.elements is not None:
+            self._rows = problem.rows or (lambda x: np.concatenate(problem.elements(x)))
             self.n_el = int(problem.pattern.shape[0] - problem.n_eq - len(problem.ineq_lb))
         else:
             self._rows = lambda x: _concat(problem.evaluate(x))
@@ -238,14 +235,14 @@ class _SOLNP:
         (`jit.merit_on_line`); A p = Ap0 + alpha Au where the caller has them (the line search's
         points lie on one line), else A p is computed."""
         if Ap0 is None:
-            Ap0 = st.A @ p if self.m else self._zero_eq
+            Ap0 = st.A @ p
             Au, alpha = Ap0, 0.0
         return merit_on_line(F, p, self.n_el, self.m_eq, st.sc, Ap0, Au, alpha, st.b, st.y, st.rho, st.sf)
 
     def derivatives(self, p: np.ndarray, F: np.ndarray, sf: float, sc: np.ndarray,
-                    full: bool = True) -> tuple[np.ndarray, np.ndarray | sp.csr_matrix]:
+                    full: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(grad f, dc/dp), both over p = [s; x] and scaled, from one grouped Jacobian at p (dc/dp
-        dense, and in `self.A_sparse` sparse, overwritten by the next call); with `full` False
+        dense, and in `self._As` sparse, overwritten by the next call); with `full` False
         the constraints' Jacobian in x only, as the values of its entries at (_con_r, _con_c)
         (the slack columns are -I in every linearisation, so a minor iteration's gradient does
         not need them)."""
@@ -262,7 +259,6 @@ class _SOLNP:
         A[self._con_r, mi + self._con_c] = entries
         A[self.m_eq:, :mi] -= np.eye(mi)
         self._As.data[:] = np.concatenate([entries, np.full(mi, -1.0)])[self._As_order]
-        self.A_sparse = self._As
         return g, A
 
     def slacks(self, ineq: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -332,7 +328,7 @@ class _SOLNP:
                     N_rows=ar[~inb], N_cols=posn[ac[~inb]], N_from=entry[np.flatnonzero(~inb)])
 
     def _basic_null_space(self):
-        """`null_space` from the basic block B of the sparse A (`self.A_sparse`): the basis
+        """`null_space` from the basic block B of the sparse A (`self._As`): the basis
         [-B^-1 N; I] of {A u = 0} (one sparse LU of B, SuperLU), orthonormalised by a QR of that
         N x (N - m) matrix; lsq(v) solves B'y = w_B for the part w = v - ZZ'v of v in the range of
         A', which is the least-squares solution when A has full row rank.  Twice as fast as the
@@ -454,7 +450,7 @@ class _SOLNP:
         tol = self.tol
         alp = [0.0, 0.0, 1.0]
         pts = [p, p, pn]
-        Ap0, Au = (st.A @ p, st.A @ (pn - p)) if self.m else (None, None)
+        Ap0, Au = st.A @ p, st.A @ (pn - p)
         Fs = [F_p, F_p, self.rows(pn[self.m_in:])]
         sob = [j, j, self.merit(Fs[2], pn, st, Ap0, Au, 1.0)]
         go = 1.0
@@ -498,7 +494,7 @@ class _SOLNP:
         b = A @ p - c
         need_grad = False
         if self.m and np.max(np.abs(c)) >= tol:
-            p = self.phase1(p, A, self.A_sparse, c)
+            p = self.phase1(p, A, self._As, c)
             b = A @ p
             F = self.rows(p[self.m_in:])
             need_grad = True
