@@ -215,9 +215,9 @@ def test_the_reverse_law_stabilises_a_trailer_that_jackknifes_open_loop(which):
     """Backwards along a straight line from 0.5 m off it with 0.25 rad of articulation: with the
     feedback law the trailer comes onto the line straight; with the wheel held straight it
     jackknifes.  Integrated here with reference.rhs, the law's answer held for 0.1 s."""
-    from rtplan.scenarios.hard import _Params
+    from rtplan.scenarios.hard import vehicle_model
     v = reverse._vehicle(np.random.default_rng(3), which)
-    p = _Params.of(v)
+    p = vehicle_model(v)
     ref = reverse._Reference(np.zeros(2), 0.0, [(120.0, 0.0)])     # the trailer backs along +x
     law = reverse._tracker_for(p, ref, -0.8)
     a, d, *_ = _geometry({"vehicle": v})

@@ -22,7 +22,9 @@ width, this one *drives* the corridor first, so that a forward plan is known to 
        onto the kerb lane, entered forward along the kerb direction;
    and a final straight of twice the vehicle's length plus 3 m, which straightens the trailers.
    The program is integrated with RK4 (first-order hold controls at 0.1 s nodes, 0.02 s steps): the
-   general N-trailer model of formats.md.  The result is a plan (`witness_plan`) that
+   general N-trailer model of formats.md, by the planner's own kernel (rtplan.kernels.rk4_interval)
+   on the planner's own reading of the vehicle (rtplan.scenario.Vehicle); footprints are
+   rtplan.kernels.footprints.  The result is a plan (`witness_plan`) that
    ../shared/tools/verify_plan.py can check like any other.
 4. Checks on the witness: steering and articulation within their bounds (articulation with 0.05 rad
    to spare), no two bodies closer than 0.05 m at any node (self-collision).  A failed check
@@ -59,6 +61,9 @@ import shapely
 import shapely.affinity
 import shapely.geometry
 
+from .. import kernels as K
+from ..scenario import SCHEMA, Vehicle, parse_scenario
+
 SLOTS = ("perpendicular", "angled", "parallel")
 DT_NODE = 0.1           # witness node spacing [s]
 SUBSTEPS = 5            # RK4 steps per node
@@ -83,7 +88,8 @@ class HardYard:
 # ---------------------------------------------------------------------------------------------
 # 1. vehicle and 2. start
 
-def _vehicle(rng: np.random.Generator, n: int) -> dict:
+def drawbar_vehicle(rng: np.random.Generator, n: int) -> dict:
+    """The [vehicle] table of step 1: a truck and n drawbar trailers."""
     truck = {"wheelbase": round(float(rng.uniform(2.0, 3.5)), 3), "hitch_offset": round(float(rng.uniform(0.3, 1.2)), 3),
              "front_overhang": round(float(rng.uniform(0.5, 1.0)), 3), "rear_overhang": 0.0,
              "width": round(float(rng.uniform(1.6, 2.0)), 3)}
@@ -110,62 +116,35 @@ def _vehicle(rng: np.random.Generator, n: int) -> dict:
             "truck": truck, "trailers": trailers}
 
 
-@dataclass(frozen=True)
-class _Params:
-    tau: float
-    max_steer: float
-    max_art: float
-    d0: float
-    a: tuple        # a[0] the truck's hitch offset, a[i] trailer i's
-    d: tuple
-    bodies: tuple   # (back, front, width) per body
-    rides_over: tuple = ()  # per trailer: True for a fifth-wheel coupling (it may overlap the body ahead)
-
-    @staticmethod
-    def of(v: dict) -> "_Params":
-        t, trs = v["truck"], v["trailers"]
-        return _Params(v["steer_time_constant"], v["max_steer"], v["max_articulation"], t["wheelbase"],
-                       tuple([t["hitch_offset"]] + [x["hitch_offset"] for x in trs]), tuple(x["length"] for x in trs),
-                       tuple([(t["rear_overhang"], t["wheelbase"] + t["front_overhang"], t["width"])]
-                             + [(x["rear_overhang"], x["front_overhang"], x["width"]) for x in trs]),
-                       tuple(x.get("coupling", "drawbar") == "fifth_wheel" for x in trs))
-
-    def straight_extent(self) -> tuple[float, float]:
-        """(rear, front): how far the straightened vehicle reaches behind and ahead of R0."""
-        behind, rear = 0.0, self.bodies[0][0]
-        for i, d in enumerate(self.d):
-            behind += self.a[i] + d
-            rear = max(rear, behind + self.bodies[i + 1][0])
-        return rear, self.bodies[0][1]
+def vehicle_model(v: dict) -> Vehicle:
+    """The planner's own reading of a generated [vehicle] table: rtplan.scenario's `Vehicle`
+    (the kernels' parameter arrays), parsed from a document that holds nothing else of note."""
+    n = len(v["trailers"])
+    doc = {"schema": SCHEMA, "vehicle": v, "start": {"x": 0.0, "y": 0.0, "heading": 0.0, "articulation": [0.0] * n},
+           "goal": {"x": 0.0, "y": 0.0, "length": 1e3, "width": 1e3}}
+    return parse_scenario(doc).vehicle
 
 
-def body_polygons(p: _Params, s: np.ndarray) -> list[shapely.Polygon]:
-    """The truck's and each trailer's rectangle at state s = [x, y, steer, heading, phi_1..phi_N]."""
-    axle, th, out = np.array(s[:2], float), float(s[3]), []
-    for i, (back, front, width) in enumerate(p.bodies):
-        if i > 0:
-            hitch = axle - p.a[i - 1] * np.array([math.cos(th), math.sin(th)])
-            th -= float(s[3 + i])
-            axle = hitch - p.d[i - 1] * np.array([math.cos(th), math.sin(th)])
-        e = np.array([math.cos(th), math.sin(th)])
-        n = np.array([-e[1], e[0]]) * width / 2
-        out.append(shapely.Polygon([axle - back * e - n, axle + front * e - n, axle + front * e + n, axle - back * e + n]))
-    return out
+def body_polygons(p: Vehicle, s: np.ndarray) -> list[shapely.Polygon]:
+    """The truck's and each trailer's rectangle at state s = [x, y, steer, heading, phi_1..phi_N]
+    (rtplan.kernels.footprints)."""
+    return list(shapely.polygons(K.footprints(np.asarray(s, float), p.a, p.d, p.back, p.front, p.width)))
 
 
-def _self_clear(polys: list[shapely.Polygon], gap: float, rides_over: tuple = ()) -> bool:
+def self_clear(polys: list[shapely.Polygon], gap: float, rides_over=()) -> bool:
     """No two bodies closer than `gap`, but a fifth-wheel trailer (rides_over[i]: trailer i + 1
-    rides over body i) and the body that tows it, which overlap by design (formats.md)."""
+    rides over body i, `Vehicle.fifth_wheel`) and the body that tows it, which overlap by design
+    (formats.md)."""
     return all(polys[i].distance(polys[j]) >= gap for i in range(len(polys)) for j in range(i + 1, len(polys))
                if not (j == i + 1 and i < len(rides_over) and rides_over[i]))
 
 
-def _start(rng: np.random.Generator, p: _Params) -> np.ndarray:
+def _start(rng: np.random.Generator, p: Vehicle) -> np.ndarray:
     n = len(p.d)
     for _ in range(50):
         s = np.array([0.0, 0.0, float(rng.uniform(-0.15, 0.15)), float(rng.uniform(-math.pi, math.pi))]
                      + [float(rng.uniform(-0.35, 0.35)) for _ in range(n)])
-        if _self_clear(body_polygons(p, s), SELF_GAP):
+        if self_clear(body_polygons(p, s), SELF_GAP):
             return s
     s[4:] = 0.0
     return s
@@ -174,23 +153,7 @@ def _start(rng: np.random.Generator, p: _Params) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # 3. the witness: a control program, integrated
 
-def _rhs(p: _Params, s: np.ndarray, u1: float, u2: float) -> np.ndarray:
-    ds = np.empty_like(s)
-    th, steer = s[3], s[2]
-    ds[0], ds[1] = u1 * math.cos(th), u1 * math.sin(th)
-    ds[2] = (u2 - steer) / p.tau
-    w, v = u1 * math.tan(steer) / p.d0, u1
-    ds[3] = w
-    for i, d in enumerate(p.d):
-        phi, a = s[4 + i], p.a[i]
-        w_i = (v * math.sin(phi) - a * w * math.cos(phi)) / d
-        v_i = v * math.cos(phi) + a * w * math.sin(phi)
-        ds[4 + i] = w - w_i
-        w, v = w_i, v_i
-    return ds
-
-
-def _program(rng: np.random.Generator, p: _Params, slot: str, length: float) -> tuple[list, list, float, float]:
+def _program(rng: np.random.Generator, p: Vehicle, slot: str, length: float) -> tuple[list, list, float, float]:
     """The control program: knots (t, steer command) and (t, speed), both piecewise linear; the
     side (+1 left, -1 right) the slot manoeuvre turns to, and the time it begins (the aisle's end)."""
     n = len(p.d)
@@ -240,7 +203,7 @@ def _program(rng: np.random.Generator, p: _Params, slot: str, length: float) -> 
     return steer_knots, speed_knots, side, t_slot
 
 
-def _integrate(p: _Params, s0: np.ndarray, steer_knots: list, speed_knots: list) -> dict:
+def _integrate(p: Vehicle, s0: np.ndarray, steer_knots: list, speed_knots: list) -> dict:
     t_end = speed_knots[-1][0]
     t = np.arange(0.0, t_end + 1e-9, DT_NODE)
     if t[-1] < t_end - 1e-9:
@@ -254,29 +217,24 @@ def _integrate(p: _Params, s0: np.ndarray, steer_knots: list, speed_knots: list)
     return {"t": t, "X": X, "U": U}
 
 
-def rk4_interval(p: _Params, s: np.ndarray, u_a: np.ndarray, u_b: np.ndarray, dt: float) -> np.ndarray:
+def rk4_interval(p: Vehicle, s: np.ndarray, u_a: np.ndarray, u_b: np.ndarray, dt: float) -> np.ndarray:
     """The state `dt` after s under controls that move linearly from u_a to u_b (first-order
-    hold between two nodes): SUBSTEPS classical RK4 steps."""
-    h = dt / SUBSTEPS
-    for j in range(SUBSTEPS):
-        f = lambda tau: u_a + (u_b - u_a) * tau
-        a0, am, a1 = f(j / SUBSTEPS), f((j + 0.5) / SUBSTEPS), f((j + 1) / SUBSTEPS)
-        k1 = _rhs(p, s, *a0)
-        k2 = _rhs(p, s + h / 2 * k1, *am)
-        k3 = _rhs(p, s + h / 2 * k2, *am)
-        k4 = _rhs(p, s + h * k3, *a1)
-        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return s
+    hold between two nodes): SUBSTEPS classical RK4 steps of rtplan.kernels.rk4_interval."""
+    s = np.asarray(s, float)
+    out, subs = np.empty(s.shape[0]), np.empty((SUBSTEPS, s.shape[0]))
+    K.rk4_interval(s, np.asarray(u_a, float), np.asarray(u_b, float), float(dt), SUBSTEPS, p.d0, p.tau, p.a, p.d,
+                   out, subs)
+    return out
 
 
-def _witness_problems(p: _Params, w: dict) -> list[str]:
+def _witness_problems(p: Vehicle, w: dict) -> list[str]:
     X = w["X"]
     out = []
     if np.max(np.abs(X[:, 2])) > p.max_steer:
         out.append("steering beyond its bound")
-    if X.shape[1] > 4 and np.max(np.abs(X[:, 4:])) > p.max_art - ART_SPARE:
-        out.append(f"articulation {np.max(np.abs(X[:, 4:])):.3f} rad beyond {p.max_art - ART_SPARE:.3f}")
-    if X.shape[1] > 4 and not all(_self_clear(body_polygons(p, s), SELF_GAP) for s in X[::2]):
+    if X.shape[1] > 4 and np.max(np.abs(X[:, 4:])) > p.max_articulation - ART_SPARE:
+        out.append(f"articulation {np.max(np.abs(X[:, 4:])):.3f} rad beyond {p.max_articulation - ART_SPARE:.3f}")
+    if X.shape[1] > 4 and not all(self_clear(body_polygons(p, s), SELF_GAP) for s in X[::2]):
         out.append("two bodies come closer than the self-collision gap")
     return out
 
@@ -299,7 +257,8 @@ def irregular_polygon(rng: np.random.Generator, centre, size: tuple[float, float
     return shapely.affinity.translate(shapely.box(-1, -1, 1, 1), float(centre[0]), float(centre[1]))
 
 
-def _rect(c, e, length: float, width: float) -> shapely.Polygon:
+def rect(c, e, length: float, width: float) -> shapely.Polygon:
+    """The rectangle centred on c, `length` along the unit vector e and `width` across it."""
     e = np.asarray(e, float)
     n = np.array([-e[1], e[0]])
     c = np.asarray(c, float)
@@ -338,17 +297,17 @@ def _slot_obstacles(rng, slot: str, side: float, goal: dict, aisle_dir, keep, gw
             if step is None:
                 break
             c = g + k * step * u + e * float(rng.uniform(-0.5, 0.5))
-            box = _rect(c, e, goal["length"] - float(rng.uniform(0.0, 1.5)), gw_pitch - float(rng.uniform(0.6, 1.2)))
+            box = rect(c, e, goal["length"] - float(rng.uniform(0.0, 1.5)), gw_pitch - float(rng.uniform(0.6, 1.2)))
             out.append((box, (np.sign(k) * n, e), 3.0))
         kerb_c = g + e * (hl + 0.5 + float(rng.uniform(0.2, 0.8)) + 0.75)
-        out.append((_rect(kerb_c, u if step is not None else n, 5 * gw_pitch, 1.5), (e,), 3.0))
+        out.append((rect(kerb_c, u if step is not None else n, 5 * gw_pitch, 1.5), (e,), 3.0))
     else:
         kerb_c = g + side * n * (hw + float(rng.uniform(0.2, 0.6)) + 0.75)
-        out.append((_rect(kerb_c, e, goal["length"] * 3.0, 1.5), (side * n,), 2.0))
+        out.append((rect(kerb_c, e, goal["length"] * 3.0, 1.5), (side * n,), 2.0))
         for sgn in (1, -1):                  # parked vehicles at the kerb, ahead of and behind the slot
             lp, bw = float(rng.uniform(3.0, 6.0)), float(rng.uniform(1.6, min(2.2, goal["width"] - 0.3)))
             c = g + sgn * e * (hl + float(rng.uniform(0.3, 1.0)) + lp / 2) + side * n * (hw - bw / 2)
-            out.append((_rect(c, e, lp, bw), (sgn * e,), 25.0 if sgn < 0 else 3.0))
+            out.append((rect(c, e, lp, bw), (sgn * e,), 25.0 if sgn < 0 else 3.0))
     placed = []
     for poly, directions, limit in out:       # pushed along the first direction that clears it in time
         for direction in directions:
@@ -375,8 +334,8 @@ def _orient(poly: shapely.Polygon) -> list[list[float]]:
 # the family
 
 def _draw(rng: np.random.Generator, n: int, slot: str):
-    v = _vehicle(rng, n)
-    p = _Params.of(v)
+    v = drawbar_vehicle(rng, n)
+    p = vehicle_model(v)
     rear, front = p.straight_extent()
     length = rear + front
     s0 = _start(rng, p)
@@ -386,11 +345,11 @@ def _draw(rng: np.random.Generator, n: int, slot: str):
     fin = w["X"][-1]
     e = np.array([math.cos(fin[3]), math.sin(fin[3])])
     centre = fin[:2] + 0.5 * (front - rear) * e
-    maxw = max(b[2] for b in p.bodies)
+    maxw = float(np.max(p.width))
     goal = {"x": float(centre[0]), "y": float(centre[1]), "heading": float(math.atan2(e[1], e[0])),
             "length": round(length + float(rng.uniform(2.0, 3.5)), 3), "width": round(maxw + float(rng.uniform(1.0, 1.6)), 3),
             "heading_tolerance": round(float(rng.uniform(0.25, 0.5)), 3)}
-    gpoly = _rect(centre, e, goal["length"], goal["width"])
+    gpoly = rect(centre, e, goal["length"], goal["width"])
     if not all(gpoly.buffer(-GOAL_SPARE).contains(b) for b in body_polygons(p, fin)):
         problems.append("the witness's final footprint is not inside the goal")
     aisle = np.array([math.cos(_state_at(w, t_slot)[3]), math.sin(_state_at(w, t_slot)[3])])
@@ -402,7 +361,7 @@ def _state_at(w: dict, t: float) -> np.ndarray:
     return w["X"][int(np.argmin(np.abs(w["t"] - t)))]
 
 
-def witness_corridor(rng: np.random.Generator, p: _Params, X: np.ndarray, gpoly: shapely.Polygon,
+def witness_corridor(rng: np.random.Generator, p: Vehicle, X: np.ndarray, gpoly: shapely.Polygon,
                      narrow: tuple[float, float]):
     """(swept, c_narrow, c_clutter, corridor, keep): every body's footprint over the witness's
     nodes united, the corridor margin c_narrow drawn from `narrow` and the clutter margin from

@@ -9,7 +9,7 @@ motion = "any").  Like the hard family (rtplan.scenarios.hard, whose helpers thi
 1. Kind and vehicle.  `n_trailers` is 0 or 1 (drawn when None; 0 for kind = "parallel").  With no trailer the vehicle is a car (wheelbase
    2.5-3.0 m) or a van (3.0-3.8 m), steering up to 35-40 deg, and the kind is "dock" or "parallel";
    with one trailer the kind is "dock" and the vehicle a small truck with a drawbar trailer (the
-   hard family's vehicle, rtplan.scenarios.hard._vehicle) or a tractor with a fifth-wheel
+   hard family's vehicle, rtplan.scenarios.hard.drawbar_vehicle) or a tractor with a fifth-wheel
    semi-trailer (coupling = "fifth_wheel", kingpin 0.2-0.5 m ahead of the rear axle, trailer
    6.5-8.5 m from the kingpin to its axles, 11-14 m long, like examples/semi_trailer_forward.toml).
 2. Start.  R0 anywhere, any heading, a small steering angle; a trailer within +-0.2 rad.
@@ -79,9 +79,10 @@ import numpy as np
 import shapely
 import shapely.affinity
 
-from .hard import (ART_SPARE, ATTEMPTS, DT_NODE, GOAL_SPARE, SELF_GAP, _Params, _rect, _self_clear,
-                   _vehicle as _drawbar_vehicle, body_polygons, rk4_interval, scatter_clutter, shift_to_origin,
-                   witness_corridor, witness_plan, workspace_around, yard_document)
+from ..scenario import Vehicle
+from .hard import (ART_SPARE, ATTEMPTS, DT_NODE, GOAL_SPARE, SELF_GAP, body_polygons, drawbar_vehicle, rect,
+                   rk4_interval, scatter_clutter, self_clear, shift_to_origin, vehicle_model, witness_corridor,
+                   witness_plan, workspace_around, yard_document)
 
 __all__ = ["KINDS", "VEHICLES", "ReverseYard", "reverse_yard", "reverse_scenario", "reverse_scenarios", "witness_plan"]
 
@@ -143,7 +144,7 @@ def _vehicle(rng: np.random.Generator, kind_of_vehicle: str) -> dict:
         return _car(rng, kind_of_vehicle == "van")
     if kind_of_vehicle == "semi":
         return _semi(rng)
-    return _drawbar_vehicle(rng, 1)
+    return drawbar_vehicle(rng, 1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -153,7 +154,7 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def _tracked_pose(p: _Params, s: np.ndarray) -> tuple[np.ndarray, float]:
+def _tracked_pose(p: Vehicle, s: np.ndarray) -> tuple[np.ndarray, float]:
     """The last body's axle point and heading (R0 and theta0 without a trailer)."""
     pt, th = np.array(s[:2], float), float(s[3])
     for i, d in enumerate(p.d):
@@ -214,7 +215,7 @@ class _ReverseTracker:
     K = d0 (lam + 1 / d) / (1 + a cos(phi) / d) makes it decay at lam per metre instead.  phi_d is
     clipped well inside the articulation bound and delta inside the steering bound."""
 
-    def __init__(self, p: _Params, ref: _Reference, track_len: float, lam: float, preview: float,
+    def __init__(self, p: Vehicle, ref: _Reference, track_len: float, lam: float, preview: float,
                  phi_max: float):
         self.p, self.ref, self.L, self.lam, self.preview, self.phi_max = p, ref, track_len, lam, preview, phi_max
         self.i = 0
@@ -232,7 +233,7 @@ class _ReverseTracker:
         e_y, e_psi, i = self.errors(s)
         ahead = min(len(self.ref.kappa) - 1, i + int(self.preview / self.ref.DS))
         kappa = self.ref.kappa[ahead] - e_y / self.L ** 2 - 2 * math.sin(e_psi) / self.L
-        if not p.d:
+        if not p.n_trailers:
             kappa = float(np.clip(kappa, -math.tan(self.steer_max) / p.d0, math.tan(self.steer_max) / p.d0))
             return float(math.atan(-p.d0 * kappa))
         d, a, phi = p.d[0], p.a[0], float(s[4])
@@ -272,7 +273,7 @@ def _start_witness(s0: np.ndarray) -> dict:
     return {"t": [0.0], "X": [np.array(s0, float)], "U": [np.array([0.0, float(s0[2])])], "cusps": [], "sign": 0.0}
 
 
-def _drive(p: _Params, w: dict, leg: _Leg) -> None:
+def _drive(p: Vehicle, w: dict, leg: _Leg) -> None:
     """Append one leg to the witness `w` (first-order hold at DT_NODE nodes, RK4 in between); the
     node where the direction changes is recorded as a cusp.  The leg lasts a whole number of
     nodes (its duration rounded up: the speed knots have brought it to rest by then)."""
@@ -292,9 +293,9 @@ def _drive(p: _Params, w: dict, leg: _Leg) -> None:
         w["t"].append((k0 + k) * DT_NODE)
 
 
-def _turn_radius(p: _Params, rng: np.random.Generator) -> float:
+def _turn_radius(p: Vehicle, rng: np.random.Generator) -> float:
     """Radius of the tracked point's arcs: within the vehicle's ability, with room for the law."""
-    if not p.d:
+    if not p.n_trailers:
         r_min = p.d0 / math.tan(p.max_steer - 0.12)
         return float(rng.uniform(1.15, 1.6) * r_min)
     d, a = p.d[0], p.a[0]
@@ -302,21 +303,21 @@ def _turn_radius(p: _Params, rng: np.random.Generator) -> float:
     return float((d * math.cos(phi) + a) / math.sin(phi))
 
 
-def _tracker_for(p: _Params, ref: _Reference, v: float) -> _ReverseTracker:
-    if not p.d:
+def _tracker_for(p: Vehicle, ref: _Reference, v: float) -> _ReverseTracker:
+    if not p.n_trailers:
         return _ReverseTracker(p, ref, track_len=2.0, lam=0.0, preview=abs(v) * (p.tau + 0.2), phi_max=0.0)
     d = p.d[0]
     lam = 1.0 / max(1.0, 0.2 * d)
     return _ReverseTracker(p, ref, track_len=2.5 + 0.6 * d, lam=lam, preview=1.0 / lam + abs(v) * p.tau,
-                           phi_max=p.max_art - 0.3)
+                           phi_max=p.max_articulation - 0.3)
 
 
-def _forward_leg(rng: np.random.Generator, p: _Params, kind: str, length: float, side: float) -> tuple[_Leg, float]:
+def _forward_leg(rng: np.random.Generator, p: Vehicle, kind: str, length: float, side: float) -> tuple[_Leg, float]:
     """The open-loop forward leg (departure, optional free turn, the aisle past the dock or slot,
     for a dock an optional swing away from its side, to rest); and the time the aisle begins."""
     v = float(rng.uniform(1.0, 2.0))
     ramp = float(rng.uniform(1.5, 2.5))
-    r_lo = 5.0 if not p.d else (9.0 if p.d[0] < 6 else 14.0)
+    r_lo = 5.0 if not p.n_trailers else (9.0 if p.d[0] < 6 else 14.0)
     knots = [(0.0, float(rng.uniform(-0.1, 0.1)))]
     t = 2.0 + float(rng.uniform(1.0, 3.0)) / v
 
@@ -348,7 +349,7 @@ def _forward_leg(rng: np.random.Generator, p: _Params, kind: str, length: float,
     return _Leg(speed, knots), t_aisle
 
 
-def _reverse_reference(rng: np.random.Generator, p: _Params, kind: str, s: np.ndarray, side: float, aisle: float,
+def _reverse_reference(rng: np.random.Generator, p: Vehicle, kind: str, s: np.ndarray, side: float, aisle: float,
                        length: float) -> tuple[_Reference, float]:
     """The reference of the tracked point from its pose at the cusp; and the distance R0 drives
     along it (about: arcs at R0's radius)."""
@@ -356,7 +357,7 @@ def _reverse_reference(rng: np.random.Generator, p: _Params, kind: str, s: np.nd
     psi0 = th + math.pi
     radius = _turn_radius(p, rng)
     l0 = float(rng.uniform(0.0, 1.0))
-    if p.d:     # R0 turns on a wider circle than the trailer's axle
+    if p.n_trailers:     # R0 turns on a wider circle than the trailer's axle
         r0 = math.sqrt(max(radius ** 2 + p.d[0] ** 2 - p.a[0] ** 2, 1.0))
     else:
         r0 = radius
@@ -367,7 +368,7 @@ def _reverse_reference(rng: np.random.Generator, p: _Params, kind: str, s: np.nd
         pieces = [(l0, 0.0), (abs(turn) * radius, math.copysign(1.0 / radius, turn)), (settle + 40.0, 0.0)]
         drive = l0 + abs(turn) * r0 + settle
     else:       # the S moves the car sideways by its width and 1.0-1.8 m more
-        shift = p.bodies[0][2] + float(rng.uniform(1.0, 1.8))
+        shift = p.width[0] + float(rng.uniform(1.0, 1.8))
         mid = float(rng.uniform(0.0, 0.6))
         beta = math.acos(max(-1.0, 1.0 - shift / (2 * radius)))
         beta = min(beta, 0.95)
@@ -381,15 +382,15 @@ def _reverse_reference(rng: np.random.Generator, p: _Params, kind: str, s: np.nd
 # ---------------------------------------------------------------------------------------------
 # 5. checks
 
-def _witness_problems(p: _Params, max_speed: float, w: dict, kind: str, axis: float, goal_poly) -> list[str]:
+def _witness_problems(p: Vehicle, max_speed: float, w: dict, kind: str, axis: float, goal_poly) -> list[str]:
     X, U, out = w["X"], w["U"], []
     if np.max(np.abs(X[:, 2])) > p.max_steer or np.max(np.abs(U[:, 1])) > p.max_steer:
         out.append("steering beyond its bound")
     if np.max(np.abs(U[:, 0])) > max_speed:
         out.append("speed beyond its bound")
-    if X.shape[1] > 4 and np.max(np.abs(X[:, 4:])) > p.max_art - ART_SPARE:
-        out.append(f"articulation {np.max(np.abs(X[:, 4:])):.3f} rad beyond {p.max_art - ART_SPARE:.3f}")
-    if X.shape[1] > 4 and not all(_self_clear(body_polygons(p, s), SELF_GAP, p.rides_over) for s in X):
+    if X.shape[1] > 4 and np.max(np.abs(X[:, 4:])) > p.max_articulation - ART_SPARE:
+        out.append(f"articulation {np.max(np.abs(X[:, 4:])):.3f} rad beyond {p.max_articulation - ART_SPARE:.3f}")
+    if X.shape[1] > 4 and not all(self_clear(body_polygons(p, s), SELF_GAP, p.fifth_wheel) for s in X):
         out.append("two bodies come closer than the self-collision gap")
     if not w["cusps"] or U[0, 0] != 0.0 or U[-1, 0] != 0.0 or any(U[c, 0] != 0.0 for c in w["cusps"]):
         out.append("no cusp, or a non-zero speed at the start, a cusp or the end")
@@ -424,7 +425,7 @@ def _dock_obstacles(rng, goal: dict, aisle_dir: np.ndarray, aisle_point: np.ndar
     nb = [int(rng.integers(0, 3)), int(rng.integers(0, 3))]
     span = goal["width"] + 2 * pitch * max(nb) + 4.0
     depth = goal["length"]
-    back = _rect(g - e * (hl + 0.15 + 0.6), n, span, 1.2)
+    back = rect(g - e * (hl + 0.15 + 0.6), n, span, 1.2)
     out.append((back, (-e,), 3.0))
     pieces = int(rng.integers(2, 4))
     run = depth - float(rng.uniform(0.0, 1.0))
@@ -433,18 +434,18 @@ def _dock_obstacles(rng, goal: dict, aisle_dir: np.ndarray, aisle_point: np.ndar
             lo = -hl + k * run / pieces
             seg = run / pieces - 0.35
             c = g + e * (lo + seg / 2) + sgn * n * (hw + 0.15 + t_wall / 2)
-            out.append((_rect(c, e, seg, t_wall), (sgn * n,), 4.0))
+            out.append((rect(c, e, seg, t_wall), (sgn * n,), 4.0))
     for sgn, count in zip((1, -1), nb):              # parked boxes in the neighbouring bays
         for k in range(1, count + 1):
             bl = depth - float(rng.uniform(0.5, 2.5))
             bw = float(rng.uniform(vehicle_width - 0.2, vehicle_width + 0.3))
             c = g + sgn * n * k * pitch + e * (-hl + 0.3 + bl / 2)
-            out.append((_rect(c, e, bl, bw), (sgn * n, -e), 3.0))
+            out.append((rect(c, e, bl, bw), (sgn * n, -e), 3.0))
     u = np.asarray(aisle_dir, float)
     foot = aisle_point + u * float((g - aisle_point) @ u)      # the dock's foot on the aisle's line
     seg = float(rng.uniform(8.0, 14.0))
     for k in (-1, 0, 1):    # the far side of the aisle: from its line, away from the docks
-        out.append((_rect(foot + e * 0.75 + u * k * (seg + 0.4), u, seg, 1.5), (e,), 40.0))
+        out.append((rect(foot + e * 0.75 + u * k * (seg + 0.4), u, seg, 1.5), (e,), 40.0))
     return out
 
 
@@ -452,17 +453,17 @@ def _parallel_obstacles(rng, goal: dict, side: float, road_point: np.ndarray, ve
     """(polygon, push directions, limit) of a kerb slot's surroundings; side: the kerb's side of e;
     the road's lane runs through `road_point` along e."""
     g, e, n, hl, hw = _frame(goal)
-    out = [(_rect(g + side * n * (hw + 0.15 + 0.75), e, goal["length"] * 4.0, 1.5), (side * n,), 2.0)]
+    out = [(rect(g + side * n * (hw + 0.15 + 0.75), e, goal["length"] * 4.0, 1.5), (side * n,), 2.0)]
     for sgn in (1, -1):                              # parked vehicles ahead of and behind the slot
         at = hl + float(rng.uniform(0.2, 0.6))
         for _ in range(int(rng.integers(1, 3))):
             lp = float(rng.uniform(3.8, 5.2))
             bw = float(rng.uniform(1.7, min(2.1, goal["width"] - 0.2)))
             c = g + sgn * e * (at + lp / 2) + side * n * (hw - bw / 2)
-            out.append((_rect(c, e, lp, bw), (sgn * e,), 12.0))
+            out.append((rect(c, e, lp, bw), (sgn * e,), 12.0))
             at += lp + float(rng.uniform(0.6, 1.5))
     foot = road_point + e * float((g - road_point) @ e)
-    out.append((_rect(foot - side * n * 0.75, e, goal["length"] * 5.0, 1.5), (-side * n,), 20.0))   # the far kerb
+    out.append((rect(foot - side * n * 0.75, e, goal["length"] * 5.0, 1.5), (-side * n,), 20.0))   # the far kerb
     return out
 
 
@@ -510,7 +511,7 @@ def _place(candidates: list, keep: shapely.Geometry) -> list:
 # ---------------------------------------------------------------------------------------------
 # the family
 
-def _goal_around(rng: np.random.Generator, p: _Params, fin: np.ndarray, heading: float) -> tuple[dict, shapely.Polygon]:
+def _goal_around(rng: np.random.Generator, p: Vehicle, fin: np.ndarray, heading: float) -> tuple[dict, shapely.Polygon]:
     """The goal rectangle along `heading` around the final footprint (module docstring, step 6)."""
     e = np.array([math.cos(heading), math.sin(heading)])
     n = np.array([-e[1], e[0]])
@@ -521,23 +522,23 @@ def _goal_around(rng: np.random.Generator, p: _Params, fin: np.ndarray, heading:
     rear, front = p.straight_extent()
     lo, hi = along.min() - m_rear, along.max() + m_front
     hi = max(hi, lo + rear + front + 0.6)
-    width = max(across.max() - across.min() + 2 * m_side, max(b[2] for b in p.bodies) + 0.4)
+    width = max(across.max() - across.min() + 2 * m_side, float(np.max(p.width)) + 0.4)
     c = fin[:2] + e * (lo + hi) / 2 + n * (across.max() + across.min()) / 2
     goal = {"x": float(c[0]), "y": float(c[1]), "heading": float(_wrap(heading)), "length": _r(hi - lo),
             "width": _r(width), "heading_tolerance": _r(rng.uniform(0.25, 0.5))}
-    return goal, _rect(c, e, goal["length"], goal["width"])
+    return goal, rect(c, e, goal["length"], goal["width"])
 
 
 def _draw(rng: np.random.Generator, n: int, kind: str):
     """One attempt: vehicle, start, witness and goal, and the witness's problems."""
     which = ("semi" if rng.random() < 0.5 else "drawbar") if n else ("van" if rng.random() < 0.35 else "car")
     v = _vehicle(rng, which)
-    p = _Params.of(v)
+    p = vehicle_model(v)
     rear, front = p.straight_extent()
     length = rear + front
     s0 = np.array([0.0, 0.0, float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-math.pi, math.pi))]
                   + [float(rng.uniform(-0.2, 0.2)) for _ in range(n)])
-    if not _self_clear(body_polygons(p, s0), SELF_GAP, p.rides_over):
+    if not self_clear(body_polygons(p, s0), SELF_GAP, p.fifth_wheel):
         s0[4:] = 0.0
     side = float(rng.choice([-1, 1]))               # the dock's (kerb's) side of the aisle: +1 left
     fwd, t_aisle = _forward_leg(rng, p, kind, length, side)
@@ -591,7 +592,7 @@ def reverse_yard(seed: int, n_trailers: int | None = None, kind: str | None = No
     # 8. obstacles
     u = np.array([math.cos(aisle), math.sin(aisle)])
     line = X[w["aisle_node"], :2]          # a point of the aisle (road) the forward leg drove along
-    width = max(b[2] for b in p.bodies)
+    width = float(np.max(p.width))
     cands = (_dock_obstacles(rng, goal, u, line, width) if kind == "dock"
              else _parallel_obstacles(rng, goal, side, line, width))
     obstacles = [q for q in _place(cands, keep) if not q.intersects(keep)]
