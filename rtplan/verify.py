@@ -4,16 +4,32 @@ The plan's controls (first-order hold between nodes) are re-simulated from the s
 by fixed-step RK4 of the N-trailer model with steps of at most 5 ms that end on every node and
 every sample time (`kernels.simulate_at`; it agrees with DOP853 at rtol = atol = 1e-9 to 1e-6 m
 on the paper-like plan and is 200 times faster; the tests keep DOP853 as its reference).
-Every `dt` seconds each body rectangle is checked with exact polygon tests (shapely) against every
-obstacle, the workspace and the other bodies (but a fifth-wheel trailer and the body that tows it,
-`Vehicle.self_exempt`, which only the articulation bound limits); then the final footprint must lie
-in the goal area, the final heading within tolerance, speed zero at both ends, every bound must
-hold, and the planned nodes may drift at most `max_drift` from the re-simulated motion.  The same
-rules as ../shared/tools/verify_plan.py, written against the planner's own data structures.
+The motion is sampled every `dt` seconds (10 ms), and what is tested is the motion *between* the
+samples, not the samples alone (a trailer's tail moves faster than R0: about 2 cm per sample on the
+paper-like plan, where a corner could clip a thin obstacle unseen).  For each interval between two
+samples, each body is replaced by its swept hull: the convex hull of its two sampled rectangles,
+each grown on every side by the interval's margin eps = h^2 max|p''| / 4 (`swept_margins`), twice
+the error bound h^2 max|p''| / 8 of interpolating a corner's path p linearly over the interval h,
+with the corners' accelerations p'' from the samples' second divided differences.  A body moves
+rigidly, so each of its points stays within eps of the straight interpolation of its two sampled
+positions, which the hull holds: every position the body takes between the samples lies inside
+its swept hull (on the paper-like plan eps is at most 22 micrometres).  The hulls are tested with
+exact polygon tests (shapely, after a bounding-box filter) against every obstacle and the
+workspace, and body against body in the towing body's frame (the hull of the other body's relative
+motion against the body's own rectangle; a fifth-wheel trailer and the body that tows it,
+`Vehicle.self_exempt`, are not checked, only the articulation bound limits them).  A contact found
+only between samples is reported as such ("... hits obstacle 3 between samples (t=...)").  The check
+is therefore conservative by at most eps: a plan that comes within eps of an obstacle may be
+rejected, none that touches one between samples is accepted.
 
-The polygon tests run over chunks of `CHUNK` samples, so memory does not grow with the plan's
+Then the final footprint must lie in the goal area, the final heading within tolerance, speed zero
+at both ends, every bound must hold, and the planned nodes may drift at most `max_drift` from the
+re-simulated motion.  The same rules as ../shared/tools/verify_plan.py (which tests the samples
+alone), written against the planner's own data structures.
+
+The polygon tests run over chunks of `CHUNK` intervals, so memory does not grow with the plan's
 duration, and `should_stop` (see `rtplan.stopping`) is asked between chunks and before the
-re-simulation.
+re-simulation.  The number of samples is the duration / dt + 1, as before the swept test.
 """
 from __future__ import annotations
 
@@ -27,7 +43,7 @@ from . import kernels as K
 from .scenario import Scenario, pack_obstacles
 from .stopping import ShouldStop, check
 
-CHUNK = 2000              # dense samples per batch of polygon tests
+CHUNK = 2000              # dense-sample intervals per batch of polygon tests
 WHERE = "the dense check"
 
 
@@ -55,10 +71,15 @@ def resimulate(scenario: Scenario, t: np.ndarray, u1: np.ndarray, u2: np.ndarray
                          v.d0, v.tau, v.a, v.d)
 
 
+def body_rectangles(scenario: Scenario, states: np.ndarray) -> np.ndarray:
+    """(m, n_bodies, 4, 2) corners of every body at every state (`kernels.footprints`)."""
+    v = scenario.vehicle
+    return np.stack([K.footprints(s, v.a, v.d, v.back, v.front, v.width) for s in states])
+
+
 def body_polygons(scenario: Scenario, states: np.ndarray) -> np.ndarray:
     """(m, n_bodies) shapely polygons of every body at every state."""
-    v = scenario.vehicle
-    rects = np.stack([K.footprints(s, v.a, v.d, v.back, v.front, v.width) for s in states])
+    rects = body_rectangles(scenario, states)
     m, nb = rects.shape[:2]
     return shapely.polygons(rects.reshape(m * nb, 4, 2)).reshape(m, nb)
 
@@ -67,7 +88,7 @@ def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray
                 dt: float = 0.01, max_drift: float = 0.3, should_stop: ShouldStop | None = None) -> Verdict:
     """Check a plan given by node times t, planned node states X (n, ns) and controls u1, u2:
     its controls, the re-simulated motion (drift, steering, articulation), every body's contacts
-    every `dt` seconds, and the final pose.
+    swept between samples `dt` seconds apart (the module's docstring), and the final pose.
 
     Raises `stopping.Stopped` when `should_stop` asks to stop."""
     t = np.asarray(t, float)
@@ -158,38 +179,65 @@ def _motion_problems(scenario: Scenario, X: np.ndarray, sim_nodes: np.ndarray, d
 
 def _contact_problems(scenario: Scenario, ts: np.ndarray, dense: np.ndarray, fig: dict,
                       should_stop: ShouldStop | None) -> tuple[list[str], np.ndarray]:
-    """Every body against every obstacle, the workspace and the other bodies at every sample, in
-    chunks of CHUNK samples.  Returns the problems and the last sample's body polygons."""
+    """Every body's swept hull between consecutive samples (`swept_points`) against every obstacle,
+    the workspace and, in the towing body's frame, the other bodies, in chunks of CHUNK intervals.
+    A bounding-box test picks the candidate pairs; shapely decides them exactly.  Returns the
+    problems and the last sample's body polygons."""
     v = scenario.vehicle
     m, nb = len(dense), 1 + v.n_trailers
     obst = np.array([shapely.Polygon(o) for o in scenario.obstacles], dtype=object)
+    o_lo = np.array([o.min(axis=0) for o in scenario.obstacles]).reshape(-1, 2)
+    o_hi = np.array([o.max(axis=0) for o in scenario.obstacles]).reshape(-1, 2)
+    pairs = [(i, j) for i in range(nb) for j in range(i + 1, nb) if not v.self_exempt[i, j]]
+    length, width = v.front - v.back, v.width
     hits: list[str] = []          # the first five body/obstacle contacts, in time order
-    n_hits, t_out = 0, None
+    n_hits, t_out, eps_max = 0, None, 0.0
     t_overlap: dict[tuple[int, int], float] = {}
-    for lo in range(0, m, CHUNK):
+    for lo in range(0, m - 1, CHUNK):
         check(should_stop, WHERE)
-        polys = body_polygons(scenario, dense[lo:lo + CHUNK])
-        k = len(polys)
+        hi = min(lo + CHUNK, m - 1)                    # this chunk's intervals: [ts[k], ts[k + 1]], lo <= k < hi
+        a0, a1 = max(lo - 1, 0), min(hi + 2, m)        # their samples and one more on each side
+        R = body_rectangles(scenario, dense[a0:a1])
+        eps = swept_margins(ts[a0:a1], R)[lo - a0:hi - a0]
+        Rk = R[lo - a0:hi - a0 + 1]
+        P = swept_points(Rk, eps)                      # (K, nb, 8, 2)
+        eps_max = max(eps_max, float(eps.max()))
         if len(obst):
-            flat = polys.ravel()
-            hit = shapely.intersects(flat[:, None], obst[None, :]).reshape(k, nb, len(obst))
-            for i, b, o in np.argwhere(hit)[:5 - len(hits)]:
-                hits.append(f"t={ts[lo + i]:.2f}s body {b} hits obstacle {o}")
-            n_hits += int(hit.sum())
+            p_lo, p_hi = _box_of(P)
+            cand = np.argwhere((p_lo[:, :, None, 0] <= o_hi[:, 0]) & (p_lo[:, :, None, 1] <= o_hi[:, 1])
+                               & (p_hi[:, :, None, 0] >= o_lo[:, 0]) & (p_hi[:, :, None, 1] >= o_lo[:, 1]))
+            if len(cand):
+                k, b, o = cand.T
+                hull = shapely.convex_hull(shapely.multipoints(P[k, b]))
+                hit = cand[shapely.intersects(hull, obst[o])]
+                n_hits += len(hit)
+                for k, b, o in hit[:5 - len(hits)]:
+                    at_samples = shapely.intersects(shapely.polygons(Rk[[k, k + 1], b]), obst[o]).any()
+                    hits.append(f"t={ts[lo + k]:.2f}s body {b} hits obstacle {o}" + (
+                        "" if at_samples else f" between samples (t={ts[lo + k]:.3f}-{ts[lo + k + 1]:.3f}s)"))
         if scenario.workspace is not None and t_out is None:
             x0, x1, y0, y1 = scenario.workspace
-            rects = shapely.get_coordinates(polys.ravel()).reshape(k, nb, 5, 2)
-            out = ((rects[..., 0] < x0) | (rects[..., 0] > x1) | (rects[..., 1] < y0) | (rects[..., 1] > y1)).any(axis=(1, 2))
+            p_lo, p_hi = _box_of(P)
+            out = ((p_lo[..., 0] < x0) | (p_hi[..., 0] > x1) | (p_lo[..., 1] < y0) | (p_hi[..., 1] > y1)).any(axis=1)
             if out.any():
                 t_out = ts[lo + int(np.argmax(out))]
-        for i in range(nb):
-            for j in range(i + 1, nb):
-                if (i, j) not in t_overlap and not v.self_exempt[i, j]:
-                    area = shapely.area(shapely.intersection(polys[:, i], polys[:, j]))
-                    if np.any(area > 1e-6):
-                        t_overlap[(i, j)] = ts[lo + int(np.argmax(area > 1e-6))]
-        last = polys[-1]
+        for i, j in pairs:
+            if (i, j) in t_overlap:
+                continue
+            rel = _in_frame_of(R[:, j], R[:, i])       # body j in body i's frame: i is [0, L] x [0, W] there
+            e_rel = swept_margins(ts[a0:a1], rel[:, None])[lo - a0:hi - a0]
+            Q = swept_points(rel[lo - a0:hi - a0 + 1, None], e_rel)[:, 0]
+            q_lo, q_hi = _box_of(Q[:, None])
+            q_lo, q_hi = q_lo[:, 0], q_hi[:, 0]
+            cand = np.flatnonzero((q_lo[:, 0] < length[i]) & (q_hi[:, 0] > 0) & (q_lo[:, 1] < width[i]) & (q_hi[:, 1] > 0))
+            if len(cand):
+                area = shapely.area(shapely.intersection(shapely.convex_hull(shapely.multipoints(Q[cand])),
+                                                         shapely.box(0.0, 0.0, length[i], width[i])))
+                if np.any(area > 1e-6):
+                    t_overlap[(i, j)] = ts[lo + int(cand[np.argmax(area > 1e-6)])]
+    last = body_polygons(scenario, dense[-1:])[0]
     fig["min_clearance_m"] = _min_clearance(scenario, dense) if len(obst) else None
+    fig["swept_margin_m"] = eps_max
     probs = hits
     if n_hits > 5:
         probs.append(f"... {n_hits - 5} more body/obstacle contacts")
@@ -198,6 +246,59 @@ def _contact_problems(scenario: Scenario, ts: np.ndarray, dense: np.ndarray, fig
     for (i, j), tt in sorted(t_overlap.items()):
         probs.append(f"t={tt:.2f}s bodies {i} and {j} overlap")
     return probs, last
+
+
+_GROW = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])   # corner k moves by e * _GROW[k, 0] + n * _GROW[k, 1]
+
+
+def swept_margins(ts: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """(q - 1, nb): for each interval between the q samples at times ts and each body with corners R
+    (q, nb, 4, 2), how far a body point may stray from the straight interpolation of its two sampled
+    positions: h^2 max|p''| / 4, twice linear interpolation's error bound h^2 max|p''| / 8, with every
+    corner's acceleration p'' taken from the second divided differences at the interval's two ends
+    (the larger).  With fewer than three samples, half the largest corner displacement (any point of
+    a path of that length lies within half of it from an end)."""
+    h = np.diff(ts)
+    D = np.diff(R, axis=0)
+    if len(ts) < 3:
+        return 0.5 * np.hypot(D[..., 0], D[..., 1]).max(axis=-1)
+    V = D / h[:, None, None, None]
+    W = 2.0 * (V[1:] - V[:-1]) / (h[1:] + h[:-1])[:, None, None, None]
+    acc = np.hypot(W[..., 0], W[..., 1]).max(axis=-1)
+    A = np.concatenate([acc[:1], acc, acc[-1:]])          # (q, nb): the ends take their neighbour's
+    return h[:, None] ** 2 * np.maximum(A[:-1], A[1:]) / 4.0
+
+
+def swept_points(R: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """(K, nb, 8, 2): the corners of each body's rectangles at the two ends of each of K intervals
+    (R: (K + 1, nb, 4, 2), corners in `kernels.footprints` order), each rectangle grown by that
+    interval's margin eps (K, nb) on every side.  Their convex hull holds every position the body
+    takes between the two samples."""
+    e = R[..., 1, :] - R[..., 0, :]
+    n = R[..., 3, :] - R[..., 0, :]
+    e = e / np.hypot(e[..., 0], e[..., 1])[..., None]
+    n = n / np.hypot(n[..., 0], n[..., 1])[..., None]
+    out = (_GROW[:, 0, None] * e[..., None, :] + _GROW[:, 1, None] * n[..., None, :])   # (K + 1, nb, 4, 2)
+    return np.concatenate([R[:-1] + eps[..., None, None] * out[:-1], R[1:] + eps[..., None, None] * out[1:]], axis=2)
+
+
+def _box_of(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners (K, nb, 2) of the bounding boxes of the points P (K, nb, p, 2)."""
+    lo, hi = P[:, :, 0].copy(), P[:, :, 0].copy()
+    for c in range(1, P.shape[2]):
+        np.minimum(lo, P[:, :, c], out=lo)
+        np.maximum(hi, P[:, :, c], out=hi)
+    return lo, hi
+
+
+def _in_frame_of(Pj: np.ndarray, Ri: np.ndarray) -> np.ndarray:
+    """Corners Pj (q, 4, 2) in the frame of the rectangles Ri (q, 4, 2): origin at corner 0, axes
+    along its edges to corners 1 and 3."""
+    e = Ri[:, 1] - Ri[:, 0]
+    e = e / np.hypot(e[:, 0], e[:, 1])[:, None]
+    n = np.column_stack([-e[:, 1], e[:, 0]])
+    d = Pj - Ri[:, None, 0]
+    return np.stack([np.einsum("qkc,qc->qk", d, e), np.einsum("qkc,qc->qk", d, n)], axis=-1)
 
 
 def _min_clearance(scenario: Scenario, dense: np.ndarray) -> float:

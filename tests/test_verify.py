@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 import pytest
+import shapely
 
 from conftest import VERIFIER, require_verifier
 from rtplan import kernels as K
@@ -204,3 +205,74 @@ def test_min_clearance_is_the_brute_force_shapely_minimum(paper_like):
     apart = states[[int(np.argmax(shapely.distance(polys.reshape(300, -1)[:, :1], obst[None, :]).min(axis=1)))]]
     far = float(shapely.distance(body_polygons(sc, apart).ravel()[:, None], obst[None, :]).min())
     assert _min_clearance(sc, apart) == pytest.approx(far, abs=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# the motion between samples: a corner that clips a thin obstacle between two 10 ms samples
+
+def _turning_car(tip_depth):
+    """A car turning at a constant steer (a rigid rotation about a fixed centre, whatever the
+    speed), and a thin spike pointing at that centre whose tip reaches `tip_depth` inside the
+    circle of the car's outer front corner, at the angle the corner passes halfway between the
+    samples at t = 4.00 s and 4.01 s (the speed's peak, 2 m/s: the corner moves 2.7 cm per sample).
+    Returns (scenario document, t, X, u1, u2, corner(t), centre, spike polygon)."""
+    d0, f, w, rear, steer = 2.0, 2.6, 1.6, 0.5, float(np.arctan(0.5))
+    rho = d0 / np.tan(steer)                         # R0's radius: 4 m
+    x0, y0 = 10.0, 5.0
+    centre = np.array([x0, y0 + rho])
+    T, dist = 8.0, 8.0                               # triangle speed ramp: peak 2 dist / T at T / 2
+    acc = (2 * dist / T) / (T / 2)
+
+    def arc(tt):                                     # R0's arc length at time tt (exact)
+        tt = np.asarray(tt, float)
+        return np.where(tt <= T / 2, 0.5 * acc * tt ** 2, dist - 0.5 * acc * (T - tt) ** 2)
+
+    def bodies(tt):                                  # the car's rectangle at times tt, from the circle
+        th = arc(tt) / rho
+        R0 = centre + rho * np.column_stack([np.sin(th), -np.cos(th)])
+        e = np.column_stack([np.cos(th), np.sin(th)])
+        n = np.column_stack([-e[:, 1], e[:, 0]])
+        return np.stack([R0 - rear * e - w / 2 * n, R0 + f * e - w / 2 * n, R0 + f * e + w / 2 * n,
+                         R0 - rear * e + w / 2 * n], axis=1)
+
+    corner_mid = bodies([4.005])[0, 1]               # outer front corner (front right: a left turn)
+    rc = float(np.hypot(*(corner_mid - centre)))
+    u = (corner_mid - centre) / rc
+    side = np.array([-u[1], u[0]])
+    spike = [centre + (rc - tip_depth) * u, centre + (rc + 0.3) * u - 0.002 * side,
+             centre + (rc + 0.3) * u + 0.002 * side]
+    doc = json.loads(json.dumps(SIMPLE))
+    doc["vehicle"] = {"steer_time_constant": 0.5, "max_steer": 1.0, "max_speed": 3.0,
+                      "truck": {"wheelbase": d0, "hitch_offset": 0.0, "front_overhang": f - d0, "rear_overhang": rear,
+                                "width": w}}
+    doc["start"] = {"x": x0, "y": y0, "heading": 0.0, "steer": steer, "articulation": []}
+    doc["workspace"] = {"x": [-10.0, 30.0], "y": [-10.0, 30.0]}
+    doc["goal"] = {"x": 10.0, "y": 9.0, "heading": 0.0, "length": 16.0, "width": 16.0, "heading_tolerance": np.pi}
+    doc["obstacles"] = [{"vertices": [p.tolist() for p in spike]}]
+    n = 41
+    t = np.linspace(0.0, T, n)
+    u1 = np.interp(t, [0, T / 2, T], [0, 2 * dist / T, 0])
+    th = arc(t) / rho
+    X = np.column_stack([centre[0] + rho * np.sin(th), centre[1] - rho * np.cos(th), np.full(n, steer), th])
+    return doc, t, X, u1, np.full(n, steer), bodies, shapely.Polygon(spike)
+
+
+@pytest.mark.parametrize("tip_depth,clipped", [(5e-4, True), (-5e-4, False)])
+def test_a_corner_clipping_a_thin_obstacle_between_samples_is_rejected(tip_depth, clipped):
+    """The spike's tip lies 0.5 mm inside (or outside) the outer corner's circle.  shapely on the
+    car's exact positions decides: at the 10 ms samples the car never touches the spike, and the
+    car's positions swept between the samples at t = 4.00 s and 4.01 s (200 of them) do exactly when
+    the tip is inside.  The dense check must agree with the swept geometry."""
+    doc, t, X, u1, u2, bodies, spike = _turning_car(tip_depth)
+    sc = parse_scenario(doc)
+    ts = np.arange(0.0, t[-1] + 1e-12, 0.01)
+    assert not shapely.intersects(shapely.polygons(bodies(ts)), spike).any()      # never at a sample
+    swept = shapely.union_all(shapely.polygons(bodies(np.linspace(4.0, 4.01, 201))))
+    assert swept.intersects(spike) == clipped
+    v = dense_check(sc, t, X, u1, u2)
+    if clipped:
+        assert not v.passed
+        assert v.problems == ["t=4.00s body 0 hits obstacle 0 between samples (t=4.000-4.010s)"], v.problems
+    else:
+        assert v.passed, v.problems
+        assert 0.0 < v.figures["swept_margin_m"] < 5e-5
