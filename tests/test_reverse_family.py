@@ -4,6 +4,7 @@ formats.md), not with the generator's own code; the witness is checked by the sh
 verifier.  Nothing here needs the planner to succeed (its reverse side is still being built): the
 bench tests put a stand-in in its place."""
 import concurrent.futures
+import contextlib
 import functools
 import importlib.util
 import json
@@ -348,8 +349,9 @@ def test_a_yard_whose_witness_fails_is_marked_and_counted_apart(monkeypatch):
     assert "by kind: dock 0/1, parallel 1/1; by vehicle: car 1/1, van 0/1" in lines[1]
 
 
-def test_the_dask_path_sends_reverse_yards_as_tasks_of_their_own(tmp_path, monkeypatch):
-    """robustness_on_dask with the cluster and the study run replaced: which tasks it sends."""
+def test_the_dask_path_sends_every_family_through_the_study_spec(tmp_path, monkeypatch):
+    """robustness_on_dask with the cluster and the study run replaced: which tasks it sends (the
+    study spec's base.random yards of family "all", reverse ones included)."""
     pd = pytest.importorskip("pandas")
     import distributed
     from rtplan.study import execute
@@ -367,9 +369,9 @@ def test_the_dask_path_sends_reverse_yards_as_tasks_of_their_own(tmp_path, monke
 
     def fake_run_study(tasks, table, client, options, **kw):
         sent.extend(tasks)
-        pd.DataFrame([{"seed": t.seed, "trailers": len(t.scenario["vehicle"]["trailers"]), "status": "failed",
-                       "message": "stand-in", "total_seconds": 1.0, "task_seconds": 1.5, "base": t.base,
-                       "independent_verified": None} for t in tasks]).to_parquet(table)
+        pd.DataFrame([{"task_id": t.task_id, "seed": t.seed, "trailers": len(t.scenario["vehicle"]["trailers"]),
+                       "status": "failed", "message": "stand-in", "total_seconds": 1.0, "task_seconds": 1.5,
+                       "base": t.base, "independent_verified": None} for t in tasks]).to_parquet(table)
         return execute.Outcome(len(tasks), len(tasks), 0, 0, 1.0, 2)
 
     monkeypatch.setattr(distributed, "Client", NoCluster)
@@ -393,3 +395,59 @@ def test_the_dask_path_with_no_reverse_yard_to_plan_sends_nothing(tmp_path, monk
     rep = rob.robustness_on_dask("tcp://nowhere:1", tmp_path / "t.parquet", count=2, family="reverse")
     assert [r["status"] for r in rep["runs"]] == ["unknown", "unknown"] and rep["unknown_feasibility"] == 2
     assert rep["ok_share"] is None and not (tmp_path / "t.parquet").exists()
+
+
+def test_a_yard_of_unknown_feasibility_is_not_sent_to_the_cluster(tmp_path, monkeypatch):
+    """Hard yards with one trailer fail their witness checks here: on the Dask path they are not
+    planned (as on the local one), and their rows keep their place among the others."""
+    pd = pytest.importorskip("pandas")
+    import distributed
+    from rtplan.scenarios import hard
+    from rtplan.study import execute
+    monkeypatch.setattr(hard, "_witness_problems", lambda p, w: ["beyond a bound"] if p.n_trailers == 1 else [])
+    monkeypatch.setattr(hard, "ATTEMPTS", 2)
+    sent = []
+
+    def fake_run_study(tasks, table, client, options, **kw):
+        sent.extend(tasks)
+        pd.DataFrame([{"task_id": t.task_id, "seed": t.seed, "status": "failed", "message": "stand-in",
+                       "total_seconds": 2.0, "task_seconds": 2.5, "independent_verified": None}
+                      for t in tasks]).to_parquet(table)
+        return execute.Outcome(len(tasks), len(tasks), 0, 0, 1.0, 1)
+
+    monkeypatch.setattr(distributed, "Client", lambda *a, **k: contextlib.nullcontext())
+    monkeypatch.setattr(execute, "run_study", fake_run_study)
+    rep = rob.robustness_on_dask("tcp://nowhere:1", tmp_path / "t.parquet", count=3, family="hard")
+    assert [(t.seed, len(t.scenario["vehicle"]["trailers"])) for t in sent] == [(0, 0), (2, 2)]
+    assert [(r["seed"], r["trailers"], r["status"], r["seconds"]) for r in rep["runs"]] == \
+        [(0, 0, "failed", 2.0), (1, 1, "unknown", 0.0), (2, 2, "failed", 2.0)]
+    assert rep["runs"][1]["feasible"] is False and "forward feasibility" in rep["runs"][1]["message"]
+    assert rep["unknown_feasibility"] == 1 and rep["by_family"]["hard"]["count"] == 2
+
+
+def test_the_study_spec_takes_the_reverse_family():
+    from rtplan.study.spec import SpecError, build_tasks, parse_spec
+    spec = lambda **r: parse_spec({"schema": "rtplan.study/1", "base": {"random": dict({"count": 3, "seed": 1}, **r)}})
+    tasks = build_tasks(spec(family="reverse"))
+    assert [t.scenario for t in tasks] == reverse_scenarios(3, seed=1)
+    assert [t.base for t in tasks] == [f"reverse:{100_000 + i}" for i in range(3)]
+    ys = [reverse_yard(100_000 + i, i % 2) for i in range(3)]
+    assert [t.fields for t in tasks] == [{"family": "reverse", "kind": y.kind, "vehicle": y.vehicle,
+                                          "feasible": y.feasible} for y in ys]
+    every = build_tasks(spec(family="all"))            # each family with its own trailer counts
+    assert [(t.base.split(":")[0], len(t.scenario["vehicle"]["trailers"])) for t in every] == \
+        [("random", 0), ("random", 1), ("random", 2), ("hard", 0), ("hard", 1), ("hard", 2),
+         ("reverse", 0), ("reverse", 1), ("reverse", 0)]
+    assert [t.scenario for t in build_tasks(spec(family="reverse", trailers=[1]))] == \
+        [reverse_scenario(100_000 + i, 1) for i in range(3)]
+    for fam in ("reverse", "all"):
+        with pytest.raises(SpecError) as e:
+            spec(family=fam, trailers=[0, 2])
+        assert str(e.value) == "base.random.trailers: the reverse family takes 0 or 1 trailers, got [0, 2]"
+    with pytest.raises(SpecError) as e:
+        spec(family="wild")
+    assert str(e.value) == "base.random.family: must be one of kind, hard, reverse, all, got 'wild'"
+    t = build_tasks(parse_spec({"schema": "rtplan.study/1", "base": {"random": {"count": 1, "family": "reverse"}},
+                                "grid": {"trailers": [2]}}))[0]
+    assert t.scenario is None and t.problem == ("variation does not apply: n_trailers must be 0 or 1 for the reverse "
+                                                "family, got 2")

@@ -115,7 +115,7 @@ def main_bench(argv: list[str]) -> int:
         return 0
     from .harness import load_case, run_bench
     from .report import render, status_rows
-    from .robustness import default_verifier
+    from .verifier import default_verifier
     from rtplan.scenario import ScenarioError
     gb = None
     if a.geekbench_single or a.geekbench_multi:

@@ -99,7 +99,7 @@ def bench_case(path: Path, repeat: int, quick: bool, skip: tuple[int, ...], prog
     last = runs[-1][1]
     independent = None
     if last.status == "ok" and verifier:
-        from .robustness import verify_independently
+        from .verifier import verify_independently
         ok, problems = verify_independently(doc, runner.plan_document(last), verifier)
         independent = {"executable": ok, "problems": problems}
         if not ok:

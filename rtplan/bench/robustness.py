@@ -20,55 +20,20 @@ Two ways to run the same yards: `robustness` plans them in local processes (`--j
 """
 from __future__ import annotations
 
-import json
-import subprocess
 import sys
-import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-
-def default_verifier() -> Path | None:
-    """../shared/tools/verify_plan.py beside the checkout, if it is there."""
-    here = Path(__file__).resolve()
-    for up in here.parents:
-        cand = up.parent / "shared" / "tools" / "verify_plan.py"
-        if cand.exists():
-            return cand
-    return None
-
+from ..scenarios.families import FAMILIES, UNKNOWN_MESSAGE, families_of, seed_of, trailers_of, yard
+from ..scenarios.hard import SLOTS
+from ..scenarios.reverse import KINDS, VEHICLES
+from .verifier import default_verifier, verify_independently
 
 # the smallest planner settings (those of runner.warm_up): a smoke run of the machinery (--quick)
 SMOKE = {"nodes": 6, "refine_nodes": [8], "kg": 2}
-
-
-FAMILIES = ("kind", "hard", "reverse")
-TRAILER_CYCLE = {"kind": 4, "hard": 4, "reverse": 2}     # yard i of a family has i % cycle trailers
-
-
-def yard(family: str, seed: int, n_trailers: int) -> tuple[dict, dict]:
-    """(scenario document, row fields) of one robustness yard; the fields name the family and,
-    for a hard yard, its slot kind and whether it is forward-feasible by construction, for a
-    reverse yard its kind, vehicle and whether it is feasible by construction."""
-    if family == "hard":
-        from rtplan.scenarios.hard import hard_yard
-        y = hard_yard(seed, n_trailers)
-        return y.doc, {"family": "hard", "slot": y.slot, "feasible": y.forward_feasible}
-    if family == "reverse":
-        from rtplan.scenarios.reverse import reverse_yard
-        y = reverse_yard(seed, n_trailers)
-        return y.doc, {"family": "reverse", "kind": y.kind, "vehicle": y.vehicle, "feasible": y.feasible}
-    if family != "kind":
-        raise ValueError(f"family must be one of {', '.join(FAMILIES)}, got {family!r}")
-    from rtplan.scenarios.random import random_scenario
-    return random_scenario(seed, n_trailers), {"family": "kind"}
-
-
-UNKNOWN_MESSAGE = {"hard": "not planned: the generator could not establish forward feasibility",
-                   "reverse": "not planned: the generator could not establish feasibility (its witness failed its checks)"}
 
 
 def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, planner: dict | None = None,
@@ -102,28 +67,6 @@ def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, p
     return out
 
 
-def verify_independently(scenario_doc: dict, plan_doc: dict, verifier: str) -> tuple[bool, list[str]]:
-    """Run the independent verifier script on a scenario and plan: (executable, first problems)."""
-    with tempfile.TemporaryDirectory() as d:
-        sp, pp = Path(d) / "s.json", Path(d) / "p.json"
-        sp.write_text(json.dumps(scenario_doc))
-        pp.write_text(json.dumps(plan_doc))
-        r = subprocess.run([sys.executable, verifier, str(sp), str(pp)], capture_output=True, text=True)
-        try:
-            rep = json.loads(r.stdout)
-        except json.JSONDecodeError:
-            rep = {"executable": False, "problems": [r.stderr.strip()[-200:]]}
-    return bool(rep.get("executable")), list(rep.get("problems", []))[:3]
-
-
-def families_of(family: str) -> tuple[str, ...]:
-    if family == "all":
-        return FAMILIES
-    if family not in FAMILIES:
-        raise ValueError(f"family must be one of {', '.join(FAMILIES)}, all, got {family!r}")
-    return (family,)
-
-
 def robustness(count: int = 50, seed: int = 0, jobs: int = 1, verifier: str | None = None, budget_s: float = 180.0,
                progress=lambda s: print(s, file=sys.stderr, flush=True), planner: dict | None = None,
                family: str = "kind") -> dict:
@@ -132,7 +75,7 @@ def robustness(count: int = 50, seed: int = 0, jobs: int = 1, verifier: str | No
     if verifier is None:
         found = default_verifier()
         verifier = str(found) if found else None
-    tasks = [(fam, seed * 100_000 + i, i % TRAILER_CYCLE[fam]) for fam in fams for i in range(count)]
+    tasks = [(fam, seed_of(seed, i), trailers_of(fam, i)) for fam in fams for i in range(count)]
     rows = []
     with ProcessPoolExecutor(max_workers=jobs) as ex:
         futs = [ex.submit(run_one, s, n, verifier, budget_s, planner, fam) for fam, s, n in tasks]
@@ -178,8 +121,6 @@ def summarise(rows: list[dict], count: int, seed: int, verifier: bool, **extra) 
     "unknown" (a hard or reverse yard whose feasibility is not established) count in no share;
     `count` is the number of rows.  Each family's figures come by trailer count, a hard family's
     also by slot, a reverse family's also by kind and by vehicle."""
-    from rtplan.scenarios.hard import SLOTS
-    from rtplan.scenarios.reverse import KINDS, VEHICLES
     for r in rows:
         r.setdefault("family", "kind")
     total = _figures(rows)
@@ -236,55 +177,43 @@ def robustness_on_dask(scheduler: str, table: Path, count: int = 50, seed: int =
                        budget_s: float = 180.0, planner: dict | None = None, progress: bool = False,
                        family: str = "kind") -> dict:
     """The same yards as `robustness`, planned on the Dask cluster at `scheduler` through the
-    study machinery (timeouts, retries, error rows); the rows also go to the Parquet `table`.
-    A hard yard of unknown feasibility is planned there too (the study plans what it is given),
-    but its row is reported as "unknown", like `robustness`'s.  The study specification knows the
-    kind and hard families; reverse yards are added as tasks of their own (base "reverse:<seed>"),
-    and one of unknown feasibility is not sent at all (its row is "unknown" straight away)."""
+    study machinery (a study of `base.random` yards of the family: timeouts, retries, error
+    rows); the rows also go to the Parquet `table`.  As in `robustness`, a yard whose feasibility
+    the generator could not establish is not sent: its row is "unknown" straight away."""
     import pandas as pd
     from distributed import Client
     from rtplan.study.execute import run_study
-    from rtplan.study.spec import Task, build_tasks, parse_spec, task_id
+    from rtplan.study.spec import build_tasks, parse_spec
     if verifier is None:
         found = default_verifier()
         verifier = str(found) if found else None
-    fams = families_of(family)
-    in_spec = [f for f in fams if f != "reverse"]
+    families_of(family)
     study = parse_spec({"schema": "rtplan.study/1", "name": f"robustness seed {seed}",
-                        "base": {"random": {"count": count, "seed": seed,
-                                            "family": "all" if len(in_spec) == 2 else (in_spec or ["kind"])[0]}},
+                        "base": {"random": {"count": count, "seed": seed, "family": family}},
                         "planner": dict(planner or {}, budget_s=budget_s),
                         "run": {"verify": verifier is not None, "timeout_s": budget_s + 60.0}})
-    tasks = build_tasks(study) if in_spec else []
-    rows = []
-    if "reverse" in fams:
-        for i in range(count):
-            s, n = seed * 100_000 + i, i % TRAILER_CYCLE["reverse"]
-            doc, meta = yard("reverse", s, n)
-            if not meta["feasible"]:
-                rows.append({"seed": s, "trailers": n, "status": "unknown", "message": UNKNOWN_MESSAGE["reverse"],
-                             "seconds": 0.0, **meta})
-                continue
-            tab = doc.get("planner", {})
-            doc["planner"] = dict(tab if isinstance(tab, dict) else {}, **study.planner)
-            tasks.append(Task(task_id(doc, 0, f"reverse:{s}"), len(tasks), f"reverse:{s}", s, 0, {}, doc))
-    if not tasks:               # only reverse yards, none of known feasibility: nothing to plan
-        return summarise(rows, len(rows), seed, verifier is not None, scheduler=scheduler, workers=0,
+    tasks, fields, rows = [], {}, {}
+    for t in build_tasks(study):
+        n = len(t.scenario["vehicle"]["trailers"])
+        if t.fields.get("feasible", True):
+            tasks.append(t)
+            fields[t.task_id] = (t.index, n, t.fields)
+        else:
+            rows[t.index] = {"seed": t.seed, "trailers": n, "status": "unknown", "seconds": 0.0, **t.fields,
+                             "message": UNKNOWN_MESSAGE[t.fields["family"]]}
+    if not tasks:               # no yard of known feasibility: nothing to plan
+        return summarise(list(rows.values()), len(rows), seed, verifier is not None, scheduler=scheduler, workers=0,
                          table=None, tasks_per_minute=None, family=family)
     with Client(scheduler, timeout=20) as client:
         out = run_study(tasks, table, client, study.run, verifier=verifier, progress=progress)
-    df = pd.read_parquet(table)
-    for r in df.itertuples(index=False):
+    for r in pd.read_parquet(table).itertuples(index=False):
+        index, n, meta = fields[r.task_id]
         secs = r.total_seconds if pd.notna(r.total_seconds) else r.task_seconds
-        fam = next((f for f in ("hard", "reverse") if str(r.base).startswith(f + ":")), "kind")
-        row = {"seed": int(r.seed), "trailers": int(r.trailers), "status": r.status, "message": r.message or "",
-               "seconds": round(float(secs), 3), **yard(fam, int(r.seed), int(r.trailers))[1]}
-        if not row.get("feasible", True):
-            row.update(status="unknown", message="the generator could not establish forward feasibility")
-        elif r.status == "ok" and pd.notna(r.independent_verified):
+        row = {"seed": int(r.seed), "trailers": n, "status": r.status, "message": r.message or "",
+               "seconds": round(float(secs), 3), **meta}
+        if r.status == "ok" and pd.notna(r.independent_verified):
             row["verified"] = bool(r.independent_verified)
-        rows.append(row)
-    if "reverse" in fams:       # its unknown rows were made before the others: in family order again
-        rows.sort(key=lambda r: (FAMILIES.index(r["family"]), r["seed"]))
+        rows[index] = row
+    rows = [rows[i] for i in sorted(rows)]          # in the study's order: family by family, seed by seed
     return summarise(rows, len(rows), seed, verifier is not None, scheduler=scheduler, workers=out.workers,
                      table=str(table), tasks_per_minute=out.tasks_per_minute, family=family)

@@ -9,7 +9,9 @@ A study is a set of base scenarios times a set of variations::
     scenario = "yard.toml"      #   one scenario file (relative to this file)
     # folder = "yards/"         #   every *.toml and *.json scenario in a folder
     # random = {count = 200, seed = 0, trailers = [0, 1, 2, 3]}   # rtplan.scenarios.random yards
-    #   (family = "hard": rtplan.scenarios.hard's yards instead; "all": both, count yards each)
+    #   (family = "hard" or "reverse": rtplan.scenarios.hard's or .reverse's yards instead; "all":
+    #   all three, count yards each; rtplan.scenarios.families.  `trailers` defaults to the
+    #   family's counts in turn, 0-3, or 0-1 for reverse, which takes no other)
 
     [planner]                   # optional: merged into every scenario's [planner] table
     nodes = 20
@@ -43,7 +45,9 @@ breaks the scenario format (a goal too short for a longer vehicle, say) becomes 
 
 `build_tasks` turns a spec into `Task`s.  A task's id is a hash of its scenario document (with
 the planner table merged) and its repeat index, so `--resume` recognises a finished task even
-when the spec's other parts changed.
+when the spec's other parts changed.  A task of a generated yard also carries the generator's
+`fields` (family; slot, or kind and vehicle; feasible: see rtplan.scenarios.families); a yard
+whose feasibility the generator could not establish is planned like any other.
 """
 from __future__ import annotations
 
@@ -59,11 +63,10 @@ from typing import Any
 import numpy as np
 
 from ..scenario import ScenarioError, read_document
+from ..scenarios.families import FAMILIES, LABEL, TRAILERS, seed_of, trailers_of, yard
 
 SCHEMA = "rtplan.study/1"
 SCENARIO_KEYS = ("name", "motion", "vehicle", "start", "goal", "workspace", "obstacles", "planner")
-FAMILIES = ("kind", "hard")                      # random yard families (base.random.family)
-FAMILY_LABEL = {"kind": "random", "hard": "hard"}  # their base labels' prefix
 DEFAULT_TRAILER = {"length": 2.6, "hitch_offset": 0.0, "front_overhang": 1.8, "rear_overhang": 0.5, "width": 1.6}
 
 
@@ -75,11 +78,11 @@ class SpecError(ScenarioError):
 class Base:
     """One base scenario: a document, or a random yard's seed (generated per trailer count)."""
 
-    label: str                          # file name, or "random:<seed>" ("hard:<seed>" for the hard family)
+    label: str                          # file name, or "<LABEL[family]>:<seed>" ("random:<seed>", "hard:<seed>", ...)
     doc: dict | None = None
     seed: int | None = None
     trailers: int | None = None         # random yards: the family's trailer count for this seed
-    family: str = "kind"                # random yards: "kind" (rtplan.scenarios.random) or "hard"
+    family: str = "kind"                # random yards: one of rtplan.scenarios.families.FAMILIES
 
 
 @dataclass(frozen=True)
@@ -103,6 +106,7 @@ class Task:
     variation: dict[str, Any]
     scenario: dict[str, Any] | None     # None when the variation could not be applied
     problem: str = ""                   # why not (becomes an "invalid" row)
+    fields: dict[str, Any] = field(default_factory=dict)   # a generated yard's: families.yard's row fields
 
 
 @dataclass
@@ -211,15 +215,21 @@ def _bases(base: dict, folder: Path) -> list[Base]:
                 "must be a positive whole number")
         _expect(isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0, "base.random.seed",
                 "must be a non-negative whole number")
-        cyc = r.get("trailers", [0, 1, 2, 3])
-        _expect(isinstance(cyc, list) and cyc and all(isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= 3
-                                                      for n in cyc), "base.random.trailers",
-                "must be a non-empty list of trailer counts 0-3")
         fam = r.get("family", "kind")
-        _expect(fam in FAMILIES + ("all",), "base.random.family", f"must be one of kind, hard, all, got {fam!r}")
-        # the robustness bench's seeds: seed * 100000 + i, trailer counts in turn
-        return [Base(f"{FAMILY_LABEL[f]}:{seed * 100_000 + i}", None, seed * 100_000 + i, cyc[i % len(cyc)], f)
-                for f in (FAMILIES if fam == "all" else (fam,)) for i in range(count)]
+        _expect(fam in FAMILIES + ("all",), "base.random.family",
+                f"must be one of {', '.join(FAMILIES)}, all, got {fam!r}")
+        fams = FAMILIES if fam == "all" else (fam,)
+        cyc = r.get("trailers")
+        if cyc is not None:
+            _expect(isinstance(cyc, list) and cyc and all(isinstance(n, int) and not isinstance(n, bool)
+                                                          and 0 <= n <= 3 for n in cyc), "base.random.trailers",
+                    "must be a non-empty list of trailer counts 0-3")
+            for f in fams:
+                _expect(all(n in TRAILERS[f] for n in cyc), "base.random.trailers",
+                        f"the {f} family takes {' or '.join(map(str, TRAILERS[f]))} trailers, got {cyc}")
+        # the robustness bench's seeds and trailer counts in turn
+        return [Base(f"{LABEL[f]}:{seed_of(seed, i)}", None, seed_of(seed, i),
+                     cyc[i % len(cyc)] if cyc else trailers_of(f, i), f) for f in fams for i in range(count)]
     val = base[kind]
     _expect(isinstance(val, str) and val != "", f"base.{kind}", "must be a path")
     p = Path(val) if Path(val).is_absolute() else folder / val
@@ -364,15 +374,15 @@ def set_trailers(doc: dict, n: int) -> None:
 
 
 def scenario_for(base: Base, variation: dict[str, Any], planner: dict[str, Any],
-                 scaled: frozenset[str] = frozenset()) -> dict[str, Any]:
+                 scaled: frozenset[str] = frozenset()) -> tuple[dict[str, Any], dict[str, Any]]:
     """The scenario document of one base under one variation (keys in `scaled` multiply the
-    base value); KeyError says why the variation does not apply."""
-    from ..scenarios.hard import hard_scenario
-    from ..scenarios.random import random_scenario
+    base value), and a generated yard's row fields ({} for a file); KeyError says why the
+    variation does not apply, and so does a ValueError of the generator (a trailer count the
+    family does not take)."""
     n = variation.get("trailers")
+    fields: dict[str, Any] = {}
     if base.doc is None:
-        gen = hard_scenario if base.family == "hard" else random_scenario
-        doc = gen(base.seed, int(n) if n is not None else base.trailers)
+        doc, fields = yard(base.family, base.seed, int(n) if n is not None else base.trailers)
     else:
         doc = copy.deepcopy(base.doc)
         if n is not None:
@@ -387,7 +397,7 @@ def scenario_for(base: Base, variation: dict[str, Any], planner: dict[str, Any],
             _set(doc, split_path(key, "variation"), value, key in scaled)
         except KeyError as e:
             raise KeyError(f"{key}: {e.args[0]}") from None
-    return doc
+    return doc, fields
 
 
 def task_id(scenario: dict | None, repeat: int, fallback: str) -> str:
@@ -405,13 +415,13 @@ def build_tasks(study: Study) -> list[Task]:
     for base in study.bases:
         for var in variations(study):
             try:
-                doc, problem = scenario_for(base, var, study.planner, scaled), ""
+                (doc, fields), problem = scenario_for(base, var, study.planner, scaled), ""
             except (KeyError, ValueError, TypeError) as e:
-                doc, problem = None, f"variation does not apply: {e.args[0] if e.args else e}"
+                doc, fields, problem = None, {}, f"variation does not apply: {e.args[0] if e.args else e}"
             for r in range(study.run.repeat):
                 tid = task_id(doc, r, f"{base.label}|{json.dumps(var, sort_keys=True)}")
                 if tid in seen:           # two variations that give the same document: plan it once
                     continue
                 seen.add(tid)
-                tasks.append(Task(tid, len(tasks), base.label, base.seed, r, dict(var), doc, problem))
+                tasks.append(Task(tid, len(tasks), base.label, base.seed, r, dict(var), doc, problem, dict(fields)))
     return tasks

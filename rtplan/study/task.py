@@ -184,7 +184,7 @@ def _plan_with_timeout(plan_fn: PlanFn, scenario, timeout_s: float):
 def _verify(task: dict, doc: dict) -> bool | None:
     """The independent verifier's verdict on an ok plan, or None when it is not on this worker."""
     from pathlib import Path
-    from ..bench.robustness import default_verifier, verify_independently
+    from ..bench.verifier import default_verifier, verify_independently
     path = task.get("verifier") or default_verifier()
     if not path or not Path(path).exists():
         return None
