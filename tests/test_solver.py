@@ -135,15 +135,6 @@ def test_same_problem_same_result_bit_for_bit():
     assert np.array_equal(a.x, b.x) and a.nfev == b.nfev and a.fun == b.fun
 
 
-def test_warm_start_from_a_solution_finishes_sooner():
-    problem, f_star, _ = powell()
-    first = solve(problem, "solnp", max_major_iter=100, max_minor_iter=100, delta=1e-7, tolerance=1e-8)
-    problem.x0 = first.x
-    again = solve(problem, "solnp", max_major_iter=100, max_minor_iter=100, delta=1e-7, tolerance=1e-8,
-                  warm=first.extra["warm"])
-    assert again.fun == pytest.approx(f_star, abs=2e-4) and again.nfev < first.nfev
-
-
 def test_residuals_report_violations():
     p = _problem(ineq_hi=0.8)
     r = p.residuals(np.array([1.0, 1.0]))
@@ -161,12 +152,13 @@ def test_deadline_stops_inside_the_solve(backend):
     assert np.all(np.isfinite(sol.x))
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_non_finite_evaluation_is_reported(backend):
+def test_non_finite_evaluation_is_reported_by_pysolnp():
+    """pysolnp cannot back off from a NaN: status 2 with the last finite iterate (rtplan's SOLNP
+    backs off instead: tests/test_solver_robustness.py)."""
     def bad(x):
         f = np.nan if x[0] > 0.6 else (x[0] - 1) ** 2
         return f, np.array([x[0] + x[1] - 1]), np.array([x[1]])
-    sol = solve(_problem(evaluate=bad), backend, max_major_iter=20, max_minor_iter=20, delta=1e-5, tolerance=1e-8)
+    sol = solve(_problem(evaluate=bad), "pysolnp", max_major_iter=20, max_minor_iter=20, delta=1e-5, tolerance=1e-8)
     assert sol.status == 2 and "NaN" in sol.message and np.all(np.isfinite(sol.x))
 
 

@@ -9,10 +9,12 @@ depends on nodes k and k+1) it finds 2q + 1 groups (q variables per node, one fo
 where plain forward differences need one probe per variable.
 
 A problem without a pattern is dense: one group per column, which is exactly forward
-differences.
+differences.  A probe that meets a non-finite value is taken again on the other side and closer
+(`_repair`), so a kernel's NaN near a point does not end a solve.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -126,7 +128,44 @@ def differences(rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, delta: f
     XP, step = _probe_points(x, delta, lb, ub, pg, pc, groups.count)
     FP = rows_many(XP) if rows_many is not None else np.array([rows_at(xp) for xp in XP]).reshape(groups.count, m)
     g, r, c = groups.entries
-    return _quotients(FP, F0, g, r, c, step)
+    out = _quotients(FP, F0, g, r, c, step)
+    if not math.isfinite(out.sum()):             # NaN and inf propagate into the sum
+        _repair(out, rows_at, x, F0, groups, step, lb, ub)
+    return out
+
+
+# A probe whose rows are not finite is taken again on the other side of x, then closer to it
+# (the same step times these factors); an entry still not finite after all of them is set to 0.
+_RETRY = (-1.0, 0.1, -0.1, 0.01, -0.01)
+
+
+def _repair(out: np.ndarray, rows_at, x: np.ndarray, F0: np.ndarray, groups: Groups, step: np.ndarray,
+            lb: np.ndarray, ub: np.ndarray) -> None:
+    """Replace `out`'s non-finite quotients in place: each group with one is probed again by
+    `rows_at` alone (one point per try) with its step reversed, then shortened (`_RETRY`),
+    inside the bounds; an entry no try makes finite becomes 0 (its derivative unknown: the line
+    search, which takes a non-finite point as an infinite merit, then keeps the solve away).
+
+    Only a probe that met a non-finite value comes here, so a solve without one costs no more."""
+    g, r, c = groups.entries
+    bad = ~np.isfinite(out)
+    for gi in np.unique(g[bad]):
+        cols = groups.columns[gi]
+        todo = np.flatnonzero(bad & (g == gi))
+        for factor in _RETRY:
+            h = factor * step[cols]
+            if np.any(x[cols] + h < lb[cols]) or np.any(x[cols] + h > ub[cols]):
+                continue
+            xp = x.copy()
+            xp[cols] += h
+            F = rows_at(xp)
+            q = (F[r[todo]] - F0[r[todo]]) / (factor * step[c[todo]])
+            ok = np.isfinite(q)
+            out[todo[ok]] = q[ok]
+            todo = todo[~ok]
+            if not todo.size:
+                break
+        out[todo] = 0.0
 
 
 @njit(cache=True)

@@ -30,21 +30,29 @@ def merit_on_line(F, p, n_el, m_eq, sc, Ap0, Au, alpha, b, y, rho, sf):
     """SOLNP's merit f - y'r + rho ||r||^2 at a point with rows F and p = [s; x] on the line
     A p = Ap0 + alpha Au: f the sum of F's first n_el rows over sf, r = c(p) - A p + b the
     departure from the linearisation, with c = [eq; ineq - s] (the rows after the objective's,
-    each divided by its scale sc)."""
+    each divided by its scale sc).
+
+    A point whose rows are not all finite has an infinite merit (Rsolnp's 1e24 for a non-finite
+    objective), whatever y and rho: a NaN or an inf there must never look like a descent."""
     f = 0.0
     for i in range(n_el):
         f += F[i]
+    total = f
     f /= sf
     yr = 0.0
     rr = 0.0
     for i in range(sc.shape[0]):
         c = F[n_el + i]
+        total += c
         if i >= m_eq:
             c -= p[i - m_eq]
         r = c / sc[i] - (Ap0[i] + alpha * Au[i]) + b[i]
         yr += y[i] * r
         rr += r * r
-    return f - yr + rho * rr
+    v = f - yr + rho * rr
+    if not (np.isfinite(total) and np.isfinite(v)):       # NaN and inf propagate into the sums
+        return np.inf
+    return v
 
 
 @njit(cache=True)

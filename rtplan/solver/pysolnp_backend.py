@@ -9,7 +9,9 @@
   from the previous one in exactly coordinates 0 and 1 marks one sweep, one per major and per
   minor iteration).
 * An exception raised in a callback propagates out of `pysolnp.solve`: that is how a deadline
-  or a non-finite kernel result stops a solve; the last iterate seen is returned then.
+  or a non-finite kernel result stops a solve; the last iterate seen is returned then.  So
+  here any NaN or inf is status 2 (pysolnp's line search cannot take it as an infinite merit,
+  as rtplan's SOLNP does), and there is no stall status: pysolnp computes no KKT residual.
 * pysolnp keeps no Hessian between solves and can walk away from a good warm start: a result
   far less feasible than its start is replaced by the start (`keep_start_if_diverged`, status 4).
 """
@@ -36,7 +38,20 @@ def solve_pysolnp(problem: Problem, *, max_major_iter: int = 10, max_minor_iter:
 
     `deadline` is a time.monotonic() value after which the solve stops; `should_stop` is asked
     at every evaluation and stops the solve when it returns a reason (e.g. a cancelled request).
+    The problem is checked first (`Problem.check`); fixed variables (lb == ub) are eliminated
+    (`Problem.without_fixed`), as pysolnp needs a start strictly inside every bound.
     """
+    problem.check()
+    reduced = problem.without_fixed()
+    if reduced is not None:
+        small, free = reduced
+        sol = solve_pysolnp(small, max_major_iter=max_major_iter, max_minor_iter=max_minor_iter, delta=delta,
+                            tolerance=tolerance, rho=rho, deadline=deadline, should_stop=should_stop)
+        x = np.asarray(problem.lb, float).copy()
+        x[free] = sol.x
+        sol.x = x
+        sol.extra["fixed_variables"] = int(np.count_nonzero(~free))
+        return sol
     lb = np.asarray(problem.lb, float)
     ub = np.asarray(problem.ub, float)
     span = ub - lb

@@ -8,7 +8,8 @@ subnp.R): inequalities get slacks s, p = [s; x], c(p) = [eq(x); ineq(x) - s].
 Major iteration (`solve_solnp`): when there are equalities, scale f by |f| and all of them by
 one max|eq|; solve the linearly constrained subproblem; adapt the penalty rho from the change of
 ||c|| (t3 < 10 tol: rho = 0; t3 < 5 t2: rho / 5; t3 > 10 t2: rho = 5 max(rho, sqrt tol)); reset
-y and H to their diagonal when nothing improved; stop when ||(relative change of f, ||c||)|| <= tol.
+y and H to their diagonal when nothing improved; stop when ||(relative change of f, ||c||)|| <= tol
+(SOLNP's test, which we then check for stationarity: converged or stalled, below).
 
 Subproblem (`_subproblem`, Robinson's linearly constrained Lagrangian):
     min  f(p) - y'r(p) + rho ||r(p)||^2   s.t.  A p = b,  bounds,     r = c(p) - A p + b
@@ -41,7 +42,14 @@ What we changed against Rsolnp and pysolnp (the numbers are on the paper-like ph
   * The BFGS matrix may start from the problem's own curvature (`Problem.hessian0`, e.g. the exact
     Hessian of an objective's quadratic terms plus I) instead of I.
   * Warm starts: the `Solution` carries multipliers, Hessian, mu, rho and slacks
-    (`extra["warm"]`); a solve of the same shape can start from them.
+    (`extra["warm"]`, a `WarmStart`); a solve of the same shape starts from them (`warm=`),
+    with its slacks moved 1e-6 of their range inside their limits (as x0 is) and a penalty of
+    at least the cold start's (a converged solve ends with rho ~ 0).  A warm start of another
+    shape is a ValueError, never dropped: interpolate it before the call.
+  * Bounds are checked before a solve (`Problem.check`: finite, lb <= ub, ineq_lb < ineq_ub,
+    a finite x0; a ValueError naming the index and the rule); x0 is projected inside them;
+    fixed variables (lb == ub), which no interior step can move, are eliminated and returned on
+    their bound (`Problem.without_fixed`).
   * Feasibility restoration: SOLNP stops once ||c|| and the change of f are below tol, which
     leaves equality residuals of 1e-6 to 1e-4.  A converged solve ends with one Gauss-Newton
     projection onto the equalities (the minimum-norm step J dx = -eq from one more grouped
@@ -54,8 +62,13 @@ What we changed against Rsolnp and pysolnp (the numbers are on the paper-like ph
     the violation grows (the phase-1 step thrown deep into an obstacle) is undone, with y and
     H reset and rho raised to max(10 rho, 1); a reduced Hessian that rounding made indefinite
     restarts BFGS from its diagonal instead of ending the solve.
-  * Honest status: "converged" needs the tolerance met; the residuals, a stationarity measure
-    and the counts are reported; a NaN from the callback is status 2, not a crash; a deadline or
+  * Honest status (the codes are `Solution`'s): "converged" (0) needs SOLNP's test met in
+    `CALM_MAJORS` major iterations, the constraints within 10 tol and the KKT residual
+    (`_stationarity`, with the last subproblem's multipliers taken before SOLNP may reset them)
+    at most kkt_tolerance (default sqrt(tol)); the same test met without those is "stalled"
+    (5), never converged.  A NaN or inf at a line-search trial, a phase-1 point or a probe is
+    an infinite merit (`jit.merit_on_line`; Rsolnp's 1e24): the search backs off, a probe is
+    taken again (`fd.differences`); only a non-finite start point is status 2.  A deadline or
     cancellation is status 3 with the last accepted iterate.
 """
 from __future__ import annotations
@@ -72,7 +85,8 @@ import scipy.sparse.linalg as spla
 from scipy.linalg import blas, lapack
 from threadpoolctl import threadpool_limits
 
-from . import BudgetExceeded, Problem, Solution, keep_start_if_diverged
+from . import (CONVERGED, ITERATION_LIMIT, NON_FINITE, STALLED, STOPPED, BudgetExceeded, Problem, Solution,
+               keep_start_if_diverged)
 from .fd import Groups, colour_columns, dense_groups, differences, jacobian
 from .jit import merit_on_line, normal_matrix, strictly_inside
 
@@ -87,6 +101,9 @@ MAX_RETREATS = 3
 # hundred calm ones (mu ~ 1e-55 was seen) sixty tripling trials can no longer grow it back to a
 # step that stays inside the bounds ("no interior step found" on three_trailers' Phase 3).
 _MU_MIN = 1e-14
+# A phase-1 point whose rows are not finite is moved halfway back towards the subproblem's start,
+# at most this many times (then the subproblem starts where it is).
+_BACK_OFF = 8
 
 
 class _NonFinite(Exception):
@@ -104,7 +121,10 @@ class _NotPositiveDefinite(_Singular):
 
 @dataclass
 class WarmStart:
-    """What a solve of the same shape can start from (unscaled multipliers and Hessian)."""
+    """What a solve of the same shape can start from (`Solution.extra["warm"]`): the last
+    subproblem's multipliers y (one per constraint row, unscaled) and BFGS matrix H over p =
+    [slacks; variables] (unscaled), the Levenberg mu, the final penalty rho and the slacks s.
+    A warm solve starts with mu = max(10 mu, 1e-3), rho = max(its rho option, rho)."""
 
     y: np.ndarray
     H: np.ndarray
@@ -115,12 +135,16 @@ class WarmStart:
 
 class _Rows:
     """The problem's functions as one row vector F = [objective elements; eq; ineq], counted,
-    checked for NaN and for the deadline at every evaluation."""
+    and checked for the deadline at every evaluation.  A point whose rows are not finite is
+    counted (`nonfinite`) and returned as it is: the merit makes it infinite (`jit.merit_on_line`),
+    a difference quotient is taken again (`fd.differences`), and only the start point's ends the
+    solve."""
 
     def __init__(self, problem: Problem, deadline: float | None, should_stop: Callable[[], str | None] | None):
         self.problem = problem
         self.deadline, self.should_stop = deadline, should_stop
         self.nfev = 0
+        self.nonfinite = 0
         if problem.elements is not None:
             self._rows = problem.rows or (lambda x: np.concatenate(problem.elements(x)))
             self.n_el = int(problem.pattern.shape[0] - problem.n_eq - len(problem.ineq_lb))
@@ -147,7 +171,7 @@ class _Rows:
             FP = self.problem.probes(base, XP)
             self.nfev += XP.shape[0]
             if not math.isfinite(FP.sum()):
-                raise _NonFinite()
+                self.nonfinite += int(np.count_nonzero(~np.all(np.isfinite(FP), axis=1)))
             return FP
         return rows_many
 
@@ -156,7 +180,7 @@ class _Rows:
         F = self._rows(x)
         self.nfev += 1
         if not math.isfinite(F.sum()):          # NaN and inf propagate into the sum
-            raise _NonFinite()
+            self.nonfinite += 1
         return F
 
     def groups(self) -> Groups:
@@ -494,10 +518,14 @@ class _SOLNP:
         b = A @ p - c
         need_grad = False
         if self.m and np.max(np.abs(c)) >= tol:
-            p = self.phase1(p, A, self._As, c)
-            b = A @ p
-            F = self.rows(p[self.m_in:])
-            need_grad = True
+            p1 = self.phase1(p, A, self._As, c)
+            for _ in range(_BACK_OFF):
+                F1 = self.rows(p1[self.m_in:])
+                if math.isfinite(F1.sum()):
+                    p, F, b = p1, F1, A @ p1
+                    need_grad = True
+                    break
+                p1 = 0.5 * (p + p1)           # a non-finite point: back towards p (still interior)
         st = _State(sf, sc, A, b, ys, rho)
         basis = self.null_space(A)
         j = self.merit(F, p, st)
@@ -517,18 +545,7 @@ class _SOLNP:
                     g[self.m_in:] -= Jv - (v @ A)[self.m_in:]
                 g[:self.m_in] = 0.0
             if sx is not None:
-                ds, dg = p - sx, g - yg
-                Hd = Hs @ ds
-                sHs, sy = ds @ Hd, ds @ dg
-                if sHs * sy > 0:
-                    # BFGS in place (Hs is this subproblem's own, symmetric, so its transpose is
-                    # the Fortran-ordered matrix BLAS updates), and the same rank-two update of
-                    # the reduced Hessian Z'HZ
-                    blas.dger(-1.0 / sHs, Hd, Hd, a=Hs.T, overwrite_a=True)
-                    blas.dger(1.0 / sy, dg, dg, a=Hs.T, overwrite_a=True)
-                    a, c2 = Z.T @ Hd, Z.T @ dg
-                    ZH = blas.dger(-1.0 / sHs, a, a, a=ZH.T, overwrite_a=True).T
-                    ZH = blas.dger(1.0 / sy, c2, c2, a=ZH.T, overwrite_a=True).T
+                Hs, ZH = bfgs_update(Hs, ZH, Z, p - sx, g - yg)
             try:
                 pn, u, mu, d2 = self.step(p, g, ZH, basis, mu)
             except _NotPositiveDefinite:
@@ -551,6 +568,27 @@ class _SOLNP:
             y_new = self.multipliers(basis, *last)
         y_out = sf * y_new / sc if self.m else y_new
         return p, F, y_out, sf * Hs, mu
+
+
+def bfgs_update(Hs: np.ndarray, ZH: np.ndarray, Z: np.ndarray, ds: np.ndarray,
+                dg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """BFGS update of the symmetric H and of the reduced Z'HZ for the step ds and the gradient
+    change dg:  H - (H ds)(H ds)'/(ds'H ds) + dg dg'/(ds'dg), skipped unless the curvature
+    ds'dg has the sign of ds'H ds.  Returns the updated (H, Z'HZ), which callers must use.
+
+    Two rank-one BLAS updates (ger) per matrix on its transpose: for a C-ordered matrix that
+    is the Fortran-ordered array ger writes in place, with no temporary; for any other layout
+    (Fortran-ordered, a strided view) SciPy's wrapper updates a copy and returns it, so the
+    update is applied whatever the layout."""
+    Hd = Hs @ ds
+    sHs, sy = ds @ Hd, ds @ dg
+    if sHs * sy > 0:
+        Hs = blas.dger(-1.0 / sHs, Hd, Hd, a=Hs.T, overwrite_a=True).T
+        Hs = blas.dger(1.0 / sy, dg, dg, a=Hs.T, overwrite_a=True).T
+        a, c2 = Z.T @ Hd, Z.T @ dg
+        ZH = blas.dger(-1.0 / sHs, a, a, a=ZH.T, overwrite_a=True).T
+        ZH = blas.dger(1.0 / sy, c2, c2, a=ZH.T, overwrite_a=True).T
+    return Hs, ZH
 
 
 def _restore_feasibility(S: _SOLNP, x: np.ndarray) -> np.ndarray:
@@ -584,7 +622,10 @@ def _restore_feasibility(S: _SOLNP, x: np.ndarray) -> np.ndarray:
         free &= ~over
     else:
         return x
-    fn, eqn, ineqn = S.split(S.rows(xn))
+    Fn = S.rows(xn)
+    if not math.isfinite(Fn.sum()):
+        return x
+    fn, eqn, ineqn = S.split(Fn)
     out = lambda v: float(max(0.0, np.max(ilo - v), np.max(v - ihi))) if S.m_in else 0.0
     if (np.max(np.abs(eqn)) < viol and out(ineqn) <= out(ineq) and abs(fn - f) <= S.tol * (1.0 + abs(f))):
         return xn
@@ -593,14 +634,14 @@ def _restore_feasibility(S: _SOLNP, x: np.ndarray) -> np.ndarray:
 
 def _stationarity(S: _SOLNP, x: np.ndarray, y: np.ndarray) -> float:
     """max |grad f - J'y| over the variables that are off their bounds, relative to
-    max(1, max |grad f|): the KKT residual SOLNP's own stopping test does not look at (one
-    Jacobian at x; NaN if that cannot be evaluated)."""
-    try:
-        p = np.concatenate([np.zeros(S.m_in), x])
-        F = S.rows(x)
-        g, A = S.derivatives(p, F, 1.0, np.ones(S.m))
-    except (BudgetExceeded, _NonFinite):
+    max(1, max |grad f|): the KKT residual that decides between converged and stalled once
+    SOLNP's own stopping test is met (one Jacobian at x; NaN if x's rows are not finite; the
+    deadline raises BudgetExceeded)."""
+    p = np.concatenate([np.zeros(S.m_in), x])
+    F = S.rows(x)
+    if not math.isfinite(F.sum()):
         return float("nan")
+    g, A = S.derivatives(p, F, 1.0, np.ones(S.m))
     r = g[S.m_in:] - A[:, S.m_in:].T @ y if S.m else g[S.m_in:]
     lb, ub = S.p.lb, S.p.ub
     free = np.minimum(x - lb, ub - x) > 1e-3 * np.maximum(1.0, ub - lb)     # SOLNP stays strictly inside
@@ -661,18 +702,63 @@ def _min_norm(J: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
 
 def solve_solnp(problem: Problem, **options) -> Solution:
-    """Solve `problem` with rtplan's SOLNP; the options are Ye's RHO, MAJIT, MINIT, DELTA, TOL.
+    """Solve `problem` with rtplan's SOLNP; the options are Ye's RHO, MAJIT, MINIT, DELTA, TOL
+    (rho, max_major_iter, max_minor_iter, delta, tolerance), kkt_tolerance (the KKT residual a
+    converged solve may keep; default sqrt(tolerance)), deadline, should_stop and warm (a
+    `WarmStart` of a solve of the same shape).
 
-    BLAS runs on one thread: at our sizes (N of a few hundred) threads only add overhead, and on a
-    loaded machine OpenBLAS's spinning threads made one Cholesky 20 times slower (measured).
+    The problem is checked first (`Problem.check`: a ValueError naming the index and the rule);
+    its fixed variables (lb == ub) are eliminated (`Problem.without_fixed`) and returned at their
+    bound.  BLAS runs on one thread: at our sizes (N of a few hundred) threads only add
+    overhead, and on a loaded machine OpenBLAS's spinning threads made one Cholesky 20 times
+    slower (measured).
     """
+    problem.check()
+    reduced = problem.without_fixed()
     with threadpool_limits(limits=1, user_api="blas"):
-        return _solve(problem, **options)
+        if reduced is None:
+            return _solve(problem, **options)
+        return _solve_fixed(problem, *reduced, **options)
+
+
+def _solve_fixed(problem: Problem, small: Problem, free: np.ndarray, **options) -> Solution:
+    """`_solve` on the problem in its free variables; the solution (and its warm start, whose H
+    is over [s; all variables], 1 on a fixed variable's diagonal) in all of them."""
+    m_in = len(problem.ineq_lb)
+    keep = np.concatenate([np.arange(m_in), m_in + np.flatnonzero(free)])
+    warm = options.get("warm")
+    if warm is not None:
+        _check_warm(warm, problem.n_eq + m_in, m_in + len(free), m_in)
+        options["warm"] = WarmStart(warm.y, warm.H[np.ix_(keep, keep)], warm.mu, warm.rho, warm.s)
+    sol = _solve(small, **options)
+    x = np.asarray(problem.lb, float).copy()
+    x[free] = sol.x
+    sol.x = x
+    sol.extra["fixed_variables"] = int(np.count_nonzero(~free))
+    w = sol.extra.get("warm")
+    if w is not None:
+        H = np.eye(m_in + len(free))
+        H[np.ix_(keep, keep)] = w.H
+        sol.extra["warm"] = WarmStart(w.y, H, w.mu, w.rho, w.s)
+    return sol
+
+
+def _check_warm(warm: WarmStart, m: int, N: int, m_in: int) -> None:
+    """ValueError unless the warm start has this problem's shape (m constraints, m_in
+    inequalities, N = m_in + n columns of p): a warm start of another shape is never dropped
+    silently; interpolate it before the call."""
+    for name, got, want in (("y", np.shape(warm.y), (m,)), ("H", np.shape(warm.H), (N, N)),
+                            ("s", np.shape(warm.s), (m_in,))):
+        if got != want:
+            raise ValueError(f"warm start: {name} has shape {got}, this problem needs {want} "
+                             f"({m} constraints, {m_in} of them inequalities, {N - m_in} variables); "
+                             "a warm start must come from a problem of the same shape")
 
 
 def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 10, delta: float = 1e-5,
-           tolerance: float = 1e-4, rho: float = 1.0, deadline: float | None = None,
-           should_stop: Callable[[], str | None] | None = None, warm: WarmStart | None = None) -> Solution:
+           tolerance: float = 1e-4, rho: float = 1.0, kkt_tolerance: float | None = None,
+           deadline: float | None = None, should_stop: Callable[[], str | None] | None = None,
+           warm: WarmStart | None = None) -> Solution:
     t0 = time.perf_counter()
     lb, ub = np.asarray(problem.lb, float), np.asarray(problem.ub, float)
     span = ub - lb
@@ -680,38 +766,53 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
     rows = _Rows(problem, deadline, should_stop)
     S = _SOLNP(problem, rows, delta, tolerance)
     tol = tolerance
-    status, message = 1, "iteration limit reached before the tolerance was met"
+    kkt_tol = math.sqrt(tol) if kkt_tolerance is None else float(kkt_tolerance)
+    if warm is not None:
+        _check_warm(warm, S.m, S.N, S.m_in)
+    status, message = ITERATION_LIMIT, "iteration limit reached before the tolerance was met"
     S.x_last = x0
     it = calm = retreats = 0
+    calm_stop = False                  # SOLNP's own stopping test met (converged or stalled)
     p = None
     tt = [0.0, 0.0, 0.0]
     y = np.zeros(S.m)
+    y_kkt, H_kkt = y, None             # the last subproblem's multipliers and H, before any reset
     try:
         F = rows(x0)
+        if not math.isfinite(F.sum()):
+            raise _NonFinite()
         f, eq, ineq = S.split(F)
         ilo, ihi = S.lo[:S.m_in], S.hi[:S.m_in]
         s = S.slacks(ineq, 0.5 * (ilo + ihi))
-        if warm is not None and warm.s.shape == s.shape and np.all(np.minimum(warm.s - ilo, ihi - warm.s) > 0):
-            s = warm.s.copy()
+        if warm is not None:
+            # the earlier slacks, moved inside their limits as x0 is: an active inequality's slack
+            # sits on its limit, where the interior steps cannot move (HS071 from a perturbed
+            # start took 3770 evaluations instead of 150 with its slack 1e-13 inside)
+            s = np.clip(np.asarray(warm.s, float), ilo + 1e-6 * (ihi - ilo), ihi - 1e-6 * (ihi - ilo))
         p = np.concatenate([s, x0])
         tt[1] = S.violation(eq, ineq, s)
-        if max(tt[1] - 10 * tol, S.m_in) <= 0:
-            rho = 0.0
         H, mu = np.eye(S.N), float(S.n)
         if problem.hessian0 is not None:
             H[S.m_in:, S.m_in:] = problem.hessian0
-        if warm is not None and warm.H.shape == H.shape and warm.y.shape == y.shape:
-            y, H, mu, rho = warm.y.copy(), warm.H.copy(), max(10.0 * warm.mu, 1e-3), warm.rho
+        if warm is not None:
+            # the multipliers and the curvature of the earlier solve, but a penalty of at least the
+            # cold start's: a converged solve ends with rho ~ 0, which a perturbed start cannot use
+            y, H = np.array(warm.y, float), np.array(warm.H, float, order="C")
+            mu, rho = max(10.0 * warm.mu, 1e-3), max(rho, warm.rho)
+        if max(tt[1] - 10 * tol, S.m_in) <= 0:
+            rho = 0.0
+        y_kkt, H_kkt = y, H
         j = f
         while it < max_major_iter:
             it += 1
-            before = (p.copy(), F, y, H, mu, S.x_last)
+            before = (p.copy(), F, y, H, mu, S.x_last, y_kkt, H_kkt)
             p, F, y, H, mu = S.subproblem(p, F, y, H, mu, rho, max_minor_iter)
+            y_kkt, H_kkt = y, H
             f, eq, ineq = S.split(F)
             if S.m and retreats < MAX_RETREATS and f > j + max(1.0, abs(j)):
                 if S.violation(eq, ineq, S.slacks(ineq, p[:S.m_in])) > tt[1]:
                     # diverged: back to the iterate before, with fresh y and H and more penalty
-                    p, F, y, H, mu, S.x_last = before
+                    p, F, y, H, mu, S.x_last, y_kkt, H_kkt = before
                     y, H = np.zeros_like(y), np.diag(np.diag(H))
                     rho = max(10.0 * rho, 1.0)
                     retreats += 1
@@ -734,32 +835,44 @@ def _solve(problem: Problem, *, max_major_iter: int = 10, max_minor_iter: int = 
             if math.hypot(tt[0], tt[1]) <= tol:
                 calm += 1
                 if calm >= CALM_MAJORS or it >= max_major_iter:    # a calm last iteration counts
-                    status, message = 0, "converged"
+                    calm_stop = True
                     break
             else:
                 calm = 0
     except BudgetExceeded as e:
-        status, message = 3, str(e)
+        status, message = STOPPED, str(e)
     except _NonFinite:
-        status, message = 2, "a kernel returned NaN or inf"
+        status, message = NON_FINITE, "a kernel returned NaN or inf"     # at the start point
     except _Singular as e:
-        status, message = 1, f"stopped: {e}"
+        status, message = ITERATION_LIMIT, f"stopped: {e}"
     x = S.x_last
-    if status == 0 and S.m_eq:
-        try:
+    stationarity = float("nan")
+    try:
+        if calm_stop and S.m_eq:
             x = _restore_feasibility(S, x)
-        except (BudgetExceeded, _NonFinite):
-            pass                              # keep the converged iterate
-    stationarity = _stationarity(S, x, y) if status in (0, 1) else float("nan")
-    seconds = time.perf_counter() - t0
+        if calm_stop or status == ITERATION_LIMIT:
+            stationarity = _stationarity(S, x, y_kkt)
+    except BudgetExceeded as e:
+        if calm_stop:                     # the verdict needs the KKT residual: not converged
+            status, message = STOPPED, f"{e} (while checking stationarity)"
+        calm_stop = False
     r = problem.residuals(x)
-    if status == 0 and max(r["eq"], r["ineq"], r["bounds"]) > 10 * tol:
-        status, message = 1, "stopped at the tolerance on the objective change while infeasible"
-    sol = Solution(x=x, fun=r["fun"], success=status == 0, status=status, message=message, nit=S.nit,
+    if calm_stop:
+        viol = max(r["eq"], r["ineq"], r["bounds"])
+        if viol > 10 * tol:
+            status, message = STALLED, f"stalled: the steps became tiny with the constraints violated by {viol:.1e}"
+        elif not stationarity <= kkt_tol:
+            status, message = STALLED, (f"stalled: the steps became tiny at a KKT residual of {stationarity:.2g}"
+                                        f" (tolerance {kkt_tol:.2g})")
+        else:
+            status, message = CONVERGED, "converged"
+    seconds = time.perf_counter() - t0
+    sol = Solution(x=x, fun=r["fun"], success=status == CONVERGED, status=status, message=message, nit=S.nit,
                    nfev=rows.nfev, seconds=seconds, eq_residual=r["eq"], ineq_violation=max(r["ineq"], r["bounds"]),
                    extra={"major_iterations": it, "jacobians": S.njac, "groups": S.groups.count,
                           "hessian_resets": S.hessian_resets, "retreats": retreats,
-                          "stationarity": stationarity,
-                          "warm": WarmStart(y.copy(), H.copy(), mu, rho, p[:S.m_in].copy())
-                          if status in (0, 1) and p is not None else None})
+                          "stationarity": stationarity, "kkt_tolerance": kkt_tol, "nonfinite": rows.nonfinite,
+                          "fixed_variables": 0,
+                          "warm": WarmStart(y_kkt.copy(), H_kkt.copy(), mu, rho, p[:S.m_in].copy())
+                          if status in (CONVERGED, ITERATION_LIMIT, STALLED) and p is not None else None})
     return keep_start_if_diverged(problem, sol, x0)
