@@ -1,8 +1,20 @@
 """Command line: `rtplan plan`, `rtplan verify`, `rtplan serve`, `rtplan request`, `rtplan import`, and
 `rtplan study`, `rtplan plot`, `rtplan animate`, `rtplan export` (see `add_study_commands`).
 
-Exit codes: 0 ok, 1 infeasible or failed (or a plan the verifier rejects), 2 bad input.
-Bad input is one line on stderr naming the key; never a traceback (RTPLAN_DEBUG=1 shows one).
+Exit codes (every command; `EXIT_CODES`):
+    0    ok
+    1    infeasible or failed: no plan passed (a budget that ran out included), or the verifier
+         rejects a plan
+    2    bad input: a scenario, option or request the planner or the service will not take (one
+         line naming the key; a request above a service limit names its --option)
+    3    internal error (a bug; RTPLAN_DEBUG=1 shows the traceback)
+    4    `rtplan request --timeout S` expired before the answer came
+    5    `rtplan request`: the service cannot be reached (no socket, refused, closed without an
+         answer) or cannot take the request now (queue full, too many connections, stopping)
+    130  interrupted (Ctrl-C); `rtplan plan` then cancels the run and writes its best attempt
+         (status "failed", message "cancelled ...")
+Bad input is one line on stderr naming the key; never a traceback.  A scenario's warnings
+(unknown keys etc.) go to stderr as `rtplan: warning: ...` lines, from `rtplan request` too.
 """
 from __future__ import annotations
 
@@ -17,18 +29,31 @@ from pathlib import Path
 
 from .scenario import ScenarioError, builtin_scenario_path, load_scenario
 
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_TIMEOUT, EXIT_UNREACHABLE, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 5, 130
+EXIT_CODES = {EXIT_OK: "ok", EXIT_FAILED: "infeasible or failed (or a plan the verifier rejects)",
+              EXIT_BAD_INPUT: "bad input (one line naming the key or the service's --option)",
+              EXIT_INTERNAL: "internal error", EXIT_TIMEOUT: "rtplan request --timeout expired",
+              EXIT_UNREACHABLE: "rtplan request: the service cannot be reached or cannot take the request now",
+              EXIT_INTERRUPTED: "interrupted (Ctrl-C; rtplan plan writes its best attempt)"}
+# the exit code of a service's error answer, by its "kind" (rtplan.service)
+_KIND_EXIT = {"bad_request": EXIT_BAD_INPUT, "refused": EXIT_BAD_INPUT, "busy": EXIT_UNREACHABLE,
+              "closed": EXIT_UNREACHABLE, "cancelled": EXIT_UNREACHABLE, "internal": EXIT_INTERNAL}
+
 
 def _say(msg: str) -> None:
     print(f"rtplan: {msg}", file=sys.stderr, flush=True)
 
 
 def _load(path: str | None):
+    """The scenario, its warnings on stderr (Scenario.warnings; the loader's warnings.warn
+    copies when it has none).  Called before any planner thread starts."""
     p = path or str(builtin_scenario_path())
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         sc = load_scenario(p)
-    for w in caught:
-        _say(f"warning: {w.message}")
+    found = getattr(sc, "warnings", None)
+    for w in (found if found is not None else [str(w.message) for w in caught]):
+        _say(f"warning: {w}")
     return sc
 
 
@@ -54,12 +79,64 @@ def format_progress(rec: dict) -> str:
     return s
 
 
+def check_memory(sc, settings, max_mb: float) -> None:
+    """Refuse (ScenarioError, exit 2) a run whose memory estimate (`rtplan.resources`) for Phase 2's
+    shortest plan to the goal exceeds `max_mb`."""
+    from .path import r0_target
+    from .phases import phase2_duration_bounds
+    from .resources import MB, estimate
+    straight = float(math.dist(sc.start[:2], r0_target(sc)))
+    e = estimate(sc, settings, phase2_duration_bounds(straight, sc.vehicle.max_speed)[0])
+    if e.peak > max_mb * MB:
+        raise ScenarioError(e.largest()[0], f"this run needs about {e.peak / MB:.0f} MB at {e.stage} ({e.describe()}), "
+                                            f"more than --max-memory-mb {max_mb:g}")
+
+
+def run_cancellable(fn, cancel):
+    """fn() on a worker thread, the main thread waiting: Ctrl-C (KeyboardInterrupt) sets `cancel`,
+    waits for fn to return what it has, and returns (result, True).  A second Ctrl-C while it
+    winds down leaves at once (KeyboardInterrupt)."""
+    import threading
+    box: dict = {}
+
+    def work():
+        try:
+            box["result"] = fn()
+        except BaseException as e:       # handed to the main thread
+            box["error"] = e
+    t = threading.Thread(target=work, name="planner", daemon=True)
+    t.start()
+    interrupted = False
+    try:
+        while t.is_alive():
+            t.join(0.2)
+    except KeyboardInterrupt:
+        interrupted = True
+        cancel.set()
+        _say("interrupted: cancelling the run (Ctrl-C again to quit without a plan file)")
+        while t.is_alive():
+            t.join(0.2)
+    if "error" in box:
+        raise box["error"]
+    return box["result"], interrupted
+
+
 def cmd_plan(args) -> int:
+    import threading
     from .runner import plan, plan_document
     sc = _load(args.scenario)
     settings = _settings(sc, args.solver)
-    res = plan(sc, settings, budget_s=args.budget_s, progress=lambda r: _say(format_progress(r)),
-               skip_phases=tuple(args.skip_phase or ()))
+    check_memory(sc, settings, args.max_memory_mb)
+    cancel = threading.Event()
+    res, interrupted = run_cancellable(
+        lambda: plan(sc, settings, budget_s=args.budget_s, progress=lambda r: _say(format_progress(r)),
+                     skip_phases=tuple(args.skip_phase or ()), cancel=cancel), cancel)
+    if interrupted and res.status == "ok":
+        interrupted = False               # it finished before it saw the cancel: a plan like any other
+    if interrupted:                       # the best attempt, marked as such
+        res.status = "failed"
+        if "cancelled" not in res.message:
+            res.message = "cancelled (Ctrl-C)" + (f": {res.message}" if res.message else "")
     doc = plan_document(res)
     out = Path(args.output)
     out.write_text(json.dumps(doc, indent=1))
@@ -67,13 +144,15 @@ def cmd_plan(args) -> int:
     if res.message:
         line += f": {res.message}"
     _say(line)
+    if interrupted:
+        return EXIT_INTERRUPTED
     if args.plot and res.trajectory is not None:
         from .plot import plot_plan
         v = res.verdict
         plot_plan(sc, doc, args.plot, v.dense_states if v is not None else None,
                   dense_t=v.dense_t if v is not None else None)
         _say(f"plot -> {args.plot}")
-    return 0 if res.status == "ok" else 1
+    return EXIT_OK if res.status == "ok" else EXIT_FAILED
 
 
 def cmd_verify(args) -> int:
@@ -103,22 +182,29 @@ def cmd_serve(args) -> int:
 
 
 def cmd_request(args) -> int:
+    from . import service
     from .scenario import read_document
-    from .service import DEFAULT_SOCKET, request
     doc = read_document(args.scenario)
-    sock = args.socket or DEFAULT_SOCKET
+    sock = args.socket or service.DEFAULT_SOCKET
     try:
-        ans = request(doc, sock, args.budget_s, lambda p: _say(f"phase {p['phase']}: {p['seconds']:.2f} s"))
+        ans = service.request(doc, sock, args.budget_s, lambda p: _say(f"phase {p['phase']}: {p['seconds']:.2f} s"),
+                              timeout_s=args.timeout)
+    except TimeoutError:                  # before OSError: a timeout is one
+        _say(f"error: no answer from the service at {sock} within --timeout {args.timeout:g} s "
+             f"(the request is cancelled)")
+        return EXIT_TIMEOUT
     except OSError as e:
         _say(f"error: cannot reach the service at {sock}: {e.strerror or e}")
-        return 1
+        return EXIT_UNREACHABLE
+    for w in ans.get("warnings", ()):
+        _say(f"warning: {w}")
     if "error" in ans:
         _say(f"error: {ans['error']}")
-        return 1
+        return _KIND_EXIT.get(ans.get("kind"), EXIT_INTERNAL)
     plan = ans["plan"]
     Path(args.output).write_text(json.dumps(plan, indent=1))
     _say(f"status {plan['status']} -> {args.output}" + (f": {plan['message']}" if plan.get("message") else ""))
-    return 0 if plan["status"] == "ok" else 1
+    return EXIT_OK if plan["status"] == "ok" else EXIT_FAILED
 
 
 def cmd_import_tpcap(args) -> int:
@@ -324,6 +410,8 @@ _LIMIT_HELP = {
     "max_dense_samples": "most dense-check samples (plan duration / 0.01 s)",
     "max_dense_tests": "most dense-check polygon tests (samples x bodies x obstacles)",
     "max_budget_s": "largest budget_s a request may ask for [s]",
+    "max_pending": "requests one connection may have queued or running",
+    "max_request_mb": "largest memory estimate of a request (rtplan.resources), on top of the warmed-up service [MB]",
     "stall_s": "a planner silent this long counts as stuck: watchdog pings stop [s]",
 }
 
@@ -342,13 +430,16 @@ def _positive_arg(kind):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="rtplan", description="Parking planner for a truck with 0-3 trailers.")
+    ap = argparse.ArgumentParser(prog="rtplan", description="Parking planner for a truck with 0-3 trailers.",
+                                 epilog="exit codes: " + "; ".join(f"{k} {v}" for k, v in EXIT_CODES.items()))
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("plan", help="plan a parking manoeuvre (default: the built-in paper-like case)")
     p.add_argument("scenario", nargs="?", help="scenario file (TOML or JSON)")
     p.add_argument("-o", "--output", default="plan.json", help="plan file to write (default plan.json)")
     p.add_argument("--plot", metavar="PNG", help="also draw the plan")
     p.add_argument("--budget-s", type=float, default=None, help="wall-clock budget of the whole run [s]")
+    p.add_argument("--max-memory-mb", type=_positive_arg(float), default=8192.0, metavar="MB",
+                   help="refuse (exit 2) a run whose memory estimate exceeds this (default 8192)")
     p.add_argument("--skip-phase", type=int, action="append", choices=[4], help="leave out a phase (ablation)")
     p.add_argument("--solver", choices=["solnp", "pysolnp"], default=None,
                    help="SOLNP backend of every phase: rtplan's own or the pysolnp reference (default: the "
@@ -373,6 +464,8 @@ def build_parser() -> argparse.ArgumentParser:
     rq.add_argument("--socket", help="service socket (default /run/rtplan/rtplan.sock)")
     rq.add_argument("-o", "--output", default="plan.json")
     rq.add_argument("--budget-s", type=float, default=None)
+    rq.add_argument("--timeout", type=_positive_arg(float), default=None, metavar="S",
+                    help="give up after S seconds of waiting for the answer (exit 4; the request is cancelled)")
     rq.set_defaults(func=cmd_request)
     im = sub.add_parser("import", help="convert a scene of a public benchmark to an rtplan.scenario/1 file")
     imsub = im.add_subparsers(dest="format", required=True)
@@ -397,12 +490,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         _say("interrupted")
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as e:  # never a traceback for a user; RTPLAN_DEBUG=1 to see one
         if os.environ.get("RTPLAN_DEBUG"):
             raise
         _say(f"internal error: {type(e).__name__}: {e}")
-        return 1
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

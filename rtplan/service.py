@@ -3,8 +3,18 @@
 Protocol: line-delimited JSON over a UNIX stream socket.
     request   {"id": ..., "scenario": {...rtplan.scenario/1...}, "budget_s": 60}
     progress  {"id": ..., "phase": 2, "seconds": 1.93}              (one per phase)
-    answer    {"id": ..., "plan": {...rtplan.plan/1...}}  or  {"id": ..., "error": "..."}   (exactly one)
+    answer    exactly one per request:
+              {"id": ..., "plan": {...rtplan.plan/1...}, "warnings": [...]}
+              or {"id": ..., "error": "...", "kind": KIND[, "warnings": [...]]}
     cancel    {"cancel": id}  -> that request of this connection is answered with "cancelled"
+One answer type per outcome.  Every plan the planner ran to an end is a "plan" answer with its
+status: "ok", "infeasible", or "failed" (a budget that ran out included; the plan's message says
+where, and the best attempt is kept).  An "error" answer means no plan was made, and its "kind"
+says why: "bad_request" (malformed JSON, a bad id, budget or scenario: fix the request),
+"refused" (a limit of this service, named with its --option), "busy" (queue full, too many
+connections or pending requests, service stopping: try again later), "cancelled" (the client's
+own cancel, or the service stopping while it ran), "closed" (an idle connection) and "internal"
+(a bug: the service goes on).  "warnings" lists the scenario's warnings (unknown keys etc.).
 An id (a string or an integer) names a request on its own connection only: two clients may both
 use id 1, and a cancel reaches only the sender's own requests.  A line that cannot be tied to a
 request (malformed JSON, a bad id, an over-long line, an idle or refused connection) is
@@ -19,9 +29,15 @@ What one client can do to the others, bounded:
   `max_clients` get an error and a close; writes never block (a client whose unread answers pass
   `max_output_bytes` is disconnected); a client that half-closes gets its answers, then a close.
 - A disconnect cancels that client's running request and drops its queued ones.
-- Work is bounded before it starts (`Limits`): scenario bytes, obstacles, NLP nodes and the
-  Phase 1 grid from the request; the dense check from the request and again, as an upper bound,
-  from Phase 1's path before any NLP runs.  The budget covers every phase and the dense check.
+- A connection may have at most `max_pending` requests queued or running (default 2), and a
+  request's budget_s is at most `max_budget_s` (600 s; 120 s when it names none): one client
+  holds the planner for at most 2 x 600 s, and the queue is shared by all.
+- Work is bounded before it starts (`Limits`): scenario bytes, obstacles, NLP nodes, the
+  Phase 1 grid at planner.kg and, for motion "reverse"/"any", the search's distance maps at
+  their 0.25 m; the memory estimate of `rtplan.resources` (RK4 sub-steps x cache slots, grids and
+  maps, the search's nodes) against `max_request_mb`; the dense check from the request.  The
+  dense check and the memory of Phases 2-6 again, as upper bounds, from Phase 1's path before
+  any NLP runs.  The budget covers every phase and the dense check.
 Requests run one at a time on a planner thread from a bounded queue (a full queue is an
 immediate error).
 
@@ -57,6 +73,8 @@ DEFAULT_SOCKET = "/run/rtplan/rtplan.sock"
 DEFAULT_BUDGET_S = 120.0
 DENSE_DT = 0.01                 # verify.dense_check's sample step [s]
 MAX_ID_CHARS = 200
+# the "kind" of an error answer (see the module docstring)
+BAD_REQUEST, REFUSED, BUSY, CANCELLED, CLOSED, INTERNAL = "bad_request", "refused", "busy", "cancelled", "closed", "internal"
 
 
 @dataclass(frozen=True)
@@ -78,7 +96,10 @@ class Limits:
     max_grid_nodes: int = 1_000_000     # Phase 1 grid: workspace area x kg^2
     max_dense_samples: int = 100_000    # dense-check samples (plan duration / 0.01 s)
     max_dense_tests: int = 10_000_000   # samples x bodies x obstacles polygon tests
-    max_budget_s: float = 3600.0
+    max_budget_s: float = 600.0         # a request's budget_s (one client: max_pending x this at most)
+    max_pending: int = 2                # requests queued or running per connection
+    max_request_mb: float = 700.0       # a request's memory estimate (rtplan.resources), above the
+                                        # warmed-up service's ~260 MB: 260 + 700 + 64 spare = MemoryMax=1G
     stall_s: float = 60.0               # planner silent this long = stuck: watchdog pings stop
 
     @classmethod
@@ -90,8 +111,22 @@ class Refused(Exception):
     """A request above a limit; str() is one line naming the key and the option that sets it."""
 
 
+class Busy(Exception):
+    """A request the service cannot take now (queue full, too many pending); str() is one line."""
+
+
+def error(rid, kind: str, message: str) -> dict:
+    """An error answer: no plan was made (see the module docstring for the kinds)."""
+    return {"id": rid, "error": message, "kind": kind}
+
+
 def _one_line(text: str) -> str:
     return " ".join(str(text).split())
+
+
+def _warned(found) -> dict:
+    """The "warnings" entry of an error answer: only when there are some."""
+    return {"warnings": list(found)} if found else {}
 
 
 def _settings(scenario):
@@ -124,12 +159,36 @@ def request_limits(scenario, limits: Limits) -> None:
         raise Refused(f"workspace: the Phase 1 grid would have {nx * ny} nodes ({nx} x {ny} at planner.kg = {s.kg:g} "
                       f"per metre), this service takes at most {limits.max_grid_nodes} (--max-grid-nodes); "
                       f"shrink the workspace or lower planner.kg")
+    if scenario.motion != "forward":       # the search's distance maps, at their own resolution
+        from .hybrid_astar import Tuning
+        res = Tuning().grid_resolution
+        nx, ny = grid_shape(scenario, 1.0 / res)
+        if nx * ny > limits.max_grid_nodes:
+            raise Refused(f"workspace: the search's distance maps (motion = \"{scenario.motion}\") would have "
+                          f"{nx * ny} nodes ({nx} x {ny} at {res:g} m), this service takes at most "
+                          f"{limits.max_grid_nodes} (--max-grid-nodes); shrink the workspace")
     # no plan is shorter than Phase 2's lower bound on T for the straight line to the goal
     straight = float(math.dist(scenario.start[:2], r0_target(scenario)))
     t_min = phase2_duration_bounds(straight, scenario.vehicle.max_speed)[0]
-    dense_limits(scenario, t_min, limits,
-                 f"at least {t_min:.1f} s (Phase 2's lower bound on the duration for the "
-                 f"straight {straight:.1f} m to the goal)")
+    how = f"at least {t_min:.1f} s (Phase 2's lower bound on the duration for the straight {straight:.1f} m to the goal)"
+    dense_limits(scenario, t_min, limits, how)
+    memory_limits(scenario, t_min, limits, how)
+
+
+def memory_limits(scenario, duration_s: float, limits: Limits, how: str, stages=None) -> None:
+    """Refuse (raise Refused) a request whose memory estimate (`rtplan.resources.estimate`) for a
+    plan lasting `duration_s` exceeds max_request_mb; `stages` (names of Estimate.stages) limits
+    the check to the stages still to come."""
+    from .resources import MB, estimate
+    e = estimate(scenario, scenario.settings, duration_s)
+    peak = max(v for k, v in e.stages.items() if stages is None or k in stages)
+    if peak > limits.max_request_mb * MB:
+        key = {"search_nodes": "planner.search_expansions", "search_maps": "workspace", "phase1_grid": "workspace",
+               "nlp_cache": "vehicle.steer_time_constant", "nlp_solver": "planner.refine_nodes",
+               "dense_check": "goal"}
+        item, _ = e.largest(stages)
+        raise Refused(f"{key.get(item, item)}: a plan of {how} needs about {peak / MB:.0f} MB ({e.describe(stages)}), "
+                      f"this service takes at most {limits.max_request_mb:g} MB a request (--max-request-mb)")
 
 
 def phase1_limits(scenario, path_length_m: float, limits: Limits) -> None:
@@ -137,8 +196,9 @@ def phase1_limits(scenario, path_length_m: float, limits: Limits) -> None:
     the duration (`phases.phase2_duration_bounds`)."""
     from .phases import phase2_duration_bounds
     T = phase2_duration_bounds(path_length_m, scenario.vehicle.max_speed)[1]
-    dense_limits(scenario, T, limits, f"up to {T:.1f} s (Phase 2's upper bound on the duration for the "
-                                      f"{path_length_m:.1f} m Phase 1 path)")
+    how = f"up to {T:.1f} s (Phase 2's upper bound on the duration for the {path_length_m:.1f} m Phase 1 path)"
+    dense_limits(scenario, T, limits, how)
+    memory_limits(scenario, T, limits, how, stages=("phases 2-6", "dense check"))
 
 
 def dense_limits(scenario, duration_s: float, limits: Limits, how: str) -> None:
@@ -235,6 +295,7 @@ class Request:
     cancel: Heartbeat = field(default_factory=Heartbeat)
     refusal: str | None = None            # set by the Phase 1 dense-check bound, then cancel is set
     dropped: bool = False                 # its client left: nobody to answer
+    warnings: tuple[str, ...] = ()        # the scenario's (Scenario.warnings)
 
 
 class Connection:
@@ -263,8 +324,8 @@ class Connection:
         try:
             data = json.dumps(obj, separators=(",", ":"), allow_nan=False)
         except (TypeError, ValueError) as e:   # never a NaN or an unserialisable object on the wire
-            data = json.dumps({"id": obj.get("id") if isinstance(obj.get("id"), (str, int)) else None,
-                               "error": f"internal error: answer not serialisable ({_one_line(e)})"})
+            data = json.dumps(error(obj.get("id") if isinstance(obj.get("id"), (str, int)) else None, INTERNAL,
+                                    f"internal error: answer not serialisable ({_one_line(e)})"))
         t.write(data.encode() + b"\n")
         if t.get_write_buffer_size() > self.service.limits.max_output_bytes:
             self.service.disconnected(self, f"not reading its answers ({t.get_write_buffer_size()} bytes unread)")
@@ -317,7 +378,7 @@ class Service:
         if len(self.conns) >= self.limits.max_clients or self.stopping.is_set():
             why = "service stopping" if self.stopping.is_set() else \
                 f"too many connections ({self.limits.max_clients}, --max-clients), try again later"
-            conn.send({"id": None, "error": why})
+            conn.send(error(None, BUSY, why))
             conn.close()
             return
         self.conns.add(conn)
@@ -349,7 +410,7 @@ class Service:
             except asyncio.TimeoutError:
                 if conn.requests:
                     continue             # waiting for an answer is not idle
-                conn.send({"id": None, "error": f"idle for {self.limits.idle_timeout_s:g} s (--idle-timeout-s), closing"})
+                conn.send(error(None, CLOSED, f"idle for {self.limits.idle_timeout_s:g} s (--idle-timeout-s), closing"))
                 conn.close()
                 return
             if not chunk:
@@ -362,8 +423,8 @@ class Service:
                     chunk, discarding = chunk[nl + 1:], False
                     continue
                 if (nl < 0 and len(buf) + len(chunk) > limit) or (nl >= 0 and len(buf) + nl > limit):
-                    conn.send({"id": None, "error": f"request line longer than {limit} bytes (--max-line-bytes): "
-                                                    f"discarded up to its newline"})
+                    conn.send(error(None, BAD_REQUEST, f"request line longer than {limit} bytes (--max-line-bytes): "
+                                                       f"discarded up to its newline"))
                     buf.clear()
                     discarding = True
                     continue
@@ -414,10 +475,10 @@ class Service:
             try:
                 msg = json.loads(line)
             except (ValueError, RecursionError) as e:   # JSONDecodeError, too many digits, too deep
-                conn.send({"id": None, "error": f"malformed JSON: {_one_line(e)}"})
+                conn.send(error(None, BAD_REQUEST, f"malformed JSON: {_one_line(e)}"))
                 return
             if not isinstance(msg, dict):
-                conn.send({"id": None, "error": "a request must be a JSON object"})
+                conn.send(error(None, BAD_REQUEST, "a request must be a JSON object"))
                 return
             if "cancel" in msg:
                 self.cancel(conn, check_id(msg["cancel"], "cancel"))
@@ -432,30 +493,41 @@ class Service:
                 raise ValueError("scenario: missing")
             self.submit(conn, rid, msg["scenario"], budget)
         except Refused as e:
-            conn.send({"id": rid, "error": f"refused: {_one_line(e)}"})
+            conn.send(dict(error(rid, REFUSED, f"refused: {_one_line(e)}"), **_warned(getattr(e, "warnings", ()))))
+        except Busy as e:
+            conn.send(error(rid, BUSY, _one_line(e)))
         except ValueError as e:
-            conn.send({"id": rid, "error": _one_line(e)})
+            conn.send(error(rid, BAD_REQUEST, _one_line(e)))
         except Exception as e:          # a bug must not take the service down: answer and go on
             self.log(f"client {conn.number} request {rid!r}: internal error {type(e).__name__}: {e}\n"
                      f"{traceback.format_exc()}")
-            conn.send({"id": rid, "error": f"internal error: {type(e).__name__}: {_one_line(e)}"})
+            conn.send(error(rid, INTERNAL, f"internal error: {type(e).__name__}: {_one_line(e)}"))
 
     def submit(self, conn: Connection, rid, doc, budget: float) -> None:
         from .scenario import ScenarioError, parse_scenario
+        if self.stopping.is_set():
+            raise Busy("service stopping")
+        pending = self.limits.max_pending
+        if len(conn.requests) >= pending:
+            raise Busy(f"too many requests pending on this connection ({len(conn.requests)}, --max-pending {pending}): "
+                       f"wait for an answer, or use another connection")
         document_limits(doc, self.limits)
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                sc = parse_scenario(doc)
+            sc = parse_scenario(doc)      # its warnings: Scenario.warnings (no process-wide filters here)
         except ScenarioError as e:
             raise ValueError(f"invalid scenario: {e}") from None
-        request_limits(sc, self.limits)
-        if self.stopping.is_set():
-            raise ValueError("service stopping")
-        req = Request(rid, sc, budget, conn)
+        found = tuple(getattr(sc, "warnings", ()) or ())
+        if found:
+            self.log(f"client {conn.number} request {rid!r}: warnings: " + "; ".join(found))
+        try:
+            request_limits(sc, self.limits)
+        except Refused as e:
+            e.warnings = found
+            raise
+        req = Request(rid, sc, budget, conn, warnings=found)
         with self.cv:
             if len(self.queue) >= self.queue_size:
-                raise ValueError(f"queue full ({self.queue_size} requests waiting, --queue), try again later")
+                raise Busy(f"queue full ({self.queue_size} requests waiting, --queue), try again later")
             self.queue.append(req)
             self.cv.notify()
         conn.requests[rid] = req
@@ -464,7 +536,7 @@ class Service:
     def cancel(self, conn: Connection, rid) -> None:
         req = conn.requests.get(rid)
         if req is None:
-            conn.send({"id": rid, "error": f"cancel: no request {rid!r} pending on this connection"})
+            conn.send(error(rid, BAD_REQUEST, f"cancel: no request {rid!r} pending on this connection"))
             return
         with self.cv:
             queued = req in self.queue
@@ -472,7 +544,7 @@ class Service:
                 self.queue.remove(req)
             req.cancel.set()
         if queued:
-            self.finished(req, {"id": rid, "error": "cancelled"})
+            self.finished(req, error(rid, CANCELLED, "cancelled"))
         # a running request is answered by the planner thread when it stops
 
     def finished(self, req: Request, answer: dict) -> None:
@@ -536,18 +608,20 @@ class Service:
             res = runner.plan(req.scenario, _settings(req.scenario), budget_s=req.budget_s, cancel=req.cancel,
                               progress=progress)
             who = f"request {rid!r} of client {req.conn.number}"
+            stop = getattr(res, "stop", None)
             self.log(f"{who}: {res.status} in {res.seconds:.2f} s {res.message}".rstrip()
-                     + (" (client gone)" if req.dropped else ""))
+                     + (f" [stop: {stop}]" if stop else "") + (" (client gone)" if req.dropped else ""))
             if req.refusal:
-                return {"id": rid, "error": f"refused after phase 1: {req.refusal}"}
+                return dict(error(rid, REFUSED, f"refused after phase 1: {req.refusal}"), **_warned(req.warnings))
             if req.cancel.is_set() and res.status != "ok":
-                return {"id": rid, "error": "cancelled" + (": service stopping" if self.stopping.is_set() else "")}
-            if res.status == "failed" and "budget" in res.message:
-                return {"id": rid, "error": res.message}
-            return {"id": rid, "plan": runner.plan_document(res)}
+                # the cancel flag is set only by the client's cancel, its disconnect, SIGTERM and the
+                # Phase 1 refusal above: never by the budget, which ends as a "failed" plan below
+                return dict(error(rid, CANCELLED, "cancelled" + (": service stopping" if self.stopping.is_set() else "")),
+                            **_warned(req.warnings))
+            return {"id": rid, "plan": runner.plan_document(res), "warnings": list(req.warnings)}
         except Exception as e:            # a bug must not take the service down: answer and go on
             self.log(f"request {rid!r}: internal error {type(e).__name__}: {e}\n{traceback.format_exc()}")
-            return {"id": rid, "error": f"internal error: {type(e).__name__}: {_one_line(e)}"}
+            return error(rid, INTERNAL, f"internal error: {type(e).__name__}: {_one_line(e)}")
 
     # ---- lifecycle ---------------------------------------------------------------------------
     def stop(self, *_) -> None:
@@ -588,7 +662,7 @@ class Service:
                 self.running.cancel.set()
             self.cv.notify_all()
         for req in queued:
-            self.finished(req, {"id": req.id, "error": "service stopping"})
+            self.finished(req, error(req.id, BUSY, "service stopping"))
         for _ in range(600):              # the running request stops at its next check
             if not self.worker.is_alive():
                 break
@@ -604,6 +678,15 @@ class Service:
         return 0
 
 
+def _quiet_scenario_warnings() -> None:
+    """Once, before any thread starts: the loader's warnings.warn copies go nowhere, since every
+    request's warnings reach its client (and the log) from Scenario.warnings.  Kept while the
+    Scenario has no such field (the stderr copies are then all there is)."""
+    from .scenario import Scenario
+    if "warnings" in getattr(Scenario, "__dataclass_fields__", {}):
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"rtplan(\..*)?$")
+
+
 def serve(socket_path: str | None = None, queue_size: int = 4, limits: Limits = Limits()) -> int:
     """Listen first (clients connecting now wait in the backlog), warm up, then tell systemd READY=1."""
     log = lambda m: print(f"rtplan serve: {m}", file=sys.stderr, flush=True)
@@ -615,6 +698,7 @@ def serve(socket_path: str | None = None, queue_size: int = 4, limits: Limits = 
     svc = Service(sock, queue_size, limits, log)
     signal.signal(signal.SIGTERM, svc.stop)
     signal.signal(signal.SIGINT, svc.stop)
+    _quiet_scenario_warnings()
     sd_notify("STATUS=compiling the planner (first start on a Raspberry Pi 4 takes minutes)")
     log(f"listening on {where}; warming up")
     from .runner import warm_up
@@ -632,20 +716,60 @@ def serve(socket_path: str | None = None, queue_size: int = 4, limits: Limits = 
     return asyncio.run(svc.run())
 
 
+class Unreachable(OSError):
+    """The service cannot be reached: no socket, refused, or it closed without an answer."""
+
+
 def request(scenario_doc: dict, socket_path: str, budget_s: float | None, on_progress, rid: str | None = None,
             timeout_s: float | None = None) -> dict:
     """Client side: send one request (a fresh id unless `rid` is given) and return the final
-    answer (plan or error); an error about the connection itself ("id": null) ends it too."""
+    answer (plan or error); an error about the connection itself ("id": null) ends it too.
+
+    `timeout_s` bounds the whole exchange, connecting included: past it TimeoutError is raised
+    (and the connection is closed, which cancels the request).  A service that cannot be reached,
+    or closes the connection before answering, raises `Unreachable`."""
     rid = rid or uuid.uuid4().hex[:16]
     msg = {"id": rid, "scenario": scenario_doc}
     if budget_s is not None:
         msg["budget_s"] = budget_s
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+
+    def left() -> float | None:
+        if deadline is None:
+            return None
+        rest = deadline - time.monotonic()
+        if rest <= 0:
+            raise TimeoutError(f"no answer within {timeout_s:g} s")
+        return rest
+
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-        s.settimeout(timeout_s)
-        s.connect(socket_path)
-        s.sendall((json.dumps(msg) + "\n").encode())
-        f = s.makefile("rb")
-        for line in f:
+        s.settimeout(left())
+        try:
+            s.connect(socket_path)
+        except TimeoutError:
+            raise
+        except OSError as e:
+            raise Unreachable(e.errno, e.strerror or str(e)) from None
+        try:
+            s.sendall((json.dumps(msg) + "\n").encode())
+        except (BrokenPipeError, ConnectionResetError) as e:
+            raise Unreachable(e.errno, "the service closed the connection") from None
+        buf = bytearray()
+        while True:
+            nl = buf.find(b"\n")
+            if nl < 0:
+                s.settimeout(left())
+                try:
+                    chunk = s.recv(1 << 16)
+                except socket.timeout:
+                    raise TimeoutError(f"no answer within {timeout_s:g} s") from None
+                except ConnectionResetError as e:
+                    raise Unreachable(e.errno, "the service closed the connection") from None
+                if not chunk:
+                    raise Unreachable(0, "the service closed the connection without an answer")
+                buf += chunk
+                continue
+            line, buf = bytes(buf[:nl]), buf[nl + 1:]
             ans = json.loads(line)
             if ans.get("id") is None and "error" in ans:
                 return ans
@@ -654,4 +778,3 @@ def request(scenario_doc: dict, socket_path: str, budget_s: float | None, on_pro
             if "plan" in ans or "error" in ans:
                 return ans
             on_progress(ans)
-    return {"id": rid, "error": "the service closed the connection"}

@@ -243,9 +243,9 @@ def test_invalid_scenario_and_budget_are_one_line_errors(svc):
     bad = copy(TINY)
     bad["vehicle"]["truck"]["width"] = -1
     c.send({"id": 7, "scenario": bad})
-    assert c.read() == {"id": 7, "error": "invalid scenario: vehicle.truck.width: must be positive, got -1"}
+    assert c.read() == {"id": 7, "error": "invalid scenario: vehicle.truck.width: must be positive, got -1", "kind": "bad_request"}
     c.send({"id": 8, "scenario": TINY, "budget_s": -3})
-    assert c.read() == {"id": 8, "error": "budget_s: must be a number in (0, 3600], got -3"}
+    assert c.read() == {"id": 8, "error": "budget_s: must be a number in (0, 600], got -3", "kind": "bad_request"}
     c.close()
     good_plan(svc)
 
@@ -266,8 +266,8 @@ def test_nan_in_the_planner_table_is_an_error_and_the_service_survives(svc):
 
 
 @pytest.mark.parametrize("line,rid,needle", [
-    ('{"id": 1, "budget_s": NaN, "scenario": {}}', 1, "budget_s: must be a number in (0, 3600], got nan"),
-    ('{"id": 1, "budget_s": Infinity, "scenario": {}}', 1, "budget_s: must be a number in (0, 3600], got inf"),
+    ('{"id": 1, "budget_s": NaN, "scenario": {}}', 1, "budget_s: must be a number in (0, 600], got nan"),
+    ('{"id": 1, "budget_s": Infinity, "scenario": {}}', 1, "budget_s: must be a number in (0, 600], got inf"),
     ('{"id": 1, "budget_s": "60", "scenario": {}}', 1, "budget_s: must be a number"),
     ('{"id": 1, "budget_s": true, "scenario": {}}', 1, "budget_s: must be a number"),
     ('{"id": NaN, "scenario": {}}', None, "id: must be a string of 1-200 characters or an integer, got a number out of range"),
@@ -317,7 +317,8 @@ def test_over_long_line_is_discarded_to_its_newline_and_the_next_line_is_read(sv
     tail_as_request = json.dumps({"id": "tail", "scenario": QUICK})      # would be a valid request if parsed
     c.send(b"x" * 70_000 + b" " + tail_as_request.encode() + b"\n" + json.dumps({"id": "next", "scenario": QUICK}).encode())
     err = c.read()
-    assert err == {"id": None, "error": "request line longer than 65536 bytes (--max-line-bytes): discarded up to its newline"}
+    assert err == {"id": None, "error": "request line longer than 65536 bytes (--max-line-bytes): discarded up to its newline",
+                   "kind": "bad_request"}
     ans, _ = c.answer("next")                 # not the tail: the over-long line was dropped whole
     assert ans["plan"]["status"] == "ok"
     c.close()
@@ -331,7 +332,8 @@ def test_over_long_line_sent_in_small_pieces(svc):
     c.sock.sendall(b"\n")
     assert "longer than 65536 bytes" in c.error()["error"]
     c.send({"cancel": "nothing"})             # the next line is read normally
-    assert c.read() == {"id": "nothing", "error": "cancel: no request 'nothing' pending on this connection"}
+    assert c.read() == {"id": "nothing", "error": "cancel: no request 'nothing' pending on this connection",
+                        "kind": "bad_request"}
     c.close()
     good_plan(svc)
 
@@ -344,10 +346,10 @@ def test_ids_are_per_connection_and_cancel_reaches_only_the_sender(svc):
     msg = a.read()
     assert msg["id"] == 1 and "phase" in msg                  # running
     b.send({"cancel": 1})                                     # b has no request 1
-    assert b.read() == {"id": 1, "error": "cancel: no request 1 pending on this connection"}
+    assert b.read() == {"id": 1, "error": "cancel: no request 1 pending on this connection", "kind": "bad_request"}
     b.send({"id": 1, "scenario": QUICK})                      # the same id on another connection is fine
     a.send({"id": 1, "scenario": QUICK})                      # but not twice on one
-    assert a.next_final() == {"id": 1, "error": "id: 1 is still pending on this connection"}
+    assert a.next_final() == {"id": 1, "error": "id: 1 is still pending on this connection", "kind": "bad_request"}
     a.send({"cancel": 1})
     ans, _ = a.answer(1)
     assert ans["error"] == "cancelled"
@@ -370,7 +372,7 @@ def test_two_clients_full_queue_and_cancel_of_a_queued_request(svc):
     assert c3.read()["error"].startswith("queue full (2 requests waiting")
     assert time.monotonic() - t0 < 5.0                        # at once, not after the running plan
     c2.send({"cancel": "q2"})                                 # a queued one is answered at once
-    assert c2.read() == {"id": "q2", "error": "cancelled"}
+    assert c2.read() == {"id": "q2", "error": "cancelled", "kind": "cancelled"}
     c1.send({"cancel": "long"})
     assert c1.answer("long")[0]["error"] == "cancelled"
     assert c2.answer("q1")[0]["plan"]["status"] == "ok"       # the second client is served next
@@ -444,7 +446,7 @@ def test_refusals_name_the_key(svc):
                          for i in range(101)]
     c.send({"id": "obst", "scenario": many})
     assert c.error() == {"id": "obst", "error": "refused: obstacles: 101 obstacles, this service takes at most 100 "
-                                                "(--max-obstacles)"}
+                                                "(--max-obstacles)", "kind": "refused"}
     nodes = copy(QUICK)
     nodes["planner"]["refine_nodes"] = [8, 200]
     c.send({"id": "nodes", "scenario": nodes})
@@ -475,8 +477,10 @@ def test_budget_covers_phase1(svc):
     c = svc.connect()
     c.send({"id": "p1", "scenario": big, "budget_s": 0.2})
     ans, progress = c.answer("p1")
-    assert ans["error"] == "time budget of 0.2 s exhausted in phase 1 (path)", ans
-    assert progress == []
+    # a budget stop is a plan answer (one answer type per outcome): failed, naming the phase
+    assert ans["plan"]["status"] == "failed" and "kind" not in ans, ans
+    assert ans["plan"]["message"] == "time budget of 0.2 s exhausted in phase 1 (path)", ans
+    assert all(p["phase"] == 1 for p in progress), progress
     c.close()
     good_plan(svc)
 
@@ -529,11 +533,12 @@ def test_connection_cap_and_idle_timeout():
         t0 = time.monotonic()
         held = [s.connect() for _ in range(3)]
         extra = s.connect(timeout=10)
-        assert extra.read() == {"id": None, "error": "too many connections (3, --max-clients), try again later"}
+        assert extra.read() == {"id": None, "error": "too many connections (3, --max-clients), try again later",
+                                "kind": "busy"}
         assert extra.read() is None                               # and closed
         extra.close()
         for c in held:                                            # idle ones are closed after 1.5 s
-            assert c.read() == {"id": None, "error": "idle for 1.5 s (--idle-timeout-s), closing"}
+            assert c.read() == {"id": None, "error": "idle for 1.5 s (--idle-timeout-s), closing", "kind": "closed"}
             assert c.read() is None
             c.close()
         assert time.monotonic() - t0 > 1.4
@@ -790,7 +795,9 @@ def soak():
     """1000 requests from 8 concurrent clients (one of them a slow reader): mostly bad lines,
     30 quick tiny plans and 2 paper-like plans (~90 s of planner CPU on the 2-core CI machine);
     returns what every client saw."""
-    s = Service("--queue", "16", "--max-line-bytes", "65536", "--max-clients", "12", watchdog_usec="1000000")
+    # the slow client sends its 4 good requests at once: room for them (--max-pending is tested on its own)
+    s = Service("--queue", "16", "--max-line-bytes", "65536", "--max-clients", "12", "--max-pending", "4",
+                watchdog_usec="1000000")
     results = {"errors": [], "plans": {}, "bad_answered": 0, "good_answered": 0}
     lock = threading.Lock()
 
@@ -809,7 +816,7 @@ def soak():
                     script.append(("bad",) + _bad_requests(k + n))
             if slow:                          # send everything at once, then read at a crawl
                 for kind, *rest in script:
-                    c.send({"id": rest[0], "scenario": rest[1], "budget_s": 900} if kind == "good" else rest[0])
+                    c.send({"id": rest[0], "scenario": rest[1], "budget_s": 600} if kind == "good" else rest[0])
                 goods_left = {rest[0]: rest[1] for kind, *rest in script if kind == "good"}
                 bad_left = sum(kind == "bad" for kind, *_ in script)
                 for _ in range(len(script) + 100 * len(goods_left)):
@@ -835,7 +842,7 @@ def soak():
                 assert not goods_left and not bad_left, (goods_left.keys(), bad_left)
             for kind, *rest in (script if not slow else []):
                 where = (kind, rest[0] if kind == "good" else rest[0][:60], time.monotonic() - t0)
-                c.send({"id": rest[0], "scenario": rest[1], "budget_s": 900} if kind == "good" else rest[0])
+                c.send({"id": rest[0], "scenario": rest[1], "budget_s": 600} if kind == "good" else rest[0])
                 if kind == "good":
                     a, _ = c.answer(rest[0])
                     assert "plan" in a and a["plan"]["status"] == "ok", a.get("error") or a["plan"]["message"]
