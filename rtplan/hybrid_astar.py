@@ -50,14 +50,18 @@ What this search does, top to bottom (`search`):
   goal.heading_tolerance, every articulation within `art_goal_tol` (the straightened vehicle
   then fits; Phases 2-6 fix the residue).  The expansion aims at `rtplan.path.r0_target`,
   heading goal.heading, optionally after a straight `runway` so that trailers straighten.
-* budget: `budget_s` seconds of wall clock and `max_expansions`; `should_stop` is asked every
-  `STOP_EVERY` expansions.  Out of budget: the path to the node nearest the goal by the
-  heuristic, `reached=False`.  Open set exhausted: the search starts again at a smaller margin
-  (0.2, 0.1, 0.05, 0.02 m; `margins_to_try`, margins the start does not allow are skipped), in
-  the same budget; `NoPath` only when the goal cannot be reached at the smallest.
+* budget: work, not seconds: `max_expansions` over every margin (the planner's
+  `search_expansions`), so a scenario gives the same path on a Pi as on a laptop, idle or
+  loaded.  Out of expansions: the path to the node nearest the goal by the heuristic,
+  `reached=False`.  `should_stop` (asked every `STOP_EVERY` expansions) and an optional
+  `budget_s` only cut a search short (`stopping.Stopped`).  Open set exhausted: the search
+  starts again at a smaller margin (0.2, 0.1, 0.05, 0.02 m; `margins_to_try`, margins the start
+  does not allow are skipped), within the expansions left; `NoPath` only when the goal cannot be
+  reached at the smallest.
 * tight goals (motion "any", no trailers, no pose of `_aims` 0.5 m from everything): first a
   search from the goal outwards (`_escape`: 0.25 m primitives at 98 % of the steering limit,
-  0.1 m / 2 degree cells, no minimum run, at the largest margin of the ladder that works) finds
+  0.1 m / 2 degree cells, no minimum run, at the largest margin of the ladder that works, at most
+  `escape_expansions` over the ladder) finds
   up to three ways out of the slot; they are driven backwards in time (a car's kinematics are
   driftless) and are more aims for the analytic expansion.  Runs inside the slot may be shorter
   than `min_segment`: that is what a slot 1 m longer than the car takes.
@@ -79,6 +83,7 @@ from . import kernels as K
 from .kernels.search import vehicle_clearance
 from .path import NoPath, Path, _Clearance, bounds_of, grid_graph, grid_points, r0_target
 from .scenario import Scenario, pack_obstacles
+from .settings import Settings
 from .stopping import ShouldStop, check
 
 WHERE = "phase 1 (hybrid A*)"
@@ -107,7 +112,7 @@ class Tuning:
     shot_tries: int = 4                      # candidate curves simulated per try (cheapest first)
     runway: float | None = None              # straight final leg of an expansion [m] (trailers)
     h_weight: float = 1.5                    # heuristic weight (1: admissible A*)
-    max_expansions: int = 300_000
+    max_expansions: int = Settings.search_expansions   # over every margin of the ladder
     check_spacing: float = 0.15              # largest motion of a body point between tests [m]
     sample_spacing: float = 0.35             # spacing of the returned points [m]
     grid_resolution: float = 0.25            # of the 2-D distance map [m]
@@ -127,7 +132,6 @@ class Tuning:
     escape_heading_bin: float = math.radians(2.0)
     escape_steer_fraction: float = 0.98      # of vehicle.max_steer: a slot's way out turns tightly
     escape_expansions: int = 40_000
-    escape_share: float = 0.5                # of the budget left, at most
     escape_exits: int = 3                    # ways out handed to the search
 
 
@@ -149,7 +153,7 @@ class Stats:
     via_exit: bool = False         # the returned path ends by one of them
 
 
-def hybrid_astar(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
+def hybrid_astar(scenario: Scenario, *, margin: float = 0.2, budget_s: float | None = None,
                  should_stop: ShouldStop | None = None, **tuning) -> Path:
     """Phase 1 for motion with cusps: a path of whole-vehicle states from the start into the
     goal area (see the module docstring).  `tuning` takes the fields of `Tuning`.
@@ -660,8 +664,8 @@ class _Exit:
     runs: list
 
 
-def _escape(scenario: Scenario, t: Tuning, margin: float, costs: _Costs, deadline: float,
-            should_stop: ShouldStop | None, stats: Stats) -> list[_Exit]:
+def _escape(scenario: Scenario, t: Tuning, margin: float, costs: _Costs, should_stop: ShouldStop | None,
+            stats: Stats) -> list[_Exit]:
     """The search from the goal outwards (for motion "any", a car): a tight slot is hard to find
     a way into from outside (the forward search's primitives, bins and run rules are made for the
     open yard), and easy to find a way out of from inside it.  A uniform-cost search (A* with an
@@ -671,7 +675,7 @@ def _escape(scenario: Scenario, t: Tuning, margin: float, costs: _Costs, deadlin
     each of the first `escape_exits` such states, driven backwards in time (a car's kinematics
     are driftless, so a path reversed is a path, each piece in the other direction), ends in the
     goal.  Costs are the search's rule (`_piece_cost`) in the reversed direction.  [] when none
-    is found within `escape_expansions` or the share of the budget."""
+    is found within `escape_expansions` (counted over every margin tried)."""
     v, g = scenario.vehicle, scenario.goal
     W = _world(scenario, margin, t)
     fr = np.empty((len(W.back), 6))
@@ -726,9 +730,7 @@ def _escape(scenario: Scenario, t: Tuning, margin: float, costs: _Costs, deadlin
         expansions += 1
         if expansions % STOP_EVERY == 0:
             check(should_stop, WHERE)
-            if time.perf_counter() > deadline:
-                break
-        if expansions >= t.escape_expansions:
+        if stats.escape_expansions + expansions >= t.escape_expansions:
             break
         K.expand(s, sgns, deltas, np.zeros(P, np.bool_), zeros, zeros, t.escape_step, n_out * per, n_out, dmax, W.d0,
                  W.a, W.d, *W.geometry(), out, ok)
@@ -781,16 +783,21 @@ def margins_to_try(margin: float, smallest: float = MIN_MARGIN) -> list[float]:
     return out + [min(margin, smallest)]
 
 
-def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
+def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float | None = None,
            should_stop: ShouldStop | None = None, **tuning) -> tuple[Path, Stats]:
     """`hybrid_astar`, also returning what the search did (`Stats`).
 
+    The search is bounded by work, not by the clock: `max_expansions` (and `escape_expansions`)
+    decide what it returns, so the same scenario gives the same path on every machine, however
+    loaded.  `budget_s` (optional) and `should_stop` only cut it short, by raising
+    `stopping.Stopped`; they never change the path it returns.
+
     The margin is a wish, not a verdict: a margin at which the start is not free is skipped, and
     when the open set runs out at one margin the search starts again at the next smaller one
-    (`margins_to_try`), in the same budget; NoPath only when the goal is unreachable at the
-    smallest (MIN_MARGIN).  A solvable scene must never be called infeasible."""
+    (`margins_to_try`), within the same expansions; NoPath only when the goal is unreachable at
+    the smallest (MIN_MARGIN).  A solvable scene must never be called infeasible."""
     t_start = time.perf_counter()
-    deadline = t_start + budget_s
+    should_stop = _with_cap(should_stop, budget_s, t_start)
     check(should_stop, WHERE)
     t = _resolve(scenario, tuning)
     ladder = margins_to_try(margin)
@@ -805,26 +812,40 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float = 10.0,
     if t.escape and scenario.motion == "any" and not scenario.vehicle.n_trailers and _goal_is_tight(scenario, t):
         dmax = t.steer_fraction * scenario.vehicle.max_steer
         costs = _Costs(t.reverse_factor, t.switch_penalty, t.steer_penalty, t.steer_change_penalty, dmax)
-        esc_deadline = t_start + t.escape_share * budget_s
         for m in ladder:
-            exits = _escape(scenario, t, m, costs, esc_deadline, should_stop, esc)
-            if exits or time.perf_counter() > esc_deadline:
+            exits = _escape(scenario, t, m, costs, should_stop, esc)
+            if exits or esc.escape_expansions >= t.escape_expansions:
                 break
     for m in usable:
+        left = t.max_expansions - expansions
+        if left <= 0:
+            break
         try:
-            path, stats = _search_at(scenario, m, t, t_start, deadline, should_stop, exits)
+            path, stats = _Search(scenario, m, replace(t, max_expansions=left), exits, should_stop).run()
         except NoPath as e:
             reasons.append(f"{m:.2f} m: {e}")
             expansions += getattr(e, "expansions", 0)
-            if time.perf_counter() > deadline:
-                break
             continue
         stats.expansions += expansions
         stats.escape_expansions, stats.exits = esc.escape_expansions, len(exits)
         stats.seconds = time.perf_counter() - t_start
         return path, stats
-    msg = "; ".join(reasons) if reasons else "no margin left in the budget"
+    msg = "; ".join(reasons) if reasons else "no margin left within the expansions"
     raise NoPath(f"hybrid A*: the goal area cannot be reached at any margin down to {usable[-1]:.2f} m ({msg})")
+
+
+def _with_cap(should_stop: ShouldStop | None, budget_s: float | None, t_start: float) -> ShouldStop | None:
+    """`should_stop`, also asking to stop once `budget_s` seconds have passed since t_start."""
+    if budget_s is None:
+        return should_stop
+    deadline = t_start + budget_s
+
+    def stop():
+        why = should_stop() if should_stop is not None else None
+        if why:
+            return why
+        return f"search budget of {budget_s:g} s exhausted" if time.perf_counter() > deadline else None
+    return stop
 
 
 def _goal_is_tight(scenario: Scenario, t: Tuning) -> bool:
@@ -840,103 +861,115 @@ def _goal_is_tight(scenario: Scenario, t: Tuning) -> bool:
     return True
 
 
-def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, deadline: float,
-               should_stop: ShouldStop | None, exits: list[_Exit] = ()) -> tuple[Path, Stats]:
-    """One search at one margin; NoPath when its open set runs out.  `exits` (`_escape`) are
-    more places to aim analytic expansions at: reaching one reaches the goal along its path."""
-    v, g = scenario.vehicle, scenario.goal
-    stats = Stats(tuning=t, margin=margin)
-    dmax = t.steer_fraction * v.max_steer
-    radius = v.d0 / math.tan(dmax)
-    costs = _Costs(t.reverse_factor if scenario.motion == "any" else 1.0, t.switch_penalty, t.steer_penalty,
-                   t.steer_change_penalty, dmax)
-    W = _world(scenario, margin, t)
-    prims = _primitives(scenario, t, dmax)
-    target = r0_target(scenario)
-    r_keep = min(0.5 * v.width[0], -v.back[0], v.front[0]) + margin      # R0's sure clearance
-    dmap = _distance_map(scenario, r_keep - 0.02, t.grid_resolution, target, should_stop)
-    tmap, trailer_speed, t_target = None, 1.0, target
-    if v.n_trailers:
-        straight = np.concatenate([target, [0.0, g.heading], np.zeros(v.n_trailers)])
-        t_target = _last_axle(straight[None, :], v.a, v.d)[0]
-        r_trailer = min(0.5 * v.width[-1], -v.back[-1], v.front[-1]) + margin
-        tmap = _distance_map(scenario, r_trailer - 0.02, t.grid_resolution, t_target, should_stop)
-        trailer_speed = math.sqrt(1.0 + (float(np.max(np.abs(v.a))) * math.tan(dmax) / v.d0) ** 2)
-    # the last trailer turns like a car of its own: about as tightly as its tightest steady turn
-    # (transients turn it tighter for a while, so a fraction of that radius)
-    t_radius = 0.8 * _trailer_radius(v, dmax) if v.n_trailers else radius
-    heur = _Heuristic(scenario, dmap, target, radius, tmap, trailer_speed, t_target, t_radius)
-    goal_args = (g.x, g.y, g.heading, 0.5 * g.length - t.goal_margin, 0.5 * g.width - t.goal_margin,
-                 g.heading_tolerance, t.art_goal_tol)
-    fr = np.empty((len(W.back), 6))
+class _Search:
+    """One search at one margin (`run`); NoPath when its open set runs out.  `exits` (`_escape`)
+    are more places to aim analytic expansions at: reaching one reaches the goal along its path.
 
-    def in_goal(s) -> bool:
-        return bool(K.in_goal(s, W.a, W.d, W.back, W.front, W.width, *goal_args, fr))
+    The set-up (`__init__`) builds what every expansion reads: the world, the primitives, the
+    distance maps and the heuristic.  The loop (`run`) pops the cheapest node, tries the
+    analytic expansions near the goal (`_try_shot`, and `_try_track` for trailers that reverse)
+    and pushes the primitives' children (`_expand`).  A found goal is a node in the open set at
+    its cost (`_add_goal`), so a cheaper one can still win for `settle_after_goal` expansions."""
 
-    start = scenario.start.astype(float).copy()
-    nodes = _Nodes()
-    h0, c0 = heur(start[None, :])
-    if not np.isfinite(dmap(start[None, :2])[0]):
-        raise NoPath(f"hybrid A*: the goal area cannot be reached: no way for R0 from the start to the goal "
-                     f"with {r_keep:.2f} m clearance")
-    nodes.add(start, -1, 0.0, 0.0, float(start[2]), 0.0, 0, start[None, :0], 0.0)
-    if in_goal(start):
-        stats.outcome, stats.cost, stats.seconds = "reached", 0.0, time.perf_counter() - t_start
-        return _path_to(nodes, 0, start, target, dmap, True), stats
+    def __init__(self, scenario: Scenario, margin: float, t: Tuning, exits: list[_Exit],
+                 should_stop: ShouldStop | None):
+        v, g = scenario.vehicle, scenario.goal
+        self.scenario, self.t, self.should_stop = scenario, t, should_stop
+        self.stats = Stats(tuning=t, margin=margin)
+        self.dmax = dmax = t.steer_fraction * v.max_steer
+        self.radius = v.d0 / math.tan(dmax)
+        self.costs = _Costs(t.reverse_factor if scenario.motion == "any" else 1.0, t.switch_penalty,
+                            t.steer_penalty, t.steer_change_penalty, dmax)
+        self.W = _world(scenario, margin, t)
+        self.prims = _primitives(scenario, t, dmax)
+        self.target = target = r0_target(scenario)
+        self.r_keep = min(0.5 * v.width[0], -v.back[0], v.front[0]) + margin      # R0's sure clearance
+        self.dmap = _distance_map(scenario, self.r_keep - 0.02, t.grid_resolution, target, should_stop)
+        tmap, trailer_speed, t_target = None, 1.0, target
+        if v.n_trailers:
+            straight = np.concatenate([target, [0.0, g.heading], np.zeros(v.n_trailers)])
+            t_target = _last_axle(straight[None, :], v.a, v.d)[0]
+            r_trailer = min(0.5 * v.width[-1], -v.back[-1], v.front[-1]) + margin
+            tmap = _distance_map(scenario, r_trailer - 0.02, t.grid_resolution, t_target, should_stop)
+            trailer_speed = math.sqrt(1.0 + (float(np.max(np.abs(v.a))) * math.tan(dmax) / v.d0) ** 2)
+        # the last trailer turns like a car of its own: about as tightly as its tightest steady turn
+        # (transients turn it tighter for a while, so a fraction of that radius)
+        t_radius = 0.8 * _trailer_radius(v, dmax) if v.n_trailers else self.radius
+        self.heur = _Heuristic(scenario, self.dmap, target, self.radius, tmap, trailer_speed, t_target, t_radius)
+        self.goal_args = (g.x, g.y, g.heading, 0.5 * g.length - t.goal_margin, 0.5 * g.width - t.goal_margin,
+                          g.heading_tolerance, t.art_goal_tol)
+        self.fr = np.empty((len(self.W.back), 6))
+        self.nodes = _Nodes()
+        self.open_heap: list = []
+        self.counter = 0
+        self.goal_cost, self.goal_found_at = math.inf, -1
+        self.goal_runs: dict[int, list] = {}             # goal node -> runs of its expansion ([]: none)
+        self.goal_via_exit: dict[int, bool] = {}
+        aims = _aims(scenario, t, target)
+        self.shot_aims = [(sg, aim, None) for sg, aim in aims] + [(None, e.pose[[0, 1, 3]], e) for e in exits]
+        self.width = 8                                   # pieces of a padded curve: 5 + runway, rounded up
+        self.kbuf = np.empty((reeds_shepp.MAX_WORDS, self.width), np.int64)
+        self.lbuf = np.empty((reeds_shepp.MAX_WORDS, self.width))
+        self.cbuf = np.empty(reeds_shepp.MAX_WORDS)
+        self.max_rev = t.max_reverse_shot if scenario.motion == "any" else np.inf
+        self.track = self.prims.reverse
+        if self.track is not None:
+            e_goal = np.array([math.cos(g.heading), math.sin(g.heading)])
+            self.e_goal = e_goal
+            self.t_aims = [(t_target + (aim[:2] - target) @ e_goal * e_goal) for sg, aim in aims if sg is None]
+            self.track_radius = 1.6 * self.track.radius
+            k_look = float(np.sum(v.d) + np.sum(np.abs(v.a[:-1])))
+            self.track_gains = (1.0 / k_look ** 2, 1.8 / k_look)
+            self.h_track = self.prims.length / self.prims.n_steps
+            self.every = max(1, round(t.sample_spacing / self.h_track))
 
-    counter = 0
-    open_heap = [(t.h_weight * float(h0[0]), counter, 0)]
-    best_g = {_cell(start, 0.0, False, t): 0.0}
-    closed: set = set()
-    best_node, best_h = 0, float(h0[0])
-    goal_cost, goal_found_at = math.inf, -1
-    goal_runs: dict[int, list] = {}             # goal node -> runs of its expansion ([]: none)
-    goal_via_exit: dict[int, bool] = {}
-    P = len(prims.sgns)
-    out = np.empty((P, prims.n_out, len(start)))
-    ok = np.empty(P, np.bool_)
-    aims = _aims(scenario, t, target)
-    shot_aims = [(sg, aim, None) for sg, aim in aims] + [(None, e.pose[[0, 1, 3]], e) for e in exits]
+    def in_goal(self, s) -> bool:
+        W = self.W
+        return bool(K.in_goal(s, W.a, W.d, W.back, W.front, W.width, *self.goal_args, self.fr))
 
-    def push(i, f):
-        nonlocal counter
-        counter += 1
-        heapq.heappush(open_heap, (f, counter, i))
+    def push(self, i: int, f: float) -> None:
+        self.counter += 1
+        heapq.heappush(self.open_heap, (f, self.counter, i))
 
-    width = 8                                   # pieces of a padded curve: 5 + runway, rounded up
-    kbuf = np.empty((reeds_shepp.MAX_WORDS, width), np.int64)
-    lbuf = np.empty((reeds_shepp.MAX_WORDS, width))
-    cbuf = np.empty(reeds_shepp.MAX_WORDS)
-    max_rev = t.max_reverse_shot if scenario.motion == "any" else np.inf
+    def _add_goal(self, state, parent: int, cost: float, dirn: float, delta: float, run: float, cusps: int,
+                  samples, sdir, runs: list, via_exit: bool = False) -> None:
+        """A goal node at cost `cost`, in the open set: the search ends when it is popped."""
+        j = self.nodes.add(state, parent, cost, dirn, delta, run, cusps, samples, sdir, goal=True)
+        self.goal_cost, self.goal_found_at = cost, self.stats.expansions
+        self.goal_runs[j] = runs
+        if via_exit:
+            self.goal_via_exit[j] = True
+        self.push(j, cost)
 
-    def try_shot(i):
+    def _try_shot(self, i: int) -> None:
         """Analytic expansion from node i: the cheapest allowed curves to each aim, simulated; a
         free one that ends in the goal becomes a goal node."""
-        nonlocal goal_cost, goal_found_at
+        nodes, t, v, W = self.nodes, self.t, self.scenario.vehicle, self.W
+        kbuf, lbuf, cbuf, radius, width = self.kbuf, self.lbuf, self.cbuf, self.radius, self.width
         s = nodes.state[i]
         cands = []
-        for a_i, (sg, aim, ex) in enumerate(shot_aims):
-            if scenario.motion == "any":
+        for a_i, (sg, aim, ex) in enumerate(self.shot_aims):
+            if self.scenario.motion == "any":
                 n = reeds_shepp.candidates(s[0], s[1], s[3], aim[0], aim[1], aim[2], radius, kbuf, lbuf)
             else:
                 n = dubins.candidates(s[0], s[1], s[3], aim[0], aim[1], aim[2], radius,
-                                      1.0 if scenario.motion == "forward" else -1.0, kbuf, lbuf)
+                                      1.0 if self.scenario.motion == "forward" else -1.0, kbuf, lbuf)
             if sg is not None:
                 _append_piece(kbuf, lbuf, n, 0, sg * t.runway)
             _score(kbuf, lbuf, n, radius, v.d0, nodes.dir[i], nodes.delta[i], nodes.run[i], nodes.cusps[i],
-                   *costs.args(), t.max_shot, max_rev, t.min_segment, cbuf)
-            for c in np.flatnonzero(nodes.g[i] + cbuf[:n] < goal_cost):
+                   *self.costs.args(), t.max_shot, self.max_rev, t.min_segment, cbuf)
+            for c in np.flatnonzero(nodes.g[i] + cbuf[:n] < self.goal_cost):
                 m = int(np.argmax(kbuf[c] == 2)) if np.any(kbuf[c] == 2) else width
                 extra = 0.0 if ex is None else ex.cost + _piece_cost(0.0, ex.first_dir, float(ex.states[0, 2]),
                                                                      1.0 if lbuf[c, m - 1] > 0 else -1.0,
                                                                      math.atan(kbuf[c, m - 1] / radius * v.d0),
-                                                                     *costs.args())
-                if nodes.g[i] + cbuf[c] + extra < goal_cost:
+                                                                     *self.costs.args())
+                if nodes.g[i] + cbuf[c] + extra < self.goal_cost:
                     cands.append((float(cbuf[c]) + extra, a_i, int(c), kbuf[c, :m].copy(), lbuf[c, :m].copy()))
         cands.sort(key=lambda c: (c[0], c[1], c[2]))
         for cost, a_i, _, kinds, lens in cands[:t.shot_tries]:
-            ex = shot_aims[a_i][2]
-            stats.shots += 1
+            ex = self.shot_aims[a_i][2]
+            self.stats.shots += 1
             n_o = np.array([max(1, round(abs(ln) / t.sample_spacing)) for ln in lens], np.int64)
             per = np.array([max(1, math.ceil(abs(ln) / n / (t.check_spacing / _point_speed(v, k / radius))))
                             for ln, n, k in zip(lens, n_o, kinds)], np.int64)
@@ -949,52 +982,40 @@ def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, dea
             if ex is not None:
                 buf, sdir = np.vstack([buf, ex.states]), np.concatenate([sdir, ex.sdir])
                 runs = runs_of([sg * ln for sg, ln in runs + ex.runs])
-            if not in_goal(buf[-1]):
+            if not self.in_goal(buf[-1]):
                 continue
-            j = nodes.add(buf[-1].copy(), i, nodes.g[i] + cost, runs[-1][0], 0.0, 0.0, 0, buf, sdir, goal=True)
-            goal_cost, goal_found_at = nodes.g[i] + cost, stats.expansions
-            goal_runs[j] = runs
-            goal_via_exit[j] = ex is not None
-            push(j, goal_cost)
+            self._add_goal(buf[-1].copy(), i, nodes.g[i] + cost, runs[-1][0], 0.0, 0.0, 0, buf, sdir, runs,
+                           via_exit=ex is not None)
             return
 
-    track = prims.reverse
-    if track is not None:
-        e_goal = np.array([math.cos(g.heading), math.sin(g.heading)])
-        t_aims = [(t_target + (aim[:2] - target) @ e_goal * e_goal) for sg, aim in aims if sg is None]
-        track_radius = 1.6 * track.radius
-        k_look = float(np.sum(v.d) + np.sum(np.abs(v.a[:-1])))
-        track_gains = (1.0 / k_look ** 2, 1.8 / k_look)
-        h_track = prims.length / prims.n_steps
-        every = max(1, round(t.sample_spacing / h_track))
-
-    def try_track(i):
+    def _try_track(self, i: int) -> None:
         """The expansion of a vehicle with trailers that reverses into the goal: a backward
         Dubins curve of the last trailer's axle (its turning radius, 1.6 times its tightest
         steady turn) to its place in the goal and a straight runway, followed by feedback
         (`kernels.track_reverse`); kept when free, in the goal and allowed by the run rules, at
         its cost by `_piece_cost`, sample by sample."""
-        nonlocal goal_cost, goal_found_at
+        nodes, t, v, W, track = self.nodes, self.t, self.scenario.vehicle, self.W, self.track
+        g = self.scenario.goal
         s = nodes.state[i]
         if nodes.dir[i] > 0 and nodes.run[i] < t.min_segment:
             return
         pose = (*_last_axle(s[None, :], v.a, v.d)[0], s[3] - float(np.sum(s[4:])))
         cands = []
-        for a_i, tt in enumerate(t_aims):
-            pre = np.array([*(tt + t.runway * e_goal), g.heading])
-            for kinds, lens in dubins.curves(pose, pre, track_radius, -1.0)[:2]:
+        for a_i, tt in enumerate(self.t_aims):
+            pre = np.array([*(tt + t.runway * self.e_goal), g.heading])
+            for kinds, lens in dubins.curves(pose, pre, self.track_radius, -1.0)[:2]:
                 total = float(np.sum(np.abs(lens))) + t.runway
-                if total <= t.max_shot and nodes.g[i] + total < goal_cost:
+                if total <= t.max_shot and nodes.g[i] + total < self.goal_cost:
                     cands.append((total, a_i, np.append(kinds, 0), np.append(lens, -t.runway)))
         cands.sort(key=lambda c: (c[0], c[1]))
         for total, _, kinds, lens in cands[:2]:
-            stats.shots += 1
-            ref = _sample_curve(pose, kinds, lens, track_radius, 0.05)
-            max_steps = int(2.0 * total / h_track) + 50
-            buf = np.empty((max_steps // every + 2, len(s)))
-            rows = K.track_reverse(s, ref, track.kappa, track.delta, track.phi, track.gain, *track_gains, dmax,
-                                   h_track, max_steps, every, W.d0, W.a, W.d, *W.geometry(), buf)
-            if rows <= 0 or not in_goal(buf[rows - 1]):
+            self.stats.shots += 1
+            ref = _sample_curve(pose, kinds, lens, self.track_radius, 0.05)
+            max_steps = int(2.0 * total / self.h_track) + 50
+            buf = np.empty((max_steps // self.every + 2, len(s)))
+            rows = K.track_reverse(s, ref, track.kappa, track.delta, track.phi, track.gain, *self.track_gains,
+                                   self.dmax, self.h_track, max_steps, self.every, W.d0, W.a, W.d, *W.geometry(), buf)
+            if rows <= 0 or not self.in_goal(buf[rows - 1]):
                 continue
             S = buf[:rows].copy()
             R0 = np.vstack([s[None, :2], S[:, :2]])
@@ -1002,54 +1023,30 @@ def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, dea
             arc = float(np.sum(ds))
             run = arc + (nodes.run[i] if nodes.dir[i] < 0 else 0.0)
             cusps = nodes.cusps[i] + (1 if nodes.dir[i] > 0 else 0)
-            if (scenario.motion == "any" and arc > t.max_reverse_shot) or (cusps and run < t.min_segment):
+            if (self.scenario.motion == "any" and arc > t.max_reverse_shot) or (cusps and run < t.min_segment):
                 continue
             cost, ps, pd = 0.0, nodes.dir[i], nodes.delta[i]
             for dsk, dl in zip(ds, S[:, 2]):
-                cost += _piece_cost(dsk, -1.0, dl, ps, pd, *costs.args())
+                cost += _piece_cost(dsk, -1.0, dl, ps, pd, *self.costs.args())
                 ps, pd = -1.0, dl
-            if nodes.g[i] + cost >= goal_cost:
+            if nodes.g[i] + cost >= self.goal_cost:
                 continue
-            j = nodes.add(S[-1].copy(), i, nodes.g[i] + cost, -1.0, float(S[-1, 2]), run, cusps, S, -1.0, goal=True)
-            goal_cost, goal_found_at = nodes.g[i] + cost, stats.expansions
-            goal_runs[j] = [(-1.0, arc)]
-            push(j, goal_cost)
+            self._add_goal(S[-1].copy(), i, nodes.g[i] + cost, -1.0, float(S[-1, 2]), run, cusps, S, -1.0,
+                           [(-1.0, arc)])
             return
 
-    while open_heap:
-        f, _, i = heapq.heappop(open_heap)
-        if nodes.goal[i]:
-            stats.outcome, stats.cost = "reached", nodes.g[i]
-            break
+    def _expand(self, i: int, out: np.ndarray, ok: np.ndarray) -> None:
+        """Drive every primitive from node i and push the children that are free, not in a
+        closed cell, cheaper than their cell's best and allowed by the run rules."""
+        nodes, t, prims, W = self.nodes, self.t, self.prims, self.W
         s = nodes.state[i]
-        key = _cell(s, nodes.dir[i], nodes.run[i] >= t.min_segment, t)
-        if key in closed:
-            continue
-        closed.add(key)
-        stats.expansions += 1
-        if stats.expansions % STOP_EVERY == 0:
-            check(should_stop, WHERE)
-            if time.perf_counter() > deadline:
-                stats.outcome = "budget"
-                break
-        if stats.expansions >= t.max_expansions:
-            stats.outcome = "expansions"
-            break
-        if goal_found_at >= 0 and stats.expansions - goal_found_at > t.settle_after_goal:
-            break
-        cur = heur.curve(s[0], s[1], s[3])
-        if cur <= t.max_shot and nodes.g[i] + cur < goal_cost and (
-                stats.expansions % t.shot_every == 0 or cur <= 0.3 * t.max_shot):
-            try_shot(i)
-            if track is not None:
-                try_track(i)
         K.expand(s, prims.sgns, prims.deltas, prims.closed, prims.gains, prims.phi_eqs, prims.length, prims.n_steps,
-                 prims.n_out, dmax, W.d0, W.a, W.d, *W.geometry(), out, ok)
+                 prims.n_out, self.dmax, W.d0, W.a, W.d, *W.geometry(), out, ok)
         good = np.flatnonzero(ok)
         if good.size == 0:
-            continue
+            return
         ends = out[good, -1, :]
-        hs, _ = heur(ends)
+        hs, _ = self.heur(ends)
         for p, s2, h2 in zip(good, ends, hs):
             if not np.isfinite(h2):
                 continue
@@ -1059,35 +1056,76 @@ def _search_at(scenario: Scenario, margin: float, t: Tuning, t_start: float, dea
             same = nodes.dir[i] == 0 or sg == nodes.dir[i]
             run = (nodes.run[i] if same else 0.0) + prims.length
             cusps = nodes.cusps[i] + (0 if same else 1)
-            g2 = nodes.g[i] + _piece_cost(prims.length, sg, dl, nodes.dir[i], nodes.delta[i], *costs.args())
-            if g2 >= goal_cost:
+            g2 = nodes.g[i] + _piece_cost(prims.length, sg, dl, nodes.dir[i], nodes.delta[i], *self.costs.args())
+            if g2 >= self.goal_cost:
                 continue
             key2 = _cell(s2, sg, run >= t.min_segment, t)
-            if key2 in closed or g2 >= best_g.get(key2, math.inf):
+            if key2 in self.closed or g2 >= self.best_g.get(key2, math.inf):
                 continue
-            best_g[key2] = g2
-            reach_goal = in_goal(s2) and (cusps == 0 or run >= t.min_segment)
-            j = nodes.add(s2.copy(), i, g2, sg, dl, run, cusps, out[p].copy(), sg, goal=reach_goal)
-            if reach_goal:
-                goal_cost, goal_found_at, goal_runs[j] = g2, stats.expansions, []
-                push(j, g2)
+            self.best_g[key2] = g2
+            if self.in_goal(s2) and (cusps == 0 or run >= t.min_segment):
+                self._add_goal(s2.copy(), i, g2, sg, dl, run, cusps, out[p].copy(), sg, [])
             else:
-                push(j, g2 + t.h_weight * float(h2))
-                if h2 < best_h:
-                    best_node, best_h = j, float(h2)
-    else:
-        if goal_found_at < 0:
-            stats.seconds = time.perf_counter() - t_start
-            e = NoPath(f"hybrid A*: the goal area cannot be reached: the search ran out of states after "
-                       f"{stats.expansions} expansions")
-            e.expansions = stats.expansions
-            raise e
-    stats.nodes = len(nodes.g)
-    stats.seconds = time.perf_counter() - t_start
-    if goal_found_at >= 0:
-        best = min(goal_runs, key=lambda j: (nodes.g[j], j))
-        stats.outcome, stats.cost, stats.shot_runs = "reached", nodes.g[best], goal_runs[best]
-        stats.via_exit = bool(goal_via_exit.get(best, False))
-        return _path_to(nodes, best, start, target, dmap, True), stats
-    stats.cost = nodes.g[best_node]
-    return _path_to(nodes, best_node, start, target, dmap, False), stats
+                j = nodes.add(s2.copy(), i, g2, sg, dl, run, cusps, out[p].copy(), sg)
+                self.push(j, g2 + t.h_weight * float(h2))
+                if h2 < self.best_h:
+                    self.best_node, self.best_h = j, float(h2)
+
+    def run(self) -> tuple[Path, Stats]:
+        """The A* loop, until a goal node is popped, the expansions run out or the open set does."""
+        t, nodes, stats = self.t, self.nodes, self.stats
+        start = self.scenario.start.astype(float).copy()
+        h0, _ = self.heur(start[None, :])
+        if not np.isfinite(self.dmap(start[None, :2])[0]):
+            raise NoPath(f"hybrid A*: the goal area cannot be reached: no way for R0 from the start to the goal "
+                         f"with {self.r_keep:.2f} m clearance")
+        nodes.add(start, -1, 0.0, 0.0, float(start[2]), 0.0, 0, start[None, :0], 0.0)
+        if self.in_goal(start):
+            stats.outcome, stats.cost = "reached", 0.0
+            return _path_to(nodes, 0, start, self.target, self.dmap, True), stats
+        self.open_heap = [(t.h_weight * float(h0[0]), self.counter, 0)]
+        self.best_g = {_cell(start, 0.0, False, t): 0.0}
+        self.closed: set = set()
+        self.best_node, self.best_h = 0, float(h0[0])
+        P = len(self.prims.sgns)
+        out = np.empty((P, self.prims.n_out, len(start)))
+        ok = np.empty(P, np.bool_)
+        while self.open_heap:
+            f, _, i = heapq.heappop(self.open_heap)
+            if nodes.goal[i]:
+                stats.outcome, stats.cost = "reached", nodes.g[i]
+                break
+            s = nodes.state[i]
+            key = _cell(s, nodes.dir[i], nodes.run[i] >= t.min_segment, t)
+            if key in self.closed:
+                continue
+            self.closed.add(key)
+            stats.expansions += 1
+            if stats.expansions % STOP_EVERY == 0:
+                check(self.should_stop, WHERE)
+            if stats.expansions >= t.max_expansions:
+                stats.outcome = "expansions"
+                break
+            if self.goal_found_at >= 0 and stats.expansions - self.goal_found_at > t.settle_after_goal:
+                break
+            cur = self.heur.curve(s[0], s[1], s[3])
+            if cur <= t.max_shot and nodes.g[i] + cur < self.goal_cost and (
+                    stats.expansions % t.shot_every == 0 or cur <= 0.3 * t.max_shot):
+                self._try_shot(i)
+                if self.track is not None:
+                    self._try_track(i)
+            self._expand(i, out, ok)
+        else:
+            if self.goal_found_at < 0:
+                e = NoPath(f"hybrid A*: the goal area cannot be reached: the search ran out of states after "
+                           f"{stats.expansions} expansions")
+                e.expansions = stats.expansions
+                raise e
+        stats.nodes = len(nodes.g)
+        if self.goal_found_at >= 0:
+            best = min(self.goal_runs, key=lambda j: (nodes.g[j], j))
+            stats.outcome, stats.cost, stats.shot_runs = "reached", nodes.g[best], self.goal_runs[best]
+            stats.via_exit = bool(self.goal_via_exit.get(best, False))
+            return _path_to(nodes, best, start, self.target, self.dmap, True), stats
+        stats.cost = nodes.g[self.best_node]
+        return _path_to(nodes, self.best_node, start, self.target, self.dmap, False), stats

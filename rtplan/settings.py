@@ -63,7 +63,8 @@ class Settings:
     W2: float = 10.0
     q_inf: float = 100.0
     budget_s: float = 300.0          # wall-clock budget of the whole run
-    search_budget_s: float = 10.0    # wall-clock budget of the Phase 1 search over the whole vehicle
+    search_expansions: int = 20_000  # work bound of Phase 1's search over the whole vehicle (expansions)
+    search_budget_s: float | None = None   # optional wall-clock cap of that search (past it the run fails)
     solver: SolverSettings = SolverSettings()
     phase_solver: dict[int, SolverSettings] = field(default_factory=dict)
 
@@ -81,6 +82,7 @@ class Settings:
 _RANGES = {  # key: (lowest, highest) accepted value
     "kg": (0.5, 20.0), "path_margin": (0.0, 5.0), "nodes": (4, 200), "truck_margin": (0.0, 3.0),
     "goal_margin": (0.0, 1.0), "W1": (0.0, 1e3), "W2": (1e-3, 1e3), "q_inf": (1e-3, 1e9), "budget_s": (1e-3, 1e6), "search_budget_s": (1e-3, 1e5),
+    "search_expansions": (100, 5_000_000),
     "max_major_iter": (1, 10_000), "max_minor_iter": (1, 10_000), "delta": (1e-12, 1.0), "tolerance": (1e-14, 1.0),
 }
 _LISTS = {"refine_nodes": (int, 4, 400), "margins": (float, 0.0, 3.0)}
@@ -159,7 +161,7 @@ def parse_settings(table: Any, base: Settings = Settings()) -> Settings:
         elif k in _LISTS:
             kw[k] = _number_list(k, v)
         elif k in Settings.__dataclass_fields__ and k != "phase_solver":
-            kw[k] = _number(k, v, getattr(base, k))
+            kw[k] = _number(k, v, 0.0 if getattr(base, k) is None else getattr(base, k))
         else:
             raise SettingsError(k, "unknown planner setting")
     return replace(base, phase_solver=phase_solver, **kw)

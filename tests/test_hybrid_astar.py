@@ -285,11 +285,6 @@ def test_example_cusps(planned):
         assert cusps >= 2
 
 
-def test_example_search_is_quick(planned):
-    name, _, _, stats, seconds = planned
-    assert stats.seconds < 15.0, (name, stats.seconds, stats.expansions)
-
-
 def test_search_is_deterministic():
     sc = load_scenario(EXAMPLES / "car_parallel_park.toml")
     p1, s1 = H.search(sc, budget_s=20.0)
@@ -360,25 +355,44 @@ def test_no_tiny_runs_at_a_cusp():
     assert H.shot_allowed([0], [0.4], 0.0, 0.0, 0, t, "any")                 # a path without cusps may be short
 
 
-def test_unreachable_goal_returns_within_the_budget():
+def _pocket_narrower_than_the_car():
     """A pocket narrower than the car (but wide enough for R0's sure clearance, so the 2-D map
-    lets the search try) in an open lot: the search must give up on time with its best guess."""
-    sc0 = _empty_lot((-20.0, 0.0, 0.0), (20.0, 0.0))
-    H.search(sc0, budget_s=5.0)                                    # compile outside the timed run
+    lets the search try) in an open lot."""
     d = _doc("car_parallel_park.toml")
     d["obstacles"] = [{"vertices": [[15.0, -0.95], [26.0, -0.95], [26.0, -3.0], [15.0, -3.0]]},
                       {"vertices": [[15.0, 0.95], [26.0, 0.95], [26.0, 3.0], [15.0, 3.0]]},
                       {"vertices": [[26.0, -3.0], [27.0, -3.0], [27.0, 3.0], [26.0, 3.0]]}]
     d["workspace"] = {"x": [-30.0, 30.0], "y": [-30.0, 30.0]}
     d["start"] = {"x": -20.0, "y": 0.0, "heading": 0.0}
-    d["goal"] = {"x": 22.0, "y": 0.0, "heading": 0.0, "length": 7.0, "width": 1.9, "heading_tolerance": 0.1}
-    sc = parse_scenario(d)
-    t0 = time.perf_counter()
-    path, stats = H.search(sc, budget_s=1.0)
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 1.0 + 0.5, elapsed
-    assert not path.reached and stats.outcome == "budget"
+    d["goal"] = {"x": 22.0, "y": 0.0, "heading": 0.0, "length": 7.0, "width": 1.95, "heading_tolerance": 0.1}
+    return parse_scenario(d)
+
+
+def test_unreachable_goal_ends_at_the_expansions_bound():
+    """The search is bounded by work: an unreachable pocket ends after exactly max_expansions
+    (over every margin) with its best guess, whatever the clock says."""
+    sc = _pocket_narrower_than_the_car()
+    path, stats = H.search(sc, max_expansions=1500)
+    assert not path.reached and stats.outcome == "expansions" and stats.expansions == 1500
     np.testing.assert_array_equal(path.states[0], sc.start)
+
+
+def test_a_slow_machine_gets_the_same_path():
+    """A machine ten times slower (every stop check sleeps) expands the same nodes and returns
+    the same best guess: the clock decides nothing."""
+    sc = _pocket_narrower_than_the_car()
+    fast, s1 = H.search(sc, max_expansions=600)
+    slow, s2 = H.search(sc, max_expansions=600, should_stop=lambda: time.sleep(0.01))
+    np.testing.assert_array_equal(fast.states, slow.states)
+    assert (s1.expansions, s1.nodes, s1.cost) == (s2.expansions, s2.nodes, s2.cost)
+    assert s2.seconds > s1.seconds
+
+
+def test_the_wall_clock_cap_only_cuts_the_search_short():
+    """`budget_s` ends a search with Stopped (the run then fails), never with another path."""
+    sc = _pocket_narrower_than_the_car()
+    with pytest.raises(Stopped, match=r"^search budget of 0.05 s exhausted in phase 1 \(hybrid A\*\)$"):
+        H.search(sc, budget_s=0.05, should_stop=lambda: time.sleep(0.01))
 
 
 def test_walled_off_goal_raises_no_path():
