@@ -6,8 +6,14 @@ Each phase warm-starts the next.  Phase 6 runs once and then again with more nod
 obstacle margin and a higher SOLNP iteration cap while the dense check rejects its result (and
 Phase 5's own plan, checked only then, does not pass either), as long as the budget lasts.
 `status` is "ok" only for a plan that passed `verify.dense_check`; "infeasible" when the scenario
-admits no plan (blocked start footprint, no path; a goal too small is a ScenarioError); "failed" otherwise, with the phase and
-the cause in `message` and the best attempt kept.
+admits no plan (blocked start footprint, no path; a goal too small is a ScenarioError); "failed"
+otherwise, with the phase and the cause in `message` and the best attempt kept.
+
+What is planned is decided by the scenario and by work counts (Phase 1's expansions, the
+solvers' iteration caps), never by the clock: the budget and a cancel only cut a run short, and
+such a run is "failed" (`PlanResult.stop` says which), naming the phase where it stopped.  The
+first run in a process compiles the Numba kernels (`compile_kernels`) before the budget's clock
+starts.
 """
 from __future__ import annotations
 
@@ -29,7 +35,7 @@ from .scenario import Scenario
 from .settings import Settings
 from .solver import Solution
 from .stopping import Stopped
-from .verify import Verdict, body_polygons, dense_check
+from .verify import Verdict, body_polygons, dense_check, resimulate
 
 PHASE_NAMES = {1: "path", 2: "total time", 3: "velocity profile", 4: "truck footprint", 5: "whole vehicle",
                6: "refinement"}
@@ -46,16 +52,19 @@ class PlanResult:
     verdict: Verdict | None = None
     phases: list[dict] = field(default_factory=list)
     cost: float | None = None
-    seconds: float = 0.0
+    seconds: float = 0.0              # the run's wall clock, the kernels' first compile excluded
+    stop: str | None = None           # "budget" | "cancelled": what cut the run short, if anything
+    compile_seconds: float = 0.0      # this run's share of compiling the kernels (first run only)
 
 
 class _Stop(Exception):
     """Ends a run with `status` and `message`; `rejected` marks plans that the dense check turned
-    down (another Phase-1 path may lead round the obstacle they hit)."""
+    down (another Phase-1 path may lead round the obstacle they hit); `stop` is "budget" or
+    "cancelled" when the clock or a cancel ended it."""
 
-    def __init__(self, status: str, message: str, rejected: bool = False):
+    def __init__(self, status: str, message: str, rejected: bool = False, stop: str | None = None):
         super().__init__(message)
-        self.status, self.message, self.rejected = status, message, rejected
+        self.status, self.message, self.rejected, self.stop = status, message, rejected, stop
 
 
 def precheck(scenario: Scenario) -> str | None:
@@ -114,15 +123,30 @@ class _Run:
             return "cancelled"
         return f"time budget of {self.budget:g} s exhausted" if time.monotonic() > self.deadline else None
 
+    def stop_kind(self) -> str:
+        return "cancelled" if self.cancelled() else "budget"
+
+    def search_stop(self, cap_s: float | None) -> Callable[[], str | None]:
+        """`should_stop` for Phase 1's search, with its own optional wall-clock cap
+        (`search_budget_s`): past it the run fails, it never changes the path."""
+        if cap_s is None:
+            return self.should_stop
+        until = time.monotonic() + cap_s
+
+        def stop():
+            return self.should_stop() or (f"search_budget_s of {cap_s:g} s exhausted"
+                                          if time.monotonic() > until else None)
+        return stop
+
     def solver_stop(self) -> Callable[[], str | None] | None:
         """The solver's own cancel test (it watches the deadline itself)."""
         return (lambda: "cancelled" if self.cancel.is_set() else None) if self.cancel is not None else None
 
     def check_budget(self, after: str) -> None:
         if self.cancelled():
-            raise _Stop("failed", f"cancelled after {after}")
+            raise _Stop("failed", f"cancelled after {after}", stop="cancelled")
         if time.monotonic() > self.deadline:
-            raise _Stop("failed", f"time budget of {self.budget:g} s exhausted after {after}")
+            raise _Stop("failed", f"time budget of {self.budget:g} s exhausted after {after}", stop="budget")
 
     def phase(self, phase: int, fn, *args) -> tuple[P.Trajectory, Solution]:
         """Run one of Phases 2-6, record it, and stop the run if its solve cannot go on."""
@@ -135,8 +159,8 @@ class _Run:
             raise _Stop("failed", f"{where}: {sol.message}")
         if sol.status == 3:
             if self.cancelled():
-                raise _Stop("failed", f"cancelled in {where}")
-            raise _Stop("failed", f"{where}: {sol.message} ({self.budget:g} s)")
+                raise _Stop("failed", f"cancelled in {where}", stop="cancelled")
+            raise _Stop("failed", f"{where}: {sol.message} ({self.budget:g} s)", stop="budget")
         if not np.all(np.isfinite(traj.X)) or not np.all(np.isfinite(traj.U)):
             raise _Stop("failed", f"{where}: non-finite trajectory")
         return traj, sol
@@ -149,12 +173,24 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
 
     `budget_s` bounds the whole run (between phases and, through the solver, within them);
     setting `cancel` stops it at the next evaluation with status "failed" and message "cancelled".
+    The first call in a process first compiles the kernels (`compile_kernels`, reported to
+    `progress`), outside the budget.
     """
+    emit = progress or (lambda rec: None)
+    compile_s = compile_kernels(emit)
+    res = _plan(scenario, settings, budget_s, emit, skip_phases, cancel)
+    res.compile_seconds = compile_s
+    return res
+
+
+def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None, emit: Progress,
+          skip_phases: tuple[int, ...], cancel: threading.Event | None) -> PlanResult:
+    """`plan` without the first compile."""
     settings = settings or scenario.settings
     budget = settings.budget_s if budget_s is None else budget_s
     t_start = time.monotonic()
     res = PlanResult("failed", "", scenario)
-    run = _Run(res, budget, t_start + budget, cancel, progress or (lambda rec: None))
+    run = _Run(res, budget, t_start + budget, cancel, emit)
     try:
         why = precheck(scenario)
         if why:
@@ -172,9 +208,9 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
                 raise _Stop(second.status, f"{first.message}; again from another hybrid A* path: {second.message}") from None
         res.status, res.message = "ok", ""
     except _Stop as s:
-        res.status, res.message = s.status, s.message
+        res.status, res.message, res.stop = s.status, s.message, s.stop
     except Stopped as s:                  # cancel or budget inside Phase 1 or the dense check
-        res.status, res.message = "failed", str(s)
+        res.status, res.message, res.stop = "failed", str(s), run.stop_kind()
     res.seconds = time.monotonic() - t_start
     return res
 
@@ -194,9 +230,6 @@ def _optimise(run: _Run, scenario: Scenario, settings: Settings, path, skip_phas
     res.trajectory, res.cost, res.verdict = _refine(run, ctx, traj, float(res.cost))
 
 
-SECOND_PATH_MIN_S = 5.0     # a second Phase 1 is tried only with at least this much budget left
-
-
 def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failure: _Stop):
     """Another Phase-1 path after a plan the dense check rejected, or None (no other path to try,
     or too little budget left):
@@ -206,9 +239,11 @@ def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failur
       (another homotopy class) and comes with trailer angles that fit;
     * after a hybrid A* path that ended through a way out found from inside a tight goal
       (`hybrid_astar._escape`): the search's own path without that way out.
+
+    Whether a second path is tried depends on the first plan's outcome only, not on the budget
+    left (the budget only cuts the second attempt short).
     """
-    left = run.deadline - time.monotonic()
-    if not failure.rejected or run.cancelled() or left < SECOND_PATH_MIN_S:
+    if not failure.rejected:
         return None
     if path.states is None:
         why, tuning = "after the grid path's plan failed", {}
@@ -218,8 +253,8 @@ def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failur
         return None
     t0 = time.perf_counter()
     try:
-        second, _ = search(scenario, budget_s=min(settings.search_budget_s, 0.5 * left), should_stop=run.should_stop,
-                           **tuning)
+        second, _ = search(scenario, should_stop=run.search_stop(settings.search_budget_s),
+                           max_expansions=settings.search_expansions, **tuning)
     except NoPath:
         return None
     run.record(_path_record(f"path (hybrid A*, {why})", time.perf_counter() - t0, second, False))
@@ -243,8 +278,8 @@ def _phase1(run: _Run, scenario: Scenario, settings: Settings):
         if scenario.motion == "forward":
             path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=run.should_stop)
         else:
-            budget = min(settings.search_budget_s, max(0.0, run.deadline - time.monotonic()))
-            path, stats = search(scenario, budget_s=budget, should_stop=run.should_stop)
+            path, stats = search(scenario, should_stop=run.search_stop(settings.search_budget_s),
+                                 max_expansions=settings.search_expansions)
             run.via_exit = stats.via_exit
     except NoPath as e:
         run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
@@ -260,7 +295,7 @@ def _refine(run: _Run, ctx: P.Context, traj5: P.Trajectory, cost5: float):
     Phase 6 runs once; further rounds (more nodes, larger margin) only while nothing has passed.
     Phase 5's own plan is the fallback of a rejected first refinement and is dense-checked only
     when that is needed.  Raises _Stop("failed") with the dense check's reasons when nothing
-    passes.
+    passes, and _Stop / Stopped when the budget or a cancel stops a round or a check.
     """
     scenario, settings = ctx.scenario, ctx.settings
     fallback = functools.cache(lambda: _candidate(scenario, traj5, cost5, run.should_stop, phase=5))
@@ -269,20 +304,10 @@ def _refine(run: _Run, ctx: P.Context, traj5: P.Trajectory, cost5: float):
     for r, n in enumerate(settings.refine_nodes):
         if r > 0 and fallback() is not None:
             return fallback()
-        if time.monotonic() > run.deadline or run.cancelled():
-            break
         margin = margins[min(r, len(margins) - 1)]
-        try:
-            traj6, sol6 = run.phase(6, P.phase6_refine, ctx, traj, n, margin, r + 1)
-            cand = _candidate(scenario, traj6, float(sol6.fun), run.should_stop)
-        except (_Stop, Stopped) as stop:   # out of time or cancelled: keep Phase 5's plan if it passes
-            try:
-                kept = fallback()
-            except Stopped:                # no time left to check that either: say where the run stopped
-                kept = None
-            if kept is None:
-                raise stop from None
-            return kept
+        # out of time or cancelled: the run fails here (the clock never picks the plan)
+        traj6, sol6 = run.phase(6, P.phase6_refine, ctx, traj, n, margin, r + 1)
+        cand = _candidate(scenario, traj6, float(sol6.fun), run.should_stop)
         run.res.phases[-1].update(margin_m=margin, dense_check="passed" if cand else "rejected")
         run.emit({"phase": 6, "name": "dense check", "passed": cand is not None})
         if cand is not None:
@@ -303,13 +328,43 @@ def _refine(run: _Run, ctx: P.Context, traj5: P.Trajectory, cost5: float):
                 rejected=True)
 
 
+WARM_UP_CASES = (("tiny.toml", Settings(nodes=6, refine_nodes=(8,), kg=2)),
+                 ("tiny_reverse.toml", Settings(nodes=6, refine_nodes=(8,), kg=2, search_expansions=2000)),
+                 ("tiny_car.toml", Settings(nodes=8, refine_nodes=(10,), kg=2, search_expansions=2000)))
+_compile_lock = threading.Lock()
+_compiled = False
+
+
 def warm_up() -> float:
-    """Plan the tiny built-in case once, which compiles (or loads from the Numba cache) every
-    kernel the planner uses.  Returns the seconds it took."""
+    """Plan the tiny built-in cases once, which compiles (or loads from the Numba cache) every
+    kernel the planner uses: `tiny.toml` forward (grid path, Phases 2-6, the dense check),
+    `tiny_reverse.toml` (the hybrid A* with Dubins curves, the reversing trailer's closed-loop
+    primitives and tracking expansion) and `tiny_car.toml` (Reeds-Shepp, the search from a
+    tight goal outwards, a cusp in the phases).  Whether each plans `ok` does not matter; that
+    every kernel ran does.  Returns the seconds it took."""
+    global _compiled
     from .scenario import load_scenario
     t0 = time.perf_counter()
-    plan(load_scenario(Path(__file__).with_name("data") / "tiny.toml"), Settings(nodes=6, refine_nodes=(8,), kg=2))
+    for name, settings in WARM_UP_CASES:
+        _plan(load_scenario(Path(__file__).with_name("data") / name), settings, None, lambda rec: None, (), None)
+    _compiled = True
     return time.perf_counter() - t0
+
+
+def compile_kernels(progress: Progress | None = None) -> float:
+    """Compile the kernels once per process (`warm_up`), before any budget's clock starts; later
+    calls return 0.0 at once.  `progress` hears {"phase": 0, "name": "compiling kernels, first
+    run only"} before and the same with "seconds" after."""
+    with _compile_lock:
+        if _compiled:
+            return 0.0
+        name = "compiling kernels, first run only"
+        if progress is not None:
+            progress({"phase": 0, "name": name})
+        seconds = warm_up()
+        if progress is not None:
+            progress({"phase": 0, "name": name, "seconds": round(seconds, 3)})
+        return seconds
 
 
 def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float, should_stop=None, phase: int = 6):
@@ -354,6 +409,10 @@ def plan_document(res: PlanResult) -> dict:
         # nodes differ from them by verification.max_node_drift_m
         X = v.node_states if (v is not None and v.passed and v.node_states is not None) else tr.X
         ntr = res.scenario.vehicle.n_trailers
+        if X.shape[1] < 4 + ntr:
+            # a run stopped in Phases 2-4 has the truck's states only: the trailers' articulations
+            # are where the plan's controls take them (re-simulated from the start)
+            X = np.column_stack([X[:, :4], resimulate(res.scenario, tr.t, tr.U[:, 0], tr.U[:, 1], tr.t)[:, 4:]])
         doc["trajectory"] = {
             "t": tr.t.tolist(), "x": X[:, 0].tolist(), "y": X[:, 1].tolist(), "heading": X[:, 3].tolist(),
             "steer": X[:, 2].tolist(), "articulation": [X[:, 4 + i].tolist() for i in range(ntr)],

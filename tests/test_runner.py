@@ -81,8 +81,9 @@ def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
     assert [p["phase"] for p in res.phases].count(6) == 4
     assert [p["name"] for p in res.phases if p["phase"] == 1] == [
         "path", "path (hybrid A*, after the grid path's plan failed)"]
-    assert res.message == ("dense verification rejected every attempt: rejected for the test; again from "
-                           "another hybrid A* path: dense verification rejected every attempt: rejected for the test")
+    first, _, second = res.message.partition("; again from another hybrid A* path: ")
+    assert first.endswith("dense verification rejected every attempt: rejected for the test"), res.message
+    assert second.endswith("dense verification rejected every attempt: rejected for the test"), res.message
     doc = runner.plan_document(res)
     assert doc["status"] == "failed" and "trajectory" in doc      # the best attempt is kept
 
