@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import shapely
 
-from conftest import VERIFIER, require_verifier
+from conftest import REPO, VERIFIER, require_verifier
 from reference import footprints, rhs
 from rtplan import runner
 from rtplan.bench import robustness as rob
@@ -451,3 +451,12 @@ def test_the_study_spec_takes_the_reverse_family():
                                 "grid": {"trailers": [2]}}))[0]
     assert t.scenario is None and t.problem == ("variation does not apply: n_trailers must be 0 or 1 for the reverse "
                                                 "family, got 2")
+
+
+def test_the_example_reverse_study_plans_the_bench_yards():
+    from rtplan.scenario import parse_scenario
+    from rtplan.study.spec import build_tasks, load_spec
+    tasks = build_tasks(load_spec(REPO / "examples" / "studies" / "reverse_8.toml"))
+    assert [{k: v for k, v in t.scenario.items() if k != "planner"} for t in tasks] == reverse_scenarios(8)
+    assert all(t.problem == "" and t.scenario["planner"]["budget_s"] == 180 for t in tasks)
+    assert [parse_scenario(t.scenario).motion for t in tasks] == ["any"] * 8

@@ -59,7 +59,8 @@ def lu_solve(A, b):
     return x
 
 
-def _workloads():
+def workloads() -> dict:
+    """{name: a no-argument call of one workload} (the bench's warm-up compiles them too)."""
     rng = np.random.default_rng(7)
     a, d = np.array([0.3, 0.0, 0.0]), np.array([2.6, 2.6])
     back, front, width = np.full(3, -0.5), np.array([2.6, 1.8, 1.6]), np.full(3, 1.6)
@@ -111,7 +112,7 @@ def _time(fn, batch_s: float = 0.15, batches: int = 4) -> float:
 
 def cpu_score(batch_s: float = 0.15) -> dict:
     t0 = time.perf_counter()
-    parts = {name: _time(fn, batch_s) for name, fn in _workloads().items()}
+    parts = {name: _time(fn, batch_s) for name, fn in workloads().items()}
     ratios = [REFERENCE[k] / v for k, v in parts.items()]
     score = 1000.0 * math.exp(sum(math.log(r) for r in ratios) / len(ratios))
     return {"score": round(score, 1), "seconds_per_call": parts, "reference": REFERENCE_NAME,

@@ -32,7 +32,7 @@ def warm_up() -> None:
     from rtplan.runner import warm_up as warm_planner
     from . import cpuscore
     warm_planner()
-    for fn in cpuscore._workloads().values():
+    for fn in cpuscore.workloads().values():
         fn()
 
 
