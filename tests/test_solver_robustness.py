@@ -32,6 +32,19 @@ def test_nan_beyond_a_wall_is_backed_off_from_and_reported_stalled():
     assert sol.fun == pytest.approx((sol.x[0] - 1) ** 2)
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("row", [0, 1, 2])
+def test_the_merit_of_a_non_finite_point_is_infinite(bad, row):
+    """Whatever y and rho: with rho = 0 and y < 0 an inf constraint would otherwise give a merit
+    of -inf, the best point of any line search."""
+    from rtplan.solver.jit import merit_on_line
+    F = np.array([1.0, 0.5, 0.2])                    # one objective element, one eq, one ineq
+    F[row] = bad
+    p, z = np.array([0.1, 0.3]), np.zeros(2)
+    for y, rho in ((np.array([-1.0, -1.0]), 0.0), (np.array([1.0, 1.0]), 0.0), (z, 1.0)):
+        assert merit_on_line(F, p, 1, 1, np.ones(2), z, z, 0.0, z, y, rho, 1.0) == np.inf
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_a_non_finite_start_is_status_2(backend):
     def bad(x):
@@ -124,6 +137,27 @@ def test_converged_means_stationary(name):
     assert sol.status == CONVERGED and sol.success
     assert sol.extra["stationarity"] <= sol.extra["kkt_tolerance"] == pytest.approx(1e-4)
     assert sol.fun == pytest.approx(f_star, abs=2e-4)
+
+
+def test_the_kkt_residual_uses_the_multipliers_before_solnp_resets_them(monkeypatch):
+    """SOLNP zeroes y when a major iteration raised f without lowering the violation; the KKT
+    residual must use the subproblem's own multipliers, not the zeroed ones.  A subproblem forced
+    to return x = (0.5, 0.5) (f up from 2 to 2.5, still feasible: a reset) with y = -2 on
+    min (x0 - 1)^2 + (x1 - 2)^2, x0 + x1 = 1: grad f - y J' = (-1, -3) + 2 (1, 1) = (1, -1), a
+    residual of 1/3 of max |grad f| = 3 (analytic); with the reset y = 0 it would read 1."""
+    import rtplan.solver.solnp as SN
+
+    def forced(self, p, F, y, H, mu, rho, max_minor):
+        q = np.array([0.5, 0.5])
+        self.x_last = q.copy()                 # as the real subproblem records its iterates
+        return q, self.rows(q), np.array([-2.0]), H, mu
+    monkeypatch.setattr(SN._SOLNP, "subproblem", forced)
+    ev = lambda x: ((x[0] - 1) ** 2 + (x[1] - 2) ** 2, np.array([x[0] + x[1] - 1]), np.zeros(0))
+    problem = Problem(ev, np.array([0.0, 1.0]), np.full(2, -5.0), np.full(2, 5.0), np.zeros(0), np.zeros(0), 1)
+    sol = solve(problem, "solnp", max_major_iter=1, max_minor_iter=5, delta=1e-8, tolerance=1e-6)
+    np.testing.assert_allclose(sol.x, [0.5, 0.5])
+    assert sol.extra["stationarity"] == pytest.approx(1 / 3, abs=1e-6)
+    np.testing.assert_allclose(sol.extra["warm"].y, [-2.0])
 
 
 # ---- 3. bounds ----------------------------------------------------------------------------------
