@@ -203,6 +203,17 @@ def test_a_fixed_variable_is_held_and_the_rest_solved(backend):
         assert sol.status == CONVERGED
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("x1, status", [(1.0, CONVERGED), (2.0, STALLED)])
+def test_every_variable_fixed(backend, x1, status):
+    """Nothing to move: the one point, converged where it meets x0 + x1 = 1, else stalled."""
+    ev = lambda x: ((x[0] - 1) ** 2, np.array([x[0] + x[1] - 1]), np.zeros(0))
+    b = np.array([0.0, x1])
+    sol = solve(Problem(ev, np.zeros(2), b, b.copy(), np.zeros(0), np.zeros(0), 1), backend, **TIGHT)
+    assert sol.status == status and np.array_equal(sol.x, b)
+    assert sol.fun == 1.0 and sol.eq_residual == pytest.approx(x1 - 1.0)
+
+
 @pytest.mark.parametrize("basic", [(1,), (2,)])
 def test_a_fixed_variable_in_a_structured_problem(basic):
     """The separable problem with x2 fixed at 3: min (x0 - 1)^2 + (x1 - 2)^2 on x0 + x1 = 3.5,

@@ -198,6 +198,19 @@ def keep_start_if_diverged(problem: Problem, sol: Solution, x0: np.ndarray) -> S
                     ineq_violation=max(r0["ineq"], r0["bounds"]), extra=sol.extra)
 
 
+def all_fixed_solution(problem: Problem, tolerance: float) -> Solution:
+    """The solution of a problem whose every variable is fixed (lb == ub): its one point,
+    converged when it meets the constraints to 10 tolerance (as a solve must), else stalled."""
+    x = np.asarray(problem.lb, float).copy()
+    r = problem.residuals(x)
+    viol = max(r["eq"], r["ineq"])
+    ok = viol <= 10 * tolerance
+    return Solution(x=x, fun=r["fun"], success=ok, status=CONVERGED if ok else STALLED,
+                    message="converged" if ok else f"stalled: every variable is fixed and the constraints are "
+                    f"violated by {viol:.1e}", nit=0, nfev=1, seconds=0.0, eq_residual=r["eq"],
+                    ineq_violation=r["ineq"], extra={"fixed_variables": len(x), "stationarity": 0.0, "warm": None})
+
+
 BACKENDS = ("solnp", "pysolnp")
 
 

@@ -24,7 +24,7 @@ from typing import Callable
 import numpy as np
 import pysolnp
 
-from . import BudgetExceeded, Problem, Solution, keep_start_if_diverged
+from . import BudgetExceeded, Problem, Solution, all_fixed_solution, keep_start_if_diverged
 
 
 class _NonFinite(Exception):
@@ -45,6 +45,8 @@ def solve_pysolnp(problem: Problem, *, max_major_iter: int = 10, max_minor_iter:
     reduced = problem.without_fixed()
     if reduced is not None:
         small, free = reduced
+        if not free.any():
+            return all_fixed_solution(problem, tolerance)
         sol = solve_pysolnp(small, max_major_iter=max_major_iter, max_minor_iter=max_minor_iter, delta=delta,
                             tolerance=tolerance, rho=rho, deadline=deadline, should_stop=should_stop)
         x = np.asarray(problem.lb, float).copy()

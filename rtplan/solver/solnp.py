@@ -86,7 +86,7 @@ from scipy.linalg import blas, lapack
 from threadpoolctl import threadpool_limits
 
 from . import (CONVERGED, ITERATION_LIMIT, NON_FINITE, STALLED, STOPPED, BudgetExceeded, Problem, Solution,
-               keep_start_if_diverged)
+               all_fixed_solution, keep_start_if_diverged)
 from .fd import Groups, colour_columns, dense_groups, differences, jacobian
 from .jit import merit_on_line, normal_matrix, strictly_inside
 
@@ -715,6 +715,8 @@ def solve_solnp(problem: Problem, **options) -> Solution:
     """
     problem.check()
     reduced = problem.without_fixed()
+    if reduced is not None and not reduced[1].any():
+        return all_fixed_solution(problem, options.get("tolerance", 1e-4))
     with threadpool_limits(limits=1, user_api="blas"):
         if reduced is None:
             return _solve(problem, **options)
