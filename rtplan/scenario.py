@@ -2,7 +2,9 @@
 
 Every rule names the key it checks (`obstacles[3].vertices`) so a user can fix the file from the
 message alone; `ScenarioError` is the only exception `load_scenario` raises for bad input.
-Unknown keys are reported as warnings, not errors.
+Unknown keys are reported as warnings, not errors: each is given to `warnings.warn` and kept, in
+order, in `Scenario.warnings`, so a caller (the service) can report them without touching the
+process-wide warning filters.
 """
 from __future__ import annotations
 
@@ -132,6 +134,7 @@ class Scenario:
     planner: dict[str, Any] = field(default_factory=dict)
     source: dict[str, Any] = field(default_factory=dict)  # the raw document, for plan files
     settings: Settings = Settings()                        # the [planner] table, parsed
+    warnings: tuple[str, ...] = ()                         # every warning the load gave, in order
 
 
 # ---------------------------------------------------------------------------------------------
@@ -173,10 +176,12 @@ def _angle_bound(doc: dict, key: str, path: str, default=None) -> float:
     return v
 
 
-def _unknown(doc: dict, known: set[str], path: str) -> None:
+def _unknown(doc: dict, known: set[str], path: str, said: list[str]) -> None:
+    """Warn of every key of `doc` not in `known`, and add the message to `said`."""
     for k in doc:
         if k not in known:
-            warnings.warn(one_line(f"{path}{k}: unknown key, ignored"), stacklevel=3)
+            said.append(one_line(f"{path}{k}: unknown key, ignored"))
+            warnings.warn(said[-1], stacklevel=3)
 
 
 def _polygon(raw, key: str) -> np.ndarray:
@@ -237,7 +242,8 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
     if not isinstance(doc, dict):
         raise ScenarioError("<document>", "must be a table")
     _check_numbers(doc)
-    _unknown(doc, {"schema", "name", "motion", "vehicle", "start", "goal", "workspace", "obstacles", "planner"}, "")
+    said: list[str] = []
+    _unknown(doc, {"schema", "name", "motion", "vehicle", "start", "goal", "workspace", "obstacles", "planner"}, "", said)
     if doc.get("schema") != SCHEMA:
         raise ScenarioError("schema", f"must be {SCHEMA!r}, got {doc.get('schema')!r}")
     name = doc.get("name", "")
@@ -246,12 +252,10 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
     motion = doc.get("motion", "forward")
     if motion not in MOTIONS:
         raise ScenarioError("motion", f"must be one of {', '.join(MOTIONS)}, got {motion!r}")
-    vehicle = _parse_vehicle(_table(doc, "vehicle", ""))
-    start = _parse_start(_table(doc, "start", ""), vehicle)
-    goal = _parse_goal(_table(doc, "goal", ""))
-    workspace = _parse_workspace(_table(doc, "workspace", "")) if "workspace" in doc else None
-    _check_fit(vehicle, start, goal, workspace)
-    obstacles = _parse_obstacles(doc.get("obstacles", []))
+    vehicle = _parse_vehicle(_table(doc, "vehicle", ""), said)
+    start = _parse_start(_table(doc, "start", ""), vehicle, said)
+    goal = _parse_goal(_table(doc, "goal", ""), said)
+    workspace = _parse_workspace(_table(doc, "workspace", ""), said) if "workspace" in doc else None
     planner = doc.get("planner", {})
     if not isinstance(planner, dict):
         raise ScenarioError("planner", "must be a table")
@@ -259,18 +263,21 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
         settings = parse_settings(planner)
     except SettingsError as e:
         raise ScenarioError(f"planner.{e.args[0]}", e.args[1]) from None
-    return Scenario(name, motion, vehicle, start, goal, workspace, obstacles, planner, doc, settings)
+    _check_fit(vehicle, start, goal, workspace, settings.goal_margin)
+    obstacles = _parse_obstacles(doc.get("obstacles", []), said)
+    return Scenario(name, motion, vehicle, start, goal, workspace, obstacles, planner, doc, settings, tuple(said))
 
 
-def _parse_vehicle(v: dict) -> Vehicle:
+def _parse_vehicle(v: dict, said: list[str]) -> Vehicle:
     """[vehicle], its [vehicle.truck] and up to three [[vehicle.trailers]]."""
-    _unknown(v, {"steer_time_constant", "max_steer", "max_speed", "max_articulation", "truck", "trailers"}, "vehicle.")
+    _unknown(v, {"steer_time_constant", "max_steer", "max_speed", "max_articulation", "truck", "trailers"}, "vehicle.",
+             said)
     tau = _number(v, "steer_time_constant", "vehicle.", positive=True)
     max_steer = _angle_bound(v, "max_steer", "vehicle.")
     max_speed = _number(v, "max_speed", "vehicle.", positive=True)
     max_art = _angle_bound(v, "max_articulation", "vehicle.", default=1.5707963267948966 - 1e-9)
     t = _table(v, "truck", "vehicle.")
-    _unknown(t, {"wheelbase", "hitch_offset", "front_overhang", "rear_overhang", "width"}, "vehicle.truck.")
+    _unknown(t, {"wheelbase", "hitch_offset", "front_overhang", "rear_overhang", "width"}, "vehicle.truck.", said)
     d0 = _number(t, "wheelbase", "vehicle.truck.", positive=True)
     a = [_number(t, "hitch_offset", "vehicle.truck.", 0.0)]
     front = [d0 + _number(t, "front_overhang", "vehicle.truck.", nonneg=True)]
@@ -286,7 +293,7 @@ def _parse_vehicle(v: dict) -> Vehicle:
         p = f"vehicle.trailers[{i}]."
         if not isinstance(tr, dict):
             raise ScenarioError(p[:-1], "must be a table")
-        _unknown(tr, {"length", "hitch_offset", "front_overhang", "rear_overhang", "width", "coupling"}, p)
+        _unknown(tr, {"length", "hitch_offset", "front_overhang", "rear_overhang", "width", "coupling"}, p, said)
         d.append(_number(tr, "length", p, positive=True))
         a.append(_number(tr, "hitch_offset", p, 0.0))
         front.append(_number(tr, "front_overhang", p, nonneg=True))
@@ -302,10 +309,10 @@ def _parse_vehicle(v: dict) -> Vehicle:
                    np.array(back), np.array(front), np.array(width), np.array(fifth_wheel, bool))
 
 
-def _parse_start(s: dict, vehicle: Vehicle) -> np.ndarray:
+def _parse_start(s: dict, vehicle: Vehicle, said: list[str]) -> np.ndarray:
     """[start] as the state [x, y, steer, heading, articulation...] within the vehicle's bounds."""
     n = vehicle.n_trailers
-    _unknown(s, {"x", "y", "heading", "steer", "articulation"}, "start.")
+    _unknown(s, {"x", "y", "heading", "steer", "articulation"}, "start.", said)
     art = s.get("articulation", [0.0] * n)
     if not isinstance(art, list):
         raise ScenarioError("start.articulation", "must be an array of numbers")
@@ -323,8 +330,8 @@ def _parse_start(s: dict, vehicle: Vehicle) -> np.ndarray:
                      _number(s, "heading", "start.")] + art_vals)
 
 
-def _parse_goal(g: dict) -> Goal:
-    _unknown(g, {"x", "y", "heading", "length", "width", "heading_tolerance"}, "goal.")
+def _parse_goal(g: dict, said: list[str]) -> Goal:
+    _unknown(g, {"x", "y", "heading", "length", "width", "heading_tolerance"}, "goal.", said)
     htol = _number(g, "heading_tolerance", "goal.", math.pi / 2, positive=True)
     if htol > math.pi:
         raise ScenarioError("goal.heading_tolerance", f"must be at most pi, got {htol:g}")
@@ -332,8 +339,8 @@ def _parse_goal(g: dict) -> Goal:
                 _number(g, "length", "goal.", positive=True), _number(g, "width", "goal.", positive=True), htol)
 
 
-def _parse_workspace(w: dict) -> tuple[float, float, float, float]:
-    _unknown(w, {"x", "y"}, "workspace.")
+def _parse_workspace(w: dict, said: list[str]) -> tuple[float, float, float, float]:
+    _unknown(w, {"x", "y"}, "workspace.", said)
     lim = []
     for k in ("x", "y"):
         if k not in w:
@@ -350,26 +357,31 @@ def _parse_workspace(w: dict) -> tuple[float, float, float, float]:
     return tuple(lim)
 
 
-def _check_fit(vehicle: Vehicle, start: np.ndarray, goal: Goal, workspace) -> None:
-    """The goal area holds the straightened vehicle and R0 starts inside the workspace."""
+def _check_fit(vehicle: Vehicle, start: np.ndarray, goal: Goal, workspace, goal_margin: float) -> None:
+    """The goal area holds the straightened vehicle with the planner's `goal_margin` on every side
+    (else the goal boxes of Phases 2-6, `phases.Context.r0_box`, would be empty or inverted) and
+    R0 starts inside the workspace."""
     rear, front_ext = vehicle.straight_extent()
-    if rear + front_ext >= goal.length:
+    width = float(np.max(vehicle.width))
+    margin = f" with planner.goal_margin {goal_margin:g} m at each " if goal_margin > 0 else ""
+    if rear + front_ext + 2 * goal_margin >= goal.length:
         raise ScenarioError("goal.length", f"{goal.length:g} m cannot hold the straightened vehicle "
-                                           f"({rear + front_ext:.2f} m long)")
-    if float(np.max(vehicle.width)) >= goal.width:
-        raise ScenarioError("goal.width", f"{goal.width:g} m cannot hold the vehicle ({float(np.max(vehicle.width)):g} m wide)")
+                                           f"({rear + front_ext:.2f} m long)" + (margin and margin + "end"))
+    if width + 2 * goal_margin >= goal.width:
+        raise ScenarioError("goal.width", f"{goal.width:g} m cannot hold the vehicle ({width:g} m wide)"
+                            + (margin and margin + "side"))
     if workspace is not None and not (workspace[0] < start[0] < workspace[1] and workspace[2] < start[1] < workspace[3]):
         raise ScenarioError("start", f"R0 at ({start[0]:g}, {start[1]:g}) lies outside the workspace")
 
 
-def _parse_obstacles(obs) -> list[np.ndarray]:
+def _parse_obstacles(obs, said: list[str]) -> list[np.ndarray]:
     if not isinstance(obs, list):
         raise ScenarioError("obstacles", "must be an array of tables")
     obstacles = []
     for i, o in enumerate(obs):
         if not isinstance(o, dict):
             raise ScenarioError(f"obstacles[{i}]", "must be a table")
-        _unknown(o, {"vertices"}, f"obstacles[{i}].")
+        _unknown(o, {"vertices"}, f"obstacles[{i}].", said)
         if "vertices" not in o:
             raise ScenarioError(f"obstacles[{i}].vertices", "missing required key")
         obstacles.append(_polygon(o["vertices"], f"obstacles[{i}].vertices"))

@@ -44,8 +44,17 @@ CASES = [
     (lambda d: d["workspace"].__setitem__("x", [50.0, -1.0]), "workspace.x: min must be below max, got [50.0, -1.0]"),
     (lambda d: d.__setitem__("schema", "rtplan.scenario/9"), "schema: must be 'rtplan.scenario/1', got 'rtplan.scenario/9'"),
     (lambda d: d.__setitem__("motion", "sideways"), "motion: must be one of forward, reverse, any, got 'sideways'"),
-    (lambda d: d["goal"].update(length=8.0), "goal.length: 8 m cannot hold the straightened vehicle (8.60 m long)"),
-    (lambda d: d["goal"].update(width=1.5), "goal.width: 1.5 m cannot hold the vehicle (1.6 m wide)"),
+    (lambda d: d["goal"].update(length=8.0), "goal.length: 8 m cannot hold the straightened vehicle (8.60 m long) "
+                                             "with planner.goal_margin 0.05 m at each end"),
+    (lambda d: d["goal"].update(width=1.5), "goal.width: 1.5 m cannot hold the vehicle (1.6 m wide) with "
+                                            "planner.goal_margin 0.05 m at each side"),
+    # within 2 x goal_margin of the vehicle: the goal boxes of Phases 2-6 would be empty or inverted
+    (lambda d: d["goal"].update(length=8.68), "goal.length: 8.68 m cannot hold the straightened vehicle (8.60 m long) "
+                                              "with planner.goal_margin 0.05 m at each end"),
+    (lambda d: d.update(planner={"goal_margin": 0.25}) or d["goal"].update(width=2.05),
+     "goal.width: 2.05 m cannot hold the vehicle (1.6 m wide) with planner.goal_margin 0.25 m at each side"),
+    (lambda d: d.update(planner={"goal_margin": 0.0}) or d["goal"].update(length=8.6),
+     "goal.length: 8.6 m cannot hold the straightened vehicle (8.60 m long)"),
     (lambda d: d["start"].update(x=-3.0), "start: R0 at (-3, 5) lies outside the workspace"),
     (lambda d: d["vehicle"]["trailers"][0].__setitem__("length", math.inf), "vehicle.trailers[0].length: must be finite, got inf"),
     (lambda d: d["start"].__setitem__("articulation", [0.0, "a"]), "start.articulation[1]: must be a number, got str"),
@@ -206,3 +215,52 @@ def test_every_hostile_value_anywhere_is_a_scenario_error_never_a_crash(doc):
                 if isinstance(bad, float) and not math.isfinite(bad) or bad == 10 ** 400:
                     assert str(e).startswith(_key(path) + ":"), (path, bad, str(e))
 
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.05, 0.3])
+def test_a_goal_that_loads_leaves_room_for_the_goal_margin(doc, margin):
+    """At the edge of the goal-fit rule: 1 mm tighter than the vehicle plus 2 x goal_margin is a
+    load error naming the key; 1 mm looser loads, and then the planner's goal boxes (Eq. 14's R0
+    box, the bodies' box of Phases 4-6) are not inverted.  The vehicle's straightened extent is
+    worked out here from the document (R0 to the truck's front, to the last trailer's rear)."""
+    from types import SimpleNamespace
+    from rtplan.phases import Context
+    from rtplan.scenario import ScenarioError
+    t, trs = doc["vehicle"]["truck"], doc["vehicle"]["trailers"]
+    long = t["wheelbase"] + t["front_overhang"] + t["hitch_offset"] + sum(x["length"] for x in trs) \
+        + sum(x["hitch_offset"] for x in trs[:-1]) + trs[-1]["rear_overhang"]     # the last trailer is the rearmost
+    wide = max([t["width"]] + [x["width"] for x in trs])
+    doc["planner"] = {"goal_margin": margin}
+    for key, size in (("length", long), ("width", wide)):
+        d = json.loads(json.dumps(doc))
+        d["goal"][key] = size + 2 * margin - 1e-3
+        with pytest.raises(ScenarioError) as e:
+            parse_scenario(d)
+        assert e.value.key == f"goal.{key}" and len(str(e.value).splitlines()) == 1
+        d["goal"][key] = size + 2 * margin + 1e-3
+        sc = parse_scenario(d)
+        ctx = SimpleNamespace(scenario=sc, settings=sc.settings)
+        r0 = Context.r0_box(ctx)
+        assert np.all(r0[..., 0] < r0[..., 1]), r0
+        for truck_only, n in ((True, 1), (False, 3)):
+            box = Context.body_box(ctx, n, truck_only)
+            assert np.all(box[..., 0] < box[..., 1]), box
+
+
+def test_the_scenario_keeps_every_warning_the_load_gave(doc):
+    """Scenario.warnings: the same messages, in the same order, as warnings.warn gave, also when
+    the caller's filters hide them (a service must not touch the process-wide filters)."""
+    assert parse_scenario(json.loads(json.dumps(doc))).warnings == ()
+    doc["colour"] = "red"
+    doc["vehicle"]["truck"]["horn"] = True
+    doc["obstacles"][2]["paint"] = "yellow"
+    doc["goal"]["slope"] = 0.1
+    with pytest.warns(UserWarning) as rec:
+        sc = parse_scenario(doc)
+    assert sc.warnings == tuple(str(w.message) for w in rec) == (
+        "colour: unknown key, ignored", "vehicle.truck.horn: unknown key, ignored", "goal.slope: unknown key, ignored",
+        "obstacles[2].paint: unknown key, ignored")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        again = parse_scenario(doc)
+    assert again.warnings == sc.warnings                # nothing carried over from the first load
