@@ -13,6 +13,9 @@ import math
 import sys
 from pathlib import Path
 
+from ..scenarios.families import FAMILIES
+from ..settings import BACKENDS
+
 
 def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
@@ -60,14 +63,14 @@ def main_bench(argv: list[str]) -> int:
     ap.add_argument("--count", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--solver", nargs="+", choices=["solnp", "pysolnp"],
+    ap.add_argument("--solver", nargs="+", choices=BACKENDS,
                     help="SOLNP backend(s) of every phase, benchmarked side by side (default: each scenario's "
                          "[planner] solver, else solnp); --robustness takes one")
     ap.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                     help="--robustness on this Dask cluster (the study machinery; rows also to OUT.parquet)")
     ap.add_argument("--budget-s", type=float, default=None,
                     help="planner budget per run [s] (default: each scenario's own; --robustness: 180 per yard)")
-    ap.add_argument("--family", choices=["kind", "hard", "reverse", "all"], default="kind",
+    ap.add_argument("--family", choices=FAMILIES + ("all",), default="kind",
                     help="--robustness: which random yards (rtplan.scenarios.random, .hard, .reverse, or all "
                          "three: --count each)")
     a = ap.parse_args(argv)
