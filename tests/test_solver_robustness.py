@@ -32,6 +32,23 @@ def test_nan_beyond_a_wall_is_backed_off_from_and_reported_stalled():
     assert sol.fun == pytest.approx((sol.x[0] - 1) ** 2)
 
 
+def test_a_nan_at_the_phase_1_point_is_backed_off_from():
+    """From (0, 0), phase 1 steps onto x0 + x1 = 1.5 at (0.75, 0.75), where f is NaN (x0 >
+    0.6): the step is halved back towards the start and the solve goes on to the analytic
+    optimum of (x0 - 1)^2 + (x1 - 2)^2 on that line, (0.25, 1.25), inside the finite region."""
+    seen = []
+
+    def ev(x):
+        seen.append(x.copy())
+        f = np.nan if x[0] > 0.6 else (x[0] - 1) ** 2 + (x[1] - 2) ** 2
+        return f, np.array([x[0] + x[1] - 1.5]), np.zeros(0)
+    problem = Problem(ev, np.zeros(2), np.full(2, -5.0), np.full(2, 5.0), np.zeros(0), np.zeros(0), 1)
+    sol = solve(problem, "solnp", **TIGHT)
+    assert sol.status == CONVERGED
+    np.testing.assert_allclose(sol.x, [0.25, 1.25], atol=1e-5)
+    assert sol.extra["nonfinite"] >= 1 and any(q[0] > 0.6 for q in seen)
+
+
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 @pytest.mark.parametrize("row", [0, 1, 2])
 def test_the_merit_of_a_non_finite_point_is_infinite(bad, row):
