@@ -8,15 +8,17 @@ polygons, any heading, parallel/perpendicular/angled slots, narrow passages, art
 off-axle hitches) and "reverse" (rtplan.scenarios.reverse: motion "any", docks entered in reverse
 by cars, vans, drawbar trailers and fifth-wheel semi-trailers, and parallel kerb slots entered in
 reverse with an S; each with a witness that has at least one cusp); "all" plans all three,
-`count` yards each.  Trailer counts cycle 0-3 over the seeds of kind and hard, 0-1 over those of
-reverse.  A hard or reverse yard whose feasibility the generator could not establish is not
+`count` yards each (rtplan.scenarios.families: the families' names, seeds and trailer counts).
+Trailer counts cycle 0-3 over the seeds of kind and hard, 0-1 over those of reverse.  A hard or reverse yard whose feasibility the generator could not establish is not
 planned: its row has status "unknown" and it counts in neither the ok nor the failed yards
 (`unknown_feasibility`).  Rows of hard yards carry their `slot` kind, rows of reverse yards their
 `kind` ("dock" or "parallel") and `vehicle` ("car", "van", "drawbar", "semi"); both carry `feasible`.
 
 Two ways to run the same yards: `robustness` plans them in local processes (`--jobs`), and
-`robustness_on_dask` sends them through the study machinery (rtplan.study) to a Dask cluster
-(`--scheduler`), which also streams every row into a Parquet table.  Both give the same report.
+`robustness_on_dask` sends them through the study machinery (rtplan.study: a study of the
+family's `base.random` yards) to a Dask cluster (`--scheduler`), which also streams every row
+into a Parquet table.  Both give the same report.  An ok plan is checked by the independent
+verifier (rtplan.bench.verifier) when it is beside the checkout.
 """
 from __future__ import annotations
 

@@ -139,8 +139,9 @@ def _expect(cond: bool, key: str, rule: str) -> None:
         raise SpecError(key, rule)
 
 
-def _is_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x)
+def is_number(x, finite: bool = True) -> bool:
+    """A real number (an int or float, not a bool), and a finite one unless finite=False."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and (not finite or bool(np.isfinite(x)))
 
 
 _PATH_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*$")
@@ -179,7 +180,7 @@ def _variation(key: str, raw, where: str) -> Variation:
         args = raw[kind]
         _expect(isinstance(args, list) and len(args) > 0, f"{k}.{kind}", "must be a non-empty list")
         if kind in ("uniform", "int"):
-            _expect(len(args) == 2 and all(_is_number(a) for a in args) and args[0] <= args[1], f"{k}.{kind}",
+            _expect(len(args) == 2 and all(is_number(a) for a in args) and args[0] <= args[1], f"{k}.{kind}",
                     "must be [low, high] with low <= high")
             if kind == "int":
                 _expect(all(float(a).is_integer() for a in args), f"{k}.int", "bounds must be whole numbers")
@@ -190,11 +191,11 @@ def _variation(key: str, raw, where: str) -> Variation:
     _expect(isinstance(scale, bool), f"{k}.scale", "must be true or false")
     if scale:
         _expect(key != "trailers", f"{k}.scale", "a trailer count cannot be scaled")
-        _expect(all(_is_number(v) for v in args), k, "scale = true needs numeric factors")
+        _expect(all(is_number(v) for v in args), k, "scale = true needs numeric factors")
     if key == "trailers":
         vals = args if kind in ("values", "choice") else range(int(args[0]), int(args[1]) + 1)
         _expect(kind != "uniform", k, "trailers must be whole numbers (use int or choice)")
-        _expect(all(_is_number(v) and float(v).is_integer() and 0 <= v <= 3 for v in vals), k,
+        _expect(all(is_number(v) and float(v).is_integer() and 0 <= v <= 3 for v in vals), k,
                 "trailer counts must be whole numbers 0-3")
     return Variation(key, kind, args, bool(scale))
 
@@ -277,7 +278,7 @@ def parse_spec(doc: dict[str, Any], folder: Path = Path(".")) -> Study:
             _expect(isinstance(v, int) and not isinstance(v, bool) and v >= (1 if k == "repeat" else 0), f"run.{k}",
                     f"must be a whole number >= {1 if k == 'repeat' else 0}")
         else:
-            _expect(_is_number(v) and v > 0, f"run.{k}", "must be a positive number")
+            _expect(is_number(v) and v > 0, f"run.{k}", "must be a positive number")
         kw[k] = type(like)(v)
     planner = dict(doc.get("planner", {}))
     _check_planner(planner)
@@ -355,7 +356,7 @@ def _set(doc: dict, parts: list[str | int], value, scale: bool) -> None:
         raise KeyError(f"{last!r} is not inside a table")
     if scale:
         old = node[last] if isinstance(last, int) else node.get(last)
-        if not _is_number(old):
+        if not is_number(old):
             raise KeyError("has no number to scale")
         value = float(old) * float(value)
     node[last] = copy.deepcopy(value)

@@ -20,6 +20,8 @@ from typing import Any, Iterable
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .spec import is_number
+
 FINAL_STATUSES = ("ok", "infeasible", "failed", "invalid")
 
 _STR = ("task_id", "base", "scenario", "status", "message", "error", "warnings", "worker", "hostname",
@@ -31,10 +33,6 @@ _FLOAT = ("total_seconds", "cost", "driving_time_s", "distance_m", "cumulative_s
           "phase4_s", "phase5_s", "phase6_s", "warmup_s", "task_seconds", "peak_rss_mib", "machine_memory_gib")
 _BOOL = ("verified", "independent_verified")
 ORDER = ("index", "task_id", "base", "seed", "repeat", "scenario", "trailers")
-
-
-def _is_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 def var_column(key: str) -> str:
@@ -53,7 +51,7 @@ def schema(variations: Iterable[dict[str, Any]]) -> pa.Schema:
     fields.update({c: pa.float64() for c in _FLOAT})
     fields.update({c: pa.bool_() for c in _BOOL})
     for k, xs in values.items():
-        fields[var_column(k)] = pa.float64() if all(_is_number(x) for x in xs) else pa.string()
+        fields[var_column(k)] = pa.float64() if all(is_number(x, finite=False) for x in xs) else pa.string()
     names = list(ORDER) + sorted(c for c in fields if c.startswith("var.")) + [
         c for c in ("status", "message", "verified", "independent_verified") if c in fields]
     names += [c for c in fields if c not in names]
