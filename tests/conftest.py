@@ -1,3 +1,5 @@
+import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -23,6 +25,32 @@ def require_verifier():
     """Skip the calling test (visibly, with -ra) when the shared independent checker is absent."""
     if not VERIFIER.exists():
         pytest.skip(f"shared verifier {VERIFIER} is absent: this check needs it")
+
+
+@pytest.fixture
+def verifier() -> Path:
+    """The shared independent checker's path; the test skips, with the reason, when it is absent."""
+    require_verifier()
+    return VERIFIER
+
+
+def shared_verdict(scenario, plan, tmp_path: Path, dt: float | None = None) -> dict:
+    """The shared verifier's JSON report on a scenario and a plan, each a file path or a document
+    (written to tmp_path).  Skips, with the reason, when the verifier is absent."""
+    require_verifier()
+    paths = []
+    for name, x in (("scenario.json", scenario), ("plan.json", plan)):
+        if isinstance(x, dict):
+            p = tmp_path / name
+            p.write_text(json.dumps(x))
+            x = p
+        paths.append(str(x))
+    r = subprocess.run([sys.executable, str(VERIFIER), *paths] + (["--dt", str(dt)] if dt else []),
+                       capture_output=True, text=True)
+    assert r.returncode in (0, 1), r.stderr          # 2: the verifier could not read its input
+    rep = json.loads(r.stdout)
+    assert rep["executable"] == (r.returncode == 0)
+    return rep
 
 
 def require_tpcap():

@@ -178,19 +178,28 @@ def test_the_study_spec_takes_the_family():
     assert str(e.value) == "base.random.family: must be one of kind, hard, all, got 'wild'"
 
 
-def test_a_few_hard_yards_plan_with_a_status_and_ok_plans_verify(tmp_path):
-    """Smoke: three hard yards with the --quick settings, through the bench's command line."""
+# what the first three hard yards give with the --quick settings (seed 0: angled slot, no
+# trailer; 1: parallel, one trailer; 2: parallel, two trailers): all plan ok, in 0.6-4 s
+EXPECTED_QUICK = ["ok", "ok", "ok"]
+
+
+def test_a_few_hard_yards_plan_as_expected_and_the_shared_verifier_accepts_them(tmp_path):
+    """Smoke: three hard yards with the --quick settings, through the bench's command line; each
+    ends with the status expected of it, and every ok plan is accepted by the shared verifier
+    (the test skips, saying so, where the verifier is absent)."""
     from rtplan.bench.__main__ import main as bench
     out = tmp_path / "rob.json"
     assert bench(["--robustness", "--family", "hard", "--count", "3", "--quick", "--out", str(out)]) == 0
     rep = json.loads(out.read_text())
     assert rep["family"] == "hard" and rep["count"] == 3 and set(rep["by_family"]) == {"hard"}
     assert [(r["seed"], r["trailers"], r["family"]) for r in rep["runs"]] == [(0, 0, "hard"), (1, 1, "hard"), (2, 2, "hard")]
+    assert [r["status"] for r in rep["runs"]] == EXPECTED_QUICK, [(r["status"], r["message"]) for r in rep["runs"]]
+    assert rep["by_family"]["hard"]["ok"] == EXPECTED_QUICK.count("ok")
+    require_verifier()
     for r in rep["runs"]:
-        assert r["status"] in ("ok", "failed", "infeasible") and r["seconds"] < 60
-        if r["status"] == "ok" and VERIFIER.exists():
-            assert r["verified"] is True, r.get("verifier_problems")
-    assert rep["by_family"]["hard"]["ok"] == sum(r["status"] == "ok" for r in rep["runs"])
+        if r["status"] == "ok":
+            assert r["verified"] is True, (r["seed"], r.get("verifier_problems"))
+    assert rep["verified_share_of_ok"] == 1.0
 
 
 @pytest.mark.parametrize("seed,n_trailers", [(141, 1), (190, 2)])

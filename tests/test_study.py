@@ -18,7 +18,7 @@ pytest.importorskip("pyarrow")
 import cloudpickle  # noqa: E402  (comes with distributed)
 
 import study_fakes  # noqa: E402
-from conftest import REPO  # noqa: E402
+from conftest import REPO, require_verifier  # noqa: E402
 from rtplan import runner  # noqa: E402
 from rtplan.cli import main  # noqa: E402
 from rtplan.scenario import parse_scenario  # noqa: E402
@@ -178,6 +178,18 @@ def test_a_task_that_raises_and_one_that_times_out_become_error_rows(tmp_path, c
     assert (df.loc[["ok1", "ok2"], "status"] == "infeasible").all()
 
 
+def _assert_ok_and_verified(rep, df, expected):
+    """Each yard's row has the status expected of it (and the report agrees with the table); every
+    ok plan was accepted by the shared verifier on its worker (skipped, saying so, without it)."""
+    assert [r["status"] for r in rep["runs"]] == expected, [(r["status"], r["message"]) for r in rep["runs"]]
+    assert sorted(df["status"]) == sorted(expected)
+    assert rep["ok_share"] == (df["status"] == "ok").mean() == expected.count("ok") / len(expected)
+    require_verifier()
+    ok = df[df["status"] == "ok"]
+    assert ok["independent_verified"].tolist() == [True] * len(ok), ok["message"].tolist()
+    assert all(r["verified"] is True for r in rep["runs"] if r["status"] == "ok")
+
+
 def test_robustness_bench_through_the_study_machinery(tmp_path, client):
     from rtplan.bench.__main__ import main as bench
     out = tmp_path / "rob.json"
@@ -191,8 +203,7 @@ def test_robustness_bench_through_the_study_machinery(tmp_path, client):
     for r in df.itertuples():
         sc = json.loads(r.scenario_json)
         assert {k: v for k, v in sc.items() if k != "planner"} == random_scenario(int(r.seed), int(r.trailers))
-        assert r.status in ("ok", "failed", "infeasible")
-    assert rep["ok_share"] == (df["status"] == "ok").mean()
+    _assert_ok_and_verified(rep, df, ["ok", "ok"])         # both kind yards plan ok with --quick (1-8 s)
 
 
 def test_robustness_bench_on_the_hard_family_through_the_study_machinery(tmp_path, client):
@@ -210,6 +221,7 @@ def test_robustness_bench_on_the_hard_family_through_the_study_machinery(tmp_pat
         sc = json.loads(r.scenario_json)
         assert {k: v for k, v in sc.items() if k != "planner"} == hard_yard(int(r.seed), int(r.trailers)).doc
     assert rep["by_family"]["hard"]["ok"] == (df["status"] == "ok").sum()
+    _assert_ok_and_verified(rep, df, ["ok", "ok"])         # as test_hard_family's first yards with --quick
 
 
 # ---------------------------------------------------------------------------------------------

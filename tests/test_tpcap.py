@@ -3,8 +3,6 @@
 import json
 import math
 import re
-import subprocess
-import sys
 import tomllib
 
 import numpy as np
@@ -12,7 +10,7 @@ import pytest
 import shapely
 from hypothesis import given, settings, strategies as st
 
-from conftest import TPCAP, VERIFIER, require_tpcap, require_verifier
+from conftest import TPCAP, require_tpcap, require_verifier, shared_verdict
 from rtplan import tpcap
 from rtplan.cli import main
 from rtplan.scenario import load_scenario
@@ -305,28 +303,30 @@ def test_default_output_and_stdout(tmp_path, capsys, monkeypatch):
 
 
 # ---------------------------------------------------------------------------------------------
-# planning: each scene ends ok and accepted by the shared verifier, or infeasible/failed with a reason
+# planning: each scene ends with the status expected of it; an ok plan is accepted by the shared
+# verifier, any other has a reason.  Case1 and Case9 plan ok (the budget leaves room for a loaded
+# machine: Case9's search over the whole vehicle alone takes 5-25 s); no Phase 6 plan of Case13
+# passes the dense check (its attempts hit obstacle 1), so it fails whatever the budget.
+SMOKE = {"Case1": ("ok", 60), "Case9": ("ok", 60), "Case13": ("failed", 15)}
 
-SMOKE = ("Case1", "Case9", "Case13")
 
-
-@pytest.mark.parametrize("case", SMOKE)
-def test_planning_a_public_scene_ends_honestly(tmp_path, capsys, case):
+@pytest.mark.parametrize("case", sorted(SMOKE))
+def test_planning_a_public_scene_ends_as_expected(tmp_path, capsys, case):
     require_tpcap()
+    status, budget = SMOKE[case]
     scen, plan = tmp_path / f"{case}.toml", tmp_path / f"{case}.json"
     assert main(["import", "tpcap", str(TPCAP / f"{case}.csv"), "-o", str(scen)]) == 0
-    code = main(["plan", str(scen), "-o", str(plan), "--budget-s", "15"])
+    code = main(["plan", str(scen), "-o", str(plan), "--budget-s", str(budget)])
     doc = json.loads(plan.read_text())
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert last.startswith(f"rtplan: status {doc['status']} in ")
-    if doc["status"] == "ok":
-        assert code == 0
-        require_verifier()
-        r = subprocess.run([sys.executable, str(VERIFIER), str(scen), str(plan)], capture_output=True, text=True)
-        assert r.returncode == 0, r.stdout + r.stderr
+    assert doc["status"] == status, doc["message"]
+    if status == "ok":
+        assert code == 0 and doc["verification"]["passed"]
+        rep = shared_verdict(scen, plan, tmp_path)
+        assert rep["executable"], rep["problems"]
     else:
-        assert code == 1 and doc["status"] in ("infeasible", "failed")
-        assert doc["message"] and last.endswith(doc["message"])
+        assert code == 1 and doc["message"] and last.endswith(doc["message"])
         assert doc["verification"]["passed"] is False
 
 
@@ -342,18 +342,26 @@ def test_bench_tpcap_cases_resolve_in_case_order_or_skip(monkeypatch, capsys):
     assert [p.stem for p in got] == [f"Case{i}" for i in list(range(1, 10)) + list(range(13, 21))]
 
 
-def test_bench_plans_a_tpcap_scene_and_reports_status_and_reason(tmp_path, capsys):
+@pytest.mark.parametrize("case,budget,status", [("Case1", 60, "ok"), ("Case9", 0.05, "failed")])
+def test_bench_plans_a_tpcap_scene_and_reports_status_and_reason(tmp_path, capsys, case, budget, status):
+    """The bench on one scene with the default settings (--quick's 6 and 8 nodes plan Case1 into
+    obstacle 0): Case1 plans ok and the shared verifier accepts it (in the report's
+    independent_verifier); Case9 in 0.05 s cannot, and the report and table give the reason."""
     require_tpcap()
     from rtplan.bench import report
     from rtplan.bench.__main__ import main as bench_main
     out = tmp_path / "r.json"
-    assert bench_main(["--quick", "--cases", str(TPCAP / "Case9.csv"), "--budget-s", "10", "--out", str(out)]) == 0
+    assert bench_main(["--cases", str(TPCAP / f"{case}.csv"), "--repeat", "1", "--no-jit", "--budget-s", str(budget),
+                       "--out", str(out)]) == 0
     c = report.load(out)["cases"][0]
-    assert c["name"] == "Case9" and c["file"] == str(TPCAP / "Case9.csv") and c["status"] in ("ok", "infeasible", "failed")
+    assert c["name"] == case and c["file"] == str(TPCAP / f"{case}.csv") and c["status"] == status, c.get("message")
     table = capsys.readouterr().out
-    row = next(line for line in table.splitlines() if line.startswith("Case9"))
+    row = next(line for line in table.splitlines() if line.startswith(case))
     assert c["status"] in row
-    if c["status"] == "ok":
-        assert c["verified"] and (c["independent_verifier"] is None or c["independent_verifier"]["executable"])
+    if status == "ok":
+        assert c["verified"]
+        require_verifier()
+        assert c["independent_verifier"]["executable"], c["independent_verifier"]
     else:
-        assert c["message"] and row.endswith(c["message"]) and c["independent_verifier"] is None
+        assert c["message"] == f"time budget of {budget:g} s exhausted in phase 1 (hybrid A*)"
+        assert row.endswith(c["message"]) and c["independent_verifier"] is None and not c["verified"]
