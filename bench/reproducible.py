@@ -33,7 +33,10 @@ def _hog(stop) -> None:
 
 def _plan(scenario: Path, out: Path, env: dict) -> dict:
     cmd = [sys.executable, "-m", "rtplan", "plan", str(scenario), "-o", str(out)]
-    subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+    out.unlink(missing_ok=True)
+    r = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False)
+    if not out.exists():
+        raise SystemExit(f"{scenario.name}: no plan file (exit {r.returncode}): {r.stderr.strip()[-300:]}")
     return json.loads(out.read_text())
 
 
