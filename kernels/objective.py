@@ -15,6 +15,9 @@ import math
 from numba import njit
 
 
+STEER_EPS = 0.01     # [rad]: below this a steering change costs quadratically, above it linearly
+
+
 @njit(cache=True)
 def objective_elements(X, U, T, q, track, ref_xy, w, w_art, out):
     """out[k] = q[k] + the tracking (Eqs. 15, 21), smoothness (Eqs. 21, 25, 32), length
@@ -25,9 +28,14 @@ def objective_elements(X, U, T, q, track, ref_xy, w, w_art, out):
     Smoothness: (1/N) (u_k - u_{k+1})^2 per interval, halved on the first and the last (N = n);
     reference: (1/N) |R0_n - R0ref_n|^2 per node.  `track` and `ref_xy` are read only where their
     weight is non-zero; q and w_art may be empty (no collision cost, no articulation term).
+    Ours, where w has a 7th weight w_steer: w_steer (sqrt(dphi^2 + eps^2) - eps) per interval,
+    dphi the change of the steering state phi0 and eps = STEER_EPS: a smooth L1 norm of the
+    steering's changes, the plan's cumulative steering change, which the L2 smoothness terms
+    leave to wiggle in small steps.
     """
     n = X.shape[0]
     w_track, w_time, w_du1, w_du2, w_len, w_ref = w[0], w[1], w[2], w[3], w[4], w[5]
+    w_steer = w[6] if w.shape[0] > 6 else 0.0
     for k in range(n - 1):
         e = q[k] if q.shape[0] else 0.0
         if w_art.shape[0] and w_art[k] != 0.0:
@@ -53,6 +61,9 @@ def objective_elements(X, U, T, q, track, ref_xy, w, w_art, out):
             dx = X[k + 1, 0] - ref_xy[k + 1, 0]
             dy = X[k + 1, 1] - ref_xy[k + 1, 1]
             e += w_ref * (dx * dx + dy * dy) / n
+        if w_steer != 0.0:
+            dphi = X[k + 1, 2] - X[k, 2]
+            e += w_steer * (math.sqrt(dphi * dphi + STEER_EPS * STEER_EPS) - STEER_EPS)
         out[k] = e
     e = 0.0
     if w_track != 0.0:

@@ -22,8 +22,13 @@ Cost terms (each phase picks its weights; see `phases`):
     q       proximity barrier of every sampled body/obstacle pair   (Algorithm 3; Eqs. 25, 32)
     ref     (1/N) sum_n |R0_n - R0ref_n|^2            (Eq. 32's z_w-weighted difference to the warm start)
     art_reverse (1/N) sum over reverse intervals of |phi_{k+1} - phi_k|^2 (ours: reversing trailers)
+    steer   sum_k sqrt((phi0_{k+1} - phi0_k)^2 + eps^2) - eps   (ours: the cumulative steering change)
 Inequalities: the goal-area containment of Eq. (14) (R0 in its box), Eq. (24) (truck vertices)
-or Eqs. (28)-(29) (every vertex of every body), plus the final-heading window.
+or Eqs. (28)-(29) (every vertex of every body), plus the final-heading window; and ours, where
+the vehicle has an acceleration bound, (u1_{k+1} - u1_k) / h_k in [-max_accel, max_accel] for
+every interval (u1 is first-order hold, so that is its rate on the whole interval).  The
+acceleration rows are the last inequalities; they depend on two speeds and the segment's
+duration only, and are evaluated in NumPy beside the kernels (`accel_rows`).
 """
 from __future__ import annotations
 
@@ -51,6 +56,7 @@ class Weights:
     length: float = 0.0
     ref: float = 0.0
     art_reverse: float = 0.0     # articulation changes on reverse segments (our addition, for trailers)
+    steer: float = 0.0           # smooth L1 norm of the steering's changes (ours; kernels.objective)
 
 
 @dataclass(frozen=True)
@@ -150,6 +156,7 @@ class OCP:
     heading_window: tuple[float, float] | None = None
     T_bounds: tuple[float, float] = (1.0, 1e3)   # on the whole horizon; a segment's are its share of them
     segments: Segments | None = None         # None: one segment, the speed's sign left to speed_bounds
+    max_accel: float | None = None           # bound on |du1/dt| [m/s^2]: one inequality per interval
 
     # ---- layout -------------------------------------------------------------------------------
     def __post_init__(self):
@@ -220,12 +227,14 @@ class OCP:
         self._k_lo[self.i_T:] = (ends - np.asarray(seg.intervals))[:self.n_T]
         self._k_hi[self.i_T:] = (ends - 1)[:self.n_T]
         w = self.weights
-        self._w = np.array([w.track, w.time * abs(self.fixed_speed or 1.0), w.du1, w.du2, w.length, w.ref])
+        self._w = np.array([w.track, w.time * abs(self.fixed_speed or 1.0), w.du1, w.du2, w.length, w.ref, w.steer])
         reverse = (seg.interval_signs() < 0) if signed else np.zeros(n - 1, bool)
         self._w_art = (w.art_reverse * reverse).astype(float) if (w.art_reverse and ns > 4 and reverse.any()) \
             else np.zeros(0)
         self._track = self.track if self.track is not None else np.zeros((n, 2))
         self._ref_xy = self.ref_xy if self.ref_xy is not None else np.zeros((n, 2))
+        self._u1_fixed = self._U[:, 0].copy()      # u1 of the nodes without a speed variable
+        self._n_accel = (n - 1) if (self.max_accel is not None and self.fixed_speed is None) else 0
         self._n_ineq = len(self.ineq_bounds()[0])
         self._goal = np.array([*self.goal_frame, float(self.goal_mode == "bodies"), float(self.heading_window is not None)])
         self._n_rows = n + (n - 1) * ns + self._n_ineq
@@ -285,7 +294,19 @@ class OCP:
                         v.back, v.front, v.width, self.obstacles is not None, *o, b.margin, b.W1, b.W2, b.q_inf,
                         b.art_fraction * v.max_articulation, b.self_margin, v.self_exempt, self._hint, self._track,
                         self._ref_xy, self._w, self._w_art, self._goal, F)
+        if self._n_accel:
+            F[-self._n_accel:] = np.diff(self._U[:, 0]) / self._h
         return F
+
+    def accel_rows(self, Z: np.ndarray) -> np.ndarray:
+        """(p, n - 1) rates (u1_{k+1} - u1_k) / h_k of the points Z (p, size)."""
+        U1 = np.repeat(self._u1_fixed[None, :], Z.shape[0], axis=0)
+        U1[:, self.u1_nodes] = Z[:, self.i_u1:self.i_T]
+        if self.free_time:
+            h = (Z[:, self.i_T:] / self._seg_intervals)[:, self._of_interval]
+        else:
+            h = self._h_fixed[None, :]
+        return np.diff(U1, axis=1) / h
 
     @property
     def full_evaluations(self) -> int:
@@ -351,6 +372,8 @@ class OCP:
                      self._ref_S[r], grad, q_obs, near, self.nsub, v.d0, v.tau, v.a, v.d, v.back, v.front, v.width, b.q_inf,
                      b.art_fraction * v.max_articulation, b.self_margin, v.self_exempt, self._track, self._ref_xy,
                      self._w, self._w_art, self._goal, FP)
+        if self._n_accel:
+            FP[:, -self._n_accel:] = self.accel_rows(ZP)
         return FP
 
     def _ref_of(self, base: np.ndarray) -> int:
@@ -380,9 +403,16 @@ class OCP:
             rows.append(np.full(self.n_T, n - 1))
             cols.append(np.arange(self.i_T, self.size))
         last = np.arange((n - 2) * ns, (n - 1) * ns)
-        for i in range(n_in):
+        for i in range(n_in - self._n_accel):
             rows.append(np.full(ns, n + (n - 1) * ns + i))
             cols.append(last)
+        first_accel = n + (n - 1) * ns + n_in - self._n_accel
+        for k in range(self._n_accel):               # u1 of nodes k and k + 1, the segment's duration
+            c = np.flatnonzero((node[self.i_u1:self.i_T] == k) | (node[self.i_u1:self.i_T] == k + 1)) + self.i_u1
+            if self.free_time:
+                c = np.append(c, self.i_T + self._of_interval[k])
+            rows.append(np.full(c.size, first_accel + k))
+            cols.append(c)
         r, c = np.concatenate(rows), np.concatenate(cols)
         return sp.csr_matrix((np.ones(r.size, bool), (r, c)), shape=(n + (n - 1) * ns + n_in, self.size))
 
@@ -434,6 +464,9 @@ class OCP:
         if self.heading_window is not None:
             lo = np.append(lo, self.heading_window[0])
             hi = np.append(hi, self.heading_window[1])
+        if self._n_accel:
+            lo = np.append(lo, np.full(self._n_accel, -self.max_accel))
+            hi = np.append(hi, np.full(self._n_accel, self.max_accel))
         return lo, hi
 
 

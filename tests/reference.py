@@ -125,8 +125,11 @@ def collision_cost(state, a, d, back, front, width, obstacles, margin, W1, W2, q
 def objective_elements(X, U, T, q, track, ref_xy, w, w_art=None):
     """Twin of `kernels.objective_elements`, written from the module doc's formulas with NumPy."""
     n = len(X)
-    w_track, w_time, w_du1, w_du2, w_len, w_ref = w
+    w_track, w_time, w_du1, w_du2, w_len, w_ref = w[:6]
+    w_steer = w[6] if len(w) > 6 else 0.0
     e = np.zeros(n)
+    if w_steer:                     # the smooth L1 norm of the steering state's changes, eps = 0.01 rad
+        e[:-1] += w_steer * (np.sqrt(np.diff(X[:, 2]) ** 2 + 0.01 ** 2) - 0.01)
     e[:-1] += q
     if w_art is not None and len(w_art):
         e[:-1] += np.asarray(w_art) * np.sum(np.diff(X[:, 4:], axis=0) ** 2, axis=1) / n

@@ -40,7 +40,7 @@ def test_smoothness_is_eq21_trapezoid():
 
 
 @settings(max_examples=100, deadline=None)
-@given(n=st.integers(2, 12), seed=st.integers(0, 2**32 - 1), w=st.lists(st.floats(0, 10), min_size=6, max_size=6),
+@given(n=st.integers(2, 12), seed=st.integers(0, 2**32 - 1), w=st.lists(st.floats(0, 10), min_size=6, max_size=7),
        art=st.booleans())
 def test_objective_elements_match_numpy_twin(n, seed, w, art):
     rng = np.random.default_rng(seed)
