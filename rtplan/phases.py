@@ -15,11 +15,19 @@ What we added: a Phase-1 path with cusps (a search over the whole vehicle for mo
 or "any") splits every phase's horizon into `Segments`; each segment gets nodes in proportion to
 its length (Phase 2) or duration (Phase 6), is driven in its own direction, and comes to rest at
 its cusps.  A path without cusps gives today's single-segment phases, unchanged.
+
+The objective ([planner] objective).  "paper": Table 1 as written, T found in Phase 2 (u1 = 1
+m/s) and kept.  "time" (default): from Phase 3 on every segment's duration is free again and
+each phase adds time_weight * T to its own cost terms, under the vehicle's speed, reverse-speed
+and acceleration bounds; Phase 3 starts from the fastest rest-to-rest profile of each segment
+(`rest_to_rest_duration`).  Under either objective a vehicle with max_accel has one inequality
+per interval on the rate of u1 (`transcription.OCP.max_accel`), and a Phase-2 time too short to
+meet it from rest to rest is stretched just enough (`Context.notes` says so).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -76,6 +84,7 @@ class Context:
     xy_bounds: tuple[float, float, float, float]
     deadline: float | None = None
     should_stop: Callable[[], str | None] | None = None
+    notes: list = field(default_factory=list)     # what a phase changed, for its progress record
 
     @property
     def sign(self) -> float:
@@ -112,10 +121,19 @@ class Context:
         return np.vstack(C), (np.vstack(S) if S else None)
 
     def speed_bounds(self) -> tuple[float, float]:
-        """The scenario's bounds on u1; with segments, each node also keeps its segment's sign."""
-        vmax = self.scenario.vehicle.max_speed
+        """The scenario's bounds on u1 (max_speed forwards, max_reverse_speed backwards); with
+        segments, each node also keeps its segment's sign."""
+        vmax, vrev = self.scenario.vehicle.max_speed, reverse_speed(self.scenario.vehicle)
         m = self.scenario.motion
-        return (0.0, vmax) if m == "forward" else (-vmax, 0.0) if m == "reverse" else (-vmax, vmax)
+        return (0.0, vmax) if m == "forward" else (-vrev, 0.0) if m == "reverse" else (-vrev, vmax)
+
+    @property
+    def max_accel(self) -> float | None:
+        return getattr(self.scenario.vehicle, "max_accel", None)
+
+    @property
+    def minimum_time(self) -> bool:
+        return self.settings.objective == "time"
 
     def heading_window(self) -> tuple[float, float]:
         """The final-heading bounds: the goal's tolerance less a margin of 0.01 rad (a tenth of
@@ -205,12 +223,54 @@ def _run(ctx: Context, phase: int, ocp: OCP, X0, U0, T0, effort: int = 1) -> tup
 
 def _ocp(ctx: Context, n: int, T: float, *, truck_only: bool, segments: Segments | None = None, **kw) -> OCP:
     """The OCP of one phase: the scenario's bounds, goal frame and heading window, on the truck
-    alone (Phases 2-4, the reduced model of Eq. 18) or on the whole vehicle (Phases 5-6)."""
+    alone (Phases 2-4, the reduced model of Eq. 18) or on the whole vehicle (Phases 5-6).  The
+    RK4 sub-steps are sized for the horizon `T_sub` (default T; objective "time" passes its
+    upper bound)."""
     veh = ctx.scenario.vehicle.truck_only() if truck_only else ctx.scenario.vehicle
-    h = T / (n - 1) if segments is None else float(np.max(segments.steps(T)))
+    T_sub = max(T, kw.pop("T_sub", T))
+    h = T_sub / (n - 1) if segments is None else float(np.max(segments.steps(T_sub)))
+    if kw.get("fixed_speed") is None:
+        kw.setdefault("max_accel", ctx.max_accel)
     return OCP(vehicle=veh, start=ctx.scenario.start[:veh.n_states].copy(), nodes=n, T=T,
                nsub=substeps(h, veh.tau), speed_bounds=ctx.speed_bounds(), xy_bounds=ctx.xy_bounds,
                goal_frame=ctx.goal_frame(), heading_window=ctx.heading_window(), segments=segments, **kw)
+
+
+TIME_SLACK = (0.5, 1.25)   # objective "time": T in [0.5 L / v_max, 1.25 T of the phase's warm start]
+STEER_WEIGHT = 1.0         # objective "time": of the smooth L1 norm of steering changes (Weights.steer).
+                           # Faster plans leave the L2 smoothness terms more room to wiggle; on the
+                           # paper-like case with max_accel 0.5 it took the cumulative steering change
+                           # from 3.84 to 3.16 rad and T from 24.2 to 22.9 s (w 3: 2.85 rad, 23.1 s)
+
+
+def _time_terms(ctx: Context, T: float, weights: Weights) -> dict:
+    """The OCP keywords of objective "time" for a phase warm-started at horizon T: every
+    segment's duration free, time_weight * T and the steering's smooth L1 norm added to the
+    phase's own weights; for "paper", the phase's own weights only."""
+    if not ctx.minimum_time:
+        return {"weights": weights}
+    v = ctx.scenario.vehicle
+    fastest = max(v.max_speed, reverse_speed(v))
+    lo = TIME_SLACK[0] * ctx.path.length / fastest
+    return {"weights": replace(weights, time=ctx.settings.time_weight, steer=STEER_WEIGHT), "free_time": True,
+            "T_bounds": (min(lo, 0.5 * T), TIME_SLACK[1] * T), "T_sub": TIME_SLACK[1] * T}
+
+
+def reverse_speed(v) -> float:
+    """The bound on -u1 (max_reverse_speed, max_speed when the scenario sets none)."""
+    r = getattr(v, "max_reverse_speed", None)
+    return v.max_speed if r is None else r
+
+
+def rest_to_rest_duration(length: float, vmax: float, amax: float | None) -> float:
+    """The shortest time to drive `length` metres from rest to rest with |u1| <= vmax and
+    |du1/dt| <= amax: a trapezoid (accelerate to vmax, cruise, brake), a triangle when the
+    length is too short to reach vmax (2 sqrt(L / a)); L / vmax without an acceleration bound."""
+    if amax is None:
+        return length / vmax
+    if length >= vmax * vmax / amax:
+        return length / vmax + vmax / amax
+    return 2.0 * math.sqrt(length / amax)
 
 
 def _truck_ocp(ctx: Context, n: int, T: float, **kw) -> OCP:
@@ -278,21 +338,37 @@ def _segment_nodes(traj: Trajectory):
             for i, D in enumerate(seg.durations(traj.T))]
 
 
-def retime(traj: Trajectory, sign: float, ramp: float = 0.2) -> Trajectory:
-    """Phase-3 warm start: the same path driven in the same time with a trapezoidal speed profile
-    that starts and ends at rest in every segment (Eq. 19, and at every cusp); states are
-    interpolated by arc length within each segment.  `sign` is the direction of a trajectory
-    without segments."""
+def _ramp(D: float, L: float, ramp: float, amax: float | None) -> float:
+    """The ramp time of a trapezoid that drives L metres in D seconds from rest to rest: `ramp`
+    D, or longer where that would accelerate faster than amax (ta (D - ta) >= L / amax), at most
+    D / 2 (a triangle)."""
+    ta = ramp * D
+    if amax is not None and L / (ta * (D - ta)) > amax:
+        disc = max(0.0, 0.25 * D * D - L / amax)
+        ta = 0.5 * D - math.sqrt(disc)
+    return min(ta, 0.5 * D)
+
+
+def retime(traj: Trajectory, sign: float, ramp: float = 0.2, durations=None,
+           max_accel: float | None = None) -> Trajectory:
+    """Phase-3 warm start: the same path driven with a trapezoidal speed profile that starts and
+    ends at rest in every segment (Eq. 19, and at every cusp), in the same time or in the given
+    segment `durations`; a segment's ramp is `ramp` of its duration, longer where max_accel asks
+    (`_ramp`).  States are interpolated by arc length within each segment.  `sign` is the
+    direction of a trajectory without segments."""
     X = traj.X.copy()
     U = traj.U.copy()
-    for i, j, sg, D in _segment_nodes(traj):
+    nodes = _segment_nodes(traj)
+    if durations is not None:
+        nodes = [(i, j, sg, float(D)) for (i, j, sg, _), D in zip(nodes, durations)]
+    for i, j, sg, D in nodes:
         sg = sg or sign
         Xs = traj.X[i:j + 1]
         m = j - i
         s_old = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(Xs[:, :2], axis=0).T))])
         L = s_old[-1]
         t = np.linspace(0.0, D, m + 1)
-        ta = ramp * D
+        ta = _ramp(D, L, ramp, max_accel)
         v = L / (D - ta) * np.minimum(1.0, np.minimum(t / ta, (D - t) / ta))
         s_new = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
         s_new *= L / max(s_new[-1], 1e-12)
@@ -300,21 +376,55 @@ def retime(traj: Trajectory, sign: float, ramp: float = 0.2) -> Trajectory:
         U[i:j + 1, 1] = np.interp(s_new, s_old, traj.U[i:j + 1, 1])
         U[i:j + 1, 0] = sg * v
     X[0] = traj.X[0]
-    return Trajectory(X, U, traj.T, traj.segments)
+    if durations is None:
+        return Trajectory(X, U, traj.T, traj.segments)
+    T = float(np.sum(durations))
+    seg = traj.segments.with_durations(durations) if traj.segments is not None else None
+    return Trajectory(X, U, T, seg)
+
+
+def phase3_durations(ctx: Context, prev: Trajectory) -> np.ndarray | None:
+    """Phase 3's segment durations, or None to keep Phase 2's:
+
+    * objective "time": each segment's fastest rest-to-rest drive of its length (at 0.8 of its
+      speed bound, a path is not straight), 10 % longer;
+    * objective "paper" with max_accel: Phase 2's, each stretched to 1.05 times the fastest
+      rest-to-rest drive where it is shorter (just enough, with room for the path's curves), and
+      `ctx.notes` says so."""
+    v = ctx.scenario.vehicle
+    amax = ctx.max_accel
+    if not ctx.minimum_time and amax is None:
+        return None
+    out, old = [], []
+    for i, j, sg, D in _segment_nodes(prev):
+        sg = sg or ctx.sign
+        L = float(np.sum(np.hypot(*np.diff(prev.X[i:j + 1, :2], axis=0).T)))
+        vmax = v.max_speed if sg > 0 else reverse_speed(v)
+        old.append(D)
+        if ctx.minimum_time:
+            out.append(1.1 * rest_to_rest_duration(L, 0.8 * vmax, amax))
+        else:
+            out.append(max(D, 1.05 * rest_to_rest_duration(L, vmax, amax)))
+    if not ctx.minimum_time and sum(out) > sum(old) + 1e-9:
+        ctx.notes.append(f"T stretched from {sum(old):.2f} s to {sum(out):.2f} s to meet max_accel "
+                         f"{amax:g} m/s^2 from rest to rest")
+    return np.array(out)
 
 
 def phase3_velocity(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
     n = len(prev.X)
-    guess = retime(prev, ctx.sign)
+    guess = retime(prev, ctx.sign, durations=phase3_durations(ctx, prev), max_accel=ctx.max_accel)
     track, _ = ctx.resampled_path(prev.segments, n)
-    ocp = _truck_ocp(ctx, n, prev.T, zero_end_speed=True, track=track, segments=prev.segments,
-                     weights=Weights(track=1.0, du1=100.0, du2=10.0), goal_mode="r0_box", goal_box=ctx.r0_box())
+    ocp = _truck_ocp(ctx, n, guess.T, zero_end_speed=True, track=track, segments=guess.segments,
+                     goal_mode="r0_box", goal_box=ctx.r0_box(),
+                     **_time_terms(ctx, guess.T, Weights(track=1.0, du1=100.0, du2=10.0)))
     return _run(ctx, 3, ocp, guess.X, guess.U, guess.T)
 
 
 def phase4_truck(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
     n = len(prev.X)
-    ocp = _truck_ocp(ctx, n, prev.T, zero_end_speed=True, weights=Weights(du1=10.0, du2=10.0, length=1.0),
+    ocp = _truck_ocp(ctx, n, prev.T, zero_end_speed=True,
+                     **_time_terms(ctx, prev.T, Weights(du1=10.0, du2=10.0, length=1.0)),
                      segments=prev.segments,
                      obstacles=ctx.obstacles,
                      barrier=ctx.barrier(ctx.settings.margins[0] + (ctx.settings.truck_margin if ctx.scenario.vehicle.n_trailers else 0.0)),
@@ -363,8 +473,8 @@ def with_trailers(ctx: Context, truck: Trajectory) -> Trajectory:
 def phase5_vehicle(ctx: Context, prev: Trajectory) -> tuple[Trajectory, Solution]:
     n = len(prev.X)
     guess = with_trailers(ctx, prev)
-    ocp = _full_ocp(ctx, n, prev.T, ctx.settings.margins[0],
-                    weights=Weights(du1=10.0, du2=10.0, length=1.0, art_reverse=ART_REVERSE), segments=prev.segments)
+    ocp = _full_ocp(ctx, n, prev.T, ctx.settings.margins[0], segments=prev.segments,
+                    **_time_terms(ctx, prev.T, Weights(du1=10.0, du2=10.0, length=1.0, art_reverse=ART_REVERSE)))
     return _run(ctx, 5, ocp, guess.X, guess.U, guess.T)
 
 
@@ -398,7 +508,7 @@ def phase6_refine(ctx: Context, prev: Trajectory, n: int, margin: float, effort:
     guess.X[:, 2] = np.clip(guess.X[:, 2], -v.max_steer, v.max_steer)
     lim = 0.98 * v.max_articulation
     guess.X[:, 4:] = np.clip(guess.X[:, 4:], -lim, lim)
-    ocp = _full_ocp(ctx, n, prev.T, margin, weights=Weights(du1=10.0, du2=10.0, length=1.0, ref=1.0,
-                                                            art_reverse=ART_REVERSE),
-                    ref_xy=guess.X[:, :2].copy(), segments=guess.segments)
+    ocp = _full_ocp(ctx, n, prev.T, margin, ref_xy=guess.X[:, :2].copy(), segments=guess.segments,
+                    **_time_terms(ctx, prev.T, Weights(du1=10.0, du2=10.0, length=1.0, ref=1.0,
+                                                       art_reverse=ART_REVERSE)))
     return _run(ctx, 6, ocp, guess.X, guess.U, guess.T, effort)

@@ -21,7 +21,7 @@ import functools
 import math
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -55,6 +55,7 @@ class PlanResult:
     seconds: float = 0.0              # the run's wall clock, the kernels' first compile excluded
     stop: str | None = None           # "budget" | "cancelled": what cut the run short, if anything
     compile_seconds: float = 0.0      # this run's share of compiling the kernels (first run only)
+    objective: str = ""               # the objective of the returned plan ("time" or "paper")
 
 
 class _Stop(Exception):
@@ -152,7 +153,10 @@ class _Run:
         """Run one of Phases 2-6, record it, and stop the run if its solve cannot go on."""
         t0 = time.perf_counter()
         traj, sol = fn(*args)
-        self.record(_phase_record(phase, PHASE_NAMES[phase], time.perf_counter() - t0, len(traj.X), sol))
+        notes = args[0].notes if args and isinstance(args[0], P.Context) else []
+        extra = {"note": "; ".join(notes)} if notes else {}
+        notes.clear()
+        self.record(_phase_record(phase, PHASE_NAMES[phase], time.perf_counter() - t0, len(traj.X), sol, **extra))
         self.res.trajectory, self.res.cost = traj, float(sol.fun)
         where = f"phase {phase} ({PHASE_NAMES[phase]})"
         if sol.status == 2:
@@ -197,13 +201,13 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
             raise _Stop("infeasible", why)
         path = _phase1(run, scenario, settings)
         try:
-            _optimise(run, scenario, settings, path, skip_phases)
+            _optimise_path(run, scenario, settings, path, skip_phases)
         except _Stop as first:
             path = _second_path(run, scenario, settings, path, first)
             if path is None:
                 raise
             try:
-                _optimise(run, scenario, settings, path, skip_phases)
+                _optimise_path(run, scenario, settings, path, skip_phases)
             except _Stop as second:
                 raise _Stop(second.status, f"{first.message}; again from another hybrid A* path: {second.message}") from None
         res.status, res.message = "ok", ""
@@ -213,6 +217,25 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
         res.status, res.message, res.stop = "failed", str(s), run.stop_kind()
     res.seconds = time.monotonic() - t_start
     return res
+
+
+def _optimise_path(run: _Run, scenario: Scenario, settings: Settings, path, skip_phases: tuple[int, ...]) -> None:
+    """Phases 2-6 from one Phase-1 path: under objective "time", a plan the dense check rejects
+    is planned again under "paper" (the paper's slower T, which the same path may still carry);
+    the second attempt is chosen by the first one's outcome, never by the clock."""
+    run.res.objective = settings.objective
+    try:
+        _optimise(run, scenario, settings, path, skip_phases)
+    except _Stop as first:
+        if not first.rejected or settings.objective != "time":
+            raise
+        run.emit({"phase": 2, "name": "again with objective \"paper\"", "seconds": 0.0})
+        run.res.objective = "paper"
+        try:
+            _optimise(run, scenario, replace(settings, objective="paper"), path, skip_phases)
+        except _Stop as second:
+            raise _Stop(second.status, f"objective time: {first.message}; again with objective paper: "
+                                       f"{second.message}", second.rejected, second.stop) from None
 
 
 def _optimise(run: _Run, scenario: Scenario, settings: Settings, path, skip_phases: tuple[int, ...]) -> None:
@@ -354,13 +377,13 @@ def warm_up() -> float:
 def compile_kernels(progress: Progress | None = None) -> float:
     """Compile the kernels once per process (`warm_up`), before any budget's clock starts; later
     calls return 0.0 at once.  `progress` hears {"phase": 0, "name": "compiling kernels, first
-    run only"} before and the same with "seconds" after."""
+    run only", "starting": True} before and the same with the seconds it took after."""
     with _compile_lock:
         if _compiled:
             return 0.0
         name = "compiling kernels, first run only"
         if progress is not None:
-            progress({"phase": 0, "name": name})
+            progress({"phase": 0, "name": name, "seconds": 0.0, "starting": True})
         seconds = warm_up()
         if progress is not None:
             progress({"phase": 0, "name": name, "seconds": round(seconds, 3)})
@@ -378,7 +401,7 @@ def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float, should_stop=
 
 def metrics(res: PlanResult) -> dict:
     """The paper's Table 2 columns plus clearance, articulation and timing."""
-    m: dict = {"total_seconds": round(res.seconds, 3)}
+    m: dict = {"total_seconds": round(res.seconds, 3), "objective": res.objective}
     tr = res.trajectory
     if tr is None:
         return m
@@ -387,7 +410,8 @@ def metrics(res: PlanResult) -> dict:
     m.update(cost=res.cost, driving_time_s=float(tr.T), points=int(len(tr.X)),
              distance_m=float(np.sum(np.hypot(*np.diff(xy, axis=0).T))),
              cumulative_steer_change_rad=float(np.sum(np.abs(np.diff(tr.X[:, 2])))),
-             max_speed_mps=float(np.max(np.abs(tr.U[:, 0]))))
+             max_speed_mps=float(np.max(np.abs(tr.U[:, 0]))),
+             max_accel_mps2=float(np.max(np.abs(np.diff(tr.U[:, 0])) / np.diff(tr.t))) if len(tr.t) > 1 else 0.0)
     if v is not None:
         m["min_clearance_m"] = v.figures.get("min_clearance_m")
         m["max_articulation_rad"] = v.figures.get("max_articulation")

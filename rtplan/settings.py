@@ -11,6 +11,7 @@ the result, so the runner, the CLI, the service and the bench never parse the ta
     solver = "solnp"              # backend: "solnp" (rtplan's own) or "pysolnp" (the reference)
     [planner.solver]              # or a table: SOLNP settings of every phase (may name `backend`)
     [planner.phase5]              # SOLNP settings of one phase (2..6)
+    objective = "time"            # "time" (default): minimum time from Phase 3 on; "paper": T from Phase 2
 
 `SettingsError(key, rule)` names the offending key; the scenario loader reports it as
 `planner.<key>: <rule>`.  This module imports nothing else of rtplan.
@@ -62,6 +63,8 @@ class Settings:
     W1: float = 0.001                # Algorithm 3 weights
     W2: float = 10.0
     q_inf: float = 100.0
+    objective: str = "time"          # "time": T free from Phase 3 on, weighted; "paper": T from Phase 2
+    time_weight: float = 4.0         # weight of T [1/s] in Phases 3-6 under objective "time"
     budget_s: float = 300.0          # wall-clock budget of the whole run
     search_expansions: int = 20_000  # work bound of Phase 1's search over the whole vehicle (expansions)
     search_budget_s: float | None = None   # optional wall-clock cap of that search (past it the run fails)
@@ -82,10 +85,11 @@ class Settings:
 _RANGES = {  # key: (lowest, highest) accepted value
     "kg": (0.5, 20.0), "path_margin": (0.0, 5.0), "nodes": (4, 200), "truck_margin": (0.0, 3.0),
     "goal_margin": (0.0, 1.0), "W1": (0.0, 1e3), "W2": (1e-3, 1e3), "q_inf": (1e-3, 1e9), "budget_s": (1e-3, 1e6), "search_budget_s": (1e-3, 1e5),
-    "search_expansions": (100, 5_000_000),
+    "search_expansions": (100, 5_000_000), "time_weight": (0.0, 1e3),
     "max_major_iter": (1, 10_000), "max_minor_iter": (1, 10_000), "delta": (1e-12, 1.0), "tolerance": (1e-14, 1.0),
 }
 _LISTS = {"refine_nodes": (int, 4, 400), "margins": (float, 0.0, 3.0)}
+_CHOICES = {"objective": ("time", "paper")}
 
 
 class SettingsError(ValueError):
@@ -160,6 +164,10 @@ def parse_settings(table: Any, base: Settings = Settings()) -> Settings:
             phase_solver[int(k[5:])] = _solver(v, solver, k)
         elif k in _LISTS:
             kw[k] = _number_list(k, v)
+        elif k in _CHOICES:
+            if v not in _CHOICES[k]:
+                raise SettingsError(k, f"must be one of {', '.join(map(repr, _CHOICES[k]))}, got {v!r}")
+            kw[k] = v
         elif k in Settings.__dataclass_fields__ and k != "phase_solver":
             kw[k] = _number(k, v, 0.0 if getattr(base, k) is None else getattr(base, k))
         else:
