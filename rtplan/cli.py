@@ -65,6 +65,8 @@ def _settings(sc, backend: str | None = None):
 def format_progress(rec: dict) -> str:
     if rec.get("name") == "dense check":
         return f"phase 6 dense check: {'passed' if rec['passed'] else 'rejected'}"
+    if "seconds" not in rec:               # e.g. {"phase": 0, "name": "compiling kernels, first run only"}
+        return f"phase {rec.get('phase')}: {rec.get('name', '')}".rstrip(": ")
     s = f"phase {rec['phase']} ({rec['name']}): {rec['seconds']:.2f} s"
     if "objective" in rec:
         viol = max(rec["eq_residual"], rec["ineq_violation"])
@@ -80,13 +82,10 @@ def format_progress(rec: dict) -> str:
 
 
 def check_memory(sc, settings, max_mb: float) -> None:
-    """Refuse (ScenarioError, exit 2) a run whose memory estimate (`rtplan.resources`) for Phase 2's
-    shortest plan to the goal exceeds `max_mb`."""
-    from .path import r0_target
-    from .phases import phase2_duration_bounds
+    """Refuse (ScenarioError, exit 2) a run whose memory estimate (`rtplan.resources`) exceeds
+    `max_mb` even for the shortest plan (the straight line to the goal, Phase 2's least T)."""
     from .resources import MB, estimate
-    straight = float(math.dist(sc.start[:2], r0_target(sc)))
-    e = estimate(sc, settings, phase2_duration_bounds(straight, sc.vehicle.max_speed)[0])
+    e = estimate(sc, settings)
     if e.peak > max_mb * MB:
         raise ScenarioError(e.largest()[0], f"this run needs about {e.peak / MB:.0f} MB at {e.stage} ({e.describe()}), "
                                             f"more than --max-memory-mb {max_mb:g}")
@@ -98,24 +97,26 @@ def run_cancellable(fn, cancel):
     winds down leaves at once (KeyboardInterrupt)."""
     import threading
     box: dict = {}
+    done = threading.Event()              # not Thread.join: an interrupted join can leave is_alive() wrong
 
     def work():
         try:
             box["result"] = fn()
         except BaseException as e:       # handed to the main thread
             box["error"] = e
-    t = threading.Thread(target=work, name="planner", daemon=True)
-    t.start()
+        finally:
+            done.set()
+    threading.Thread(target=work, name="planner", daemon=True).start()
     interrupted = False
     try:
-        while t.is_alive():
-            t.join(0.2)
+        while not done.wait(0.2):
+            pass
     except KeyboardInterrupt:
         interrupted = True
         cancel.set()
         _say("interrupted: cancelling the run (Ctrl-C again to quit without a plan file)")
-        while t.is_alive():
-            t.join(0.2)
+        while not done.wait(0.2):
+            pass
     if "error" in box:
         raise box["error"]
     return box["result"], interrupted

@@ -16,7 +16,8 @@ its `--max-memory-mb`.  The items, and where their sizes come from:
   of variables x (variables + rows) float64 for the largest phase (measured: 3.6 of them).
 * `phase1_grid` (motion "forward"): the grid path's points, clearances, 8-neighbour graph and
   Dijkstra over workspace area x kg^2 nodes (`rtplan.path.grid_shape`), GRID_BYTES_PER_NODE.
-* `search_maps` (motion "reverse" / "any"): the hybrid A*'s 2-D distance maps at its
+* `search_maps` (motion "reverse" / "any", and a forward plan's second path, which the runner
+  tries after a dense-check rejection): the hybrid A*'s 2-D distance maps at its
   `grid_resolution` (0.25 m) over `path.bounds_of` the scenario: one built at a time at
   GRID_BYTES_PER_NODE, the map kept at 8 bytes a node, two maps with trailers.
 * `search_nodes`: the search tree, at most `search_expansions` x children (the primitives: 5
@@ -30,9 +31,11 @@ The run's stages follow each other, so `peak` is the largest stage: Phase 1 (gri
 nodes), the NLPs (cache and solver), the dense check.  Measured against tracemalloc on the
 examples the estimate is an upper bound within a factor of about 3 (tests/test_service.py): the
 search stores fewer children than its primitives (closed cells), and phases are smaller than
-the largest one.  A duration `duration_s` is needed for the NLP and dense-check items: before
-Phase 1 the service uses Phase 2's lower bound for the straight line to the goal, after Phase 1
-its upper bound for the path found (`phases.phase2_duration_bounds`).
+the largest one.  The NLP and dense-check items need the path's length and the plan's duration:
+Phase 2 sizes its sub-steps for its longest T (3 s a metre, `phases.phase2_duration_bounds`),
+Phases 3-6 for FREE_T x the duration.  Before Phase 1 the service uses the straight line to the
+goal and Phase 2's lower bound on T (a lower bound of the memory: refused only when even that
+does not fit), after Phase 1 the path found and Phase 2's upper bound (an upper bound).
 """
 from __future__ import annotations
 
@@ -44,15 +47,19 @@ SOLVER_MATRICES = 5          # dense variables x (variables + rows) float64 matr
 GRID_BYTES_PER_NODE = 300    # Phase 1 grid / distance map while it is built (measured: ~220 by tracemalloc, ~310 RSS)
 MAP_KEPT_BYTES_PER_NODE = 8  # a finished distance map (float64 distances)
 NODE_BYTES = 700             # a search node beyond its arrays' data: array headers, fields, heap, cell dict
-CACHE_OVERHEAD = 1.25        # the phase's other per-sub-step arrays beside the slots (measured 1.1-1.2)
+FREE_T = 1.75                # Phases 3-6 size their sub-steps for a free T up to 1.25 x their warm start's,
+                             # which may be ~1.4 x the plan's final T (measured 1.7 x on tiny at tau = 4 ms)
+CACHE_OVERHEAD = 1.5         # what else a run holds while a phase solves, per sub-step (measured 1.2-1.4)
 DENSE_DT = 0.01              # verify.dense_check's sample step [s]
 DENSE_CHUNK = 2000           # verify.CHUNK: samples whose body polygons exist at once
 POLYGON_BYTES = 400          # one shapely body polygon
 MB = 1 << 20
 
 
-STAGES = {"phase 1": ("phase1_grid", "search_maps", "search_nodes"), "phases 2-6": ("nlp_cache", "nlp_solver"),
-          "dense check": ("dense_check",)}
+# the stages of a run, one after another: Phase 1's grid (motion "forward"), the hybrid A* (Phase 1
+# of motion "reverse"/"any", and a forward plan's second path after a dense-check rejection), the NLPs
+STAGES = {"phase 1 grid": ("phase1_grid",), "search": ("search_maps", "search_nodes"),
+          "phases 2-6": ("nlp_cache", "nlp_solver"), "dense check": ("dense_check",)}
 
 
 @dataclass(frozen=True)
@@ -122,9 +129,10 @@ def search_samples(scenario) -> int:
     return max(1, round(step / t.sample_spacing))
 
 
-def estimate(scenario, settings=None, duration_s: float | None = None) -> Estimate:
-    """The memory of planning `scenario` with `settings` (default: its own) for a plan of about
-    `duration_s` seconds (default: Phase 2's lower bound for the straight line to the goal)."""
+def estimate(scenario, settings=None, duration_s: float | None = None, path_length_m: float | None = None) -> Estimate:
+    """The memory of planning `scenario` with `settings` (default: its own) along a Phase 1 path
+    of `path_length_m` (default: the straight line to the goal, a lower bound) for a plan of
+    about `duration_s` seconds (default: Phase 2's lower bound for that length)."""
     from .hybrid_astar import Tuning
     from .phases import phase2_duration_bounds
     from .path import r0_target
@@ -133,34 +141,37 @@ def estimate(scenario, settings=None, duration_s: float | None = None) -> Estima
     N = v.n_trailers
     ns_full, nb_full = 4 + N, 1 + N
     nobs = len(scenario.obstacles) + (4 if scenario.workspace is not None else 0)
+    if path_length_m is None:
+        path_length_m = float(math.dist(scenario.start[:2], r0_target(scenario)))
+    L = max(float(path_length_m), 1e-3)
     if duration_s is None:
-        straight = float(math.dist(scenario.start[:2], r0_target(scenario)))
-        duration_s = phase2_duration_bounds(straight, v.max_speed)[0]
+        duration_s = phase2_duration_bounds(L, v.max_speed)[0]
     T = max(float(duration_s), 1e-3)
+    T2 = phase2_duration_bounds(L, v.max_speed)[1]     # Phase 2's sub-steps: sized for its longest T
     items: dict[str, int] = {}
 
-    # Phase 1
+    # Phase 1: the grid (forward), the search (reverse / any; forward: its second path)
     if scenario.motion == "forward":
         items["phase1_grid"] = GRID_BYTES_PER_NODE * _grid_nodes(scenario, s.kg)
-    else:
-        t = Tuning()
-        m = _grid_nodes(scenario, 1.0 / t.grid_resolution)
-        maps = GRID_BYTES_PER_NODE * m + (MAP_KEPT_BYTES_PER_NODE * m if N else 0)
-        items["search_maps"] = maps
-        expansions = int(getattr(s, "search_expansions", t.max_expansions))
-        node = NODE_BYTES + 8 * ns_full * (search_samples(scenario) + 1)
-        tree = expansions * search_children(scenario) * node
-        if scenario.motion == "any" and N == 0 and t.escape:
-            n_out = max(1, round(t.escape_step / t.sample_spacing))
-            tree = max(tree, t.escape_expansions * 10 * (NODE_BYTES + 8 * 4 * (n_out + 1)))
-        items["search_nodes"] = tree
+    t = Tuning()
+    m = _grid_nodes(scenario, 1.0 / t.grid_resolution)
+    maps = GRID_BYTES_PER_NODE * m + (MAP_KEPT_BYTES_PER_NODE * m if N else 0)
+    items["search_maps"] = maps
+    expansions = int(getattr(s, "search_expansions", t.max_expansions))
+    node = NODE_BYTES + 8 * ns_full * (search_samples(scenario) + 1)
+    tree = expansions * search_children(scenario) * node
+    if scenario.motion == "any" and N == 0 and t.escape:
+        n_out = max(1, round(t.escape_step / t.sample_spacing))
+        tree = max(tree, t.escape_expansions * 10 * (NODE_BYTES + 8 * 4 * (n_out + 1)))
+    items["search_nodes"] = tree
 
     # Phases 2-6: the largest phase
-    phases = [(s.nodes, 4, 1, 0, 1), (s.nodes, 4, 1, nobs, 4 + 1)]
-    phases += [(n, ns_full, nb_full, nobs, 8 * nb_full + 1) for n in (s.nodes, *s.refine_nodes)]
+    # (nodes, horizon, states, bodies, obstacles, inequalities): Phase 2 and 3, 4, 5 and 6's rounds
+    phases = [(s.nodes, T2, 4, 1, 0, 1), (s.nodes, FREE_T * T, 4, 1, 0, 1), (s.nodes, FREE_T * T, 4, 1, nobs, 5)]
+    phases += [(n, FREE_T * T, ns_full, nb_full, nobs, 8 * nb_full + 1) for n in (s.nodes, *s.refine_nodes)]
     cache = solver = 0
-    for n, ns, nb, no, n_ineq in phases:
-        c, sv = _phase_bytes(n, T, v.tau, ns, nb, no, n_ineq)
+    for n, Tp, ns, nb, no, n_ineq in phases:
+        c, sv = _phase_bytes(n, Tp, v.tau, ns, nb, no, n_ineq + n)
         cache, solver = max(cache, c), max(solver, sv)
     items["nlp_cache"] = cache
     items["nlp_solver"] = solver

@@ -155,18 +155,19 @@ def request_limits(scenario, limits: Limits) -> None:
         if n > limits.max_nodes:
             raise Refused(f"{key}: {n} nodes, this service takes at most {limits.max_nodes} (--max-nodes)")
     nx, ny = grid_shape(scenario, s.kg)
-    if nx * ny > limits.max_grid_nodes:
+    if scenario.motion == "forward" and nx * ny > limits.max_grid_nodes:
         raise Refused(f"workspace: the Phase 1 grid would have {nx * ny} nodes ({nx} x {ny} at planner.kg = {s.kg:g} "
                       f"per metre), this service takes at most {limits.max_grid_nodes} (--max-grid-nodes); "
                       f"shrink the workspace or lower planner.kg")
-    if scenario.motion != "forward":       # the search's distance maps, at their own resolution
-        from .hybrid_astar import Tuning
-        res = Tuning().grid_resolution
-        nx, ny = grid_shape(scenario, 1.0 / res)
-        if nx * ny > limits.max_grid_nodes:
-            raise Refused(f"workspace: the search's distance maps (motion = \"{scenario.motion}\") would have "
-                          f"{nx * ny} nodes ({nx} x {ny} at {res:g} m), this service takes at most "
-                          f"{limits.max_grid_nodes} (--max-grid-nodes); shrink the workspace")
+    # the hybrid A*'s distance maps, at their own resolution: Phase 1 of motion "reverse"/"any", and
+    # a forward plan's second path after a dense-check rejection
+    from .hybrid_astar import Tuning
+    res = Tuning().grid_resolution
+    nx, ny = grid_shape(scenario, 1.0 / res)
+    if nx * ny > limits.max_grid_nodes:
+        raise Refused(f"workspace: the search's distance maps (motion = \"{scenario.motion}\") would have "
+                      f"{nx * ny} nodes ({nx} x {ny} at {res:g} m), this service takes at most "
+                      f"{limits.max_grid_nodes} (--max-grid-nodes); shrink the workspace")
     # no plan is shorter than Phase 2's lower bound on T for the straight line to the goal
     straight = float(math.dist(scenario.start[:2], r0_target(scenario)))
     t_min = phase2_duration_bounds(straight, scenario.vehicle.max_speed)[0]
@@ -175,12 +176,13 @@ def request_limits(scenario, limits: Limits) -> None:
     memory_limits(scenario, t_min, limits, how)
 
 
-def memory_limits(scenario, duration_s: float, limits: Limits, how: str, stages=None) -> None:
+def memory_limits(scenario, duration_s: float, limits: Limits, how: str, stages=None,
+                  path_length_m: float | None = None) -> None:
     """Refuse (raise Refused) a request whose memory estimate (`rtplan.resources.estimate`) for a
     plan lasting `duration_s` exceeds max_request_mb; `stages` (names of Estimate.stages) limits
     the check to the stages still to come."""
     from .resources import MB, estimate
-    e = estimate(scenario, scenario.settings, duration_s)
+    e = estimate(scenario, scenario.settings, duration_s, path_length_m)
     peak = max(v for k, v in e.stages.items() if stages is None or k in stages)
     if peak > limits.max_request_mb * MB:
         key = {"search_nodes": "planner.search_expansions", "search_maps": "workspace", "phase1_grid": "workspace",
@@ -198,7 +200,8 @@ def phase1_limits(scenario, path_length_m: float, limits: Limits) -> None:
     T = phase2_duration_bounds(path_length_m, scenario.vehicle.max_speed)[1]
     how = f"up to {T:.1f} s (Phase 2's upper bound on the duration for the {path_length_m:.1f} m Phase 1 path)"
     dense_limits(scenario, T, limits, how)
-    memory_limits(scenario, T, limits, how, stages=("phases 2-6", "dense check"))
+    later = ("phases 2-6", "dense check") + (("search",) if scenario.motion == "forward" else ())  # its second path
+    memory_limits(scenario, T, limits, how, stages=later, path_length_m=path_length_m)
 
 
 def dense_limits(scenario, duration_s: float, limits: Limits, how: str) -> None:

@@ -472,8 +472,8 @@ def test_dense_check_too_large_is_refused_after_phase1_before_any_nlp(svc):
 
 def test_budget_covers_phase1(svc):
     big = copy(QUICK)
-    big["workspace"] = {"x": [0.0, 400.0], "y": [0.0, 600.0]}
-    big["planner"]["kg"] = 1.6                                  # 0.6 M grid nodes: seconds of Phase 1 work
+    big["workspace"] = {"x": [0.0, 240.0], "y": [0.0, 240.0]}
+    big["planner"]["kg"] = 4.0                                  # 0.92 M grid nodes: seconds of Phase 1 work
     c = svc.connect()
     c.send({"id": "p1", "scenario": big, "budget_s": 0.2})
     ans, progress = c.answer("p1")
@@ -902,3 +902,150 @@ def test_soak_paper_like_plans_pass_the_shared_verifier(soak, tmp_path):
     for rid, plan in soak["plans"].items():
         rep = run_verifier(tmp_path, LONG, plan)
         assert rep["executable"], (rid, rep["problems"])
+
+
+# ---- issue 22: memory, per-connection cap, warnings, answer types ------------------------------
+
+def _long_servo_drive(tau=0.001, length=340.0, obstacles=30):
+    """A tiny servo over a long straight drive past a row of small posts: sizes every current
+    limit but the memory one lets through (grid, nodes, dense samples and tests)."""
+    doc = copy(QUICK)
+    doc["vehicle"]["steer_time_constant"] = tau
+    doc["workspace"] = {"x": [0.0, length], "y": [0.0, 10.0]}
+    doc["goal"]["x"] = length - 10.0
+    doc["obstacles"] = [{"vertices": [[20.0 + 10 * i, 9.3], [20.4 + 10 * i, 9.3], [20.4 + 10 * i, 9.7]]}
+                        for i in range(obstacles)]
+    return doc
+
+
+def _traced_peak(fn):
+    import tracemalloc
+    tracemalloc.start()
+    try:
+        out = fn()
+        return out, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+ESTIMATE_FACTOR = 4.0         # rtplan.resources is an upper bound within this factor of tracemalloc
+
+
+@pytest.mark.parametrize("what,tau,kg", [("nlp cache", 0.004, 2.0), ("phase 1 grid", 0.5, 10.0)])
+def test_memory_estimate_bounds_a_measured_run(what, tau, kg):
+    """The estimate against tracemalloc's peak of a whole run (the stage it names dominates)."""
+    from rtplan import runner
+    from rtplan.resources import estimate
+    doc = copy(TINY)
+    doc["vehicle"]["steer_time_constant"] = tau
+    doc["planner"]["kg"] = kg
+    sc = parse_scenario(doc)
+    runner.plan(sc)                                            # compile outside the measurement
+    res, peak = _traced_peak(lambda: runner.plan(sc))
+    assert res.status == "ok", res.message
+    phase1 = [p for p in res.phases if p["phase"] == 1]
+    assert len(phase1) == 1                                    # no second path: the search stage did not run
+    e = estimate(sc, duration_s=res.trajectory.T, path_length_m=phase1[0]["length_m"])
+    ran = {k: v for k, v in e.stages.items() if k != "search"}
+    assert max(ran, key=ran.get) == {"nlp cache": "phases 2-6", "phase 1 grid": "phase 1 grid"}[what], e.describe()
+    assert peak <= max(ran.values()) <= ESTIMATE_FACTOR * peak, (peak, e.describe())
+
+
+def test_memory_estimate_bounds_a_search():
+    """The search's maps and nodes against a hybrid A* that spends all its expansions."""
+    from rtplan import hybrid_astar
+    from rtplan.resources import estimate
+    doc = tomllib.loads((REPO / "rtplan" / "data" / "tiny_reverse.toml").read_text())
+    doc.update(motion="any", workspace={"x": [0.0, 60.0], "y": [0.0, 40.0]})
+    doc["goal"].update(x=50.0, y=30.0)
+    doc["planner"] = {"search_expansions": 1500}
+    sc = parse_scenario(doc)
+    hybrid_astar.search(sc, budget_s=60, max_expansions=50)
+    (path, stats), peak = _traced_peak(lambda: hybrid_astar.search(sc, budget_s=300, max_expansions=1500))
+    assert stats.outcome == "expansions", stats.outcome        # it used every expansion the estimate counts
+    e = estimate(sc)
+    est = e.items["search_maps"] + e.items["search_nodes"]
+    assert peak <= est <= ESTIMATE_FACTOR * peak, (peak, e.describe())
+
+
+def test_memory_limit_refuses_before_anything_runs():
+    """The pure checks: a tiny servo over 340 m (~1.3 GB of sub-step caches) and a reversing
+    search in a yard whose 0.25 m maps pass --max-grid-nodes but whose nodes do not fit."""
+    sc = parse_scenario(_long_servo_drive())
+    with pytest.raises(Refused, match=r"^vehicle\.steer_time_constant: a plan of at least [\d.]+ s .* needs about "
+                                      r"\d+ MB \(nlp_cache \d+ MB.*at most 700 MB a request \(--max-request-mb\)$"):
+        request_limits(sc, Limits())
+    request_limits(parse_scenario(_long_servo_drive(tau=0.5)), Limits())       # a normal servo: fine
+    yard = tomllib.loads((REPO / "rtplan" / "data" / "tiny_reverse.toml").read_text())
+    yard.update(motion="any", workspace={"x": [0.0, 240.0], "y": [0.0, 240.0]})
+    yard["planner"] = {"search_expansions": 60000}
+    with pytest.raises(Refused, match=r"^planner\.search_expansions: .* needs about \d+ MB \(search_nodes \d+ MB, "
+                                      r"search_maps \d+ MB"):
+        request_limits(parse_scenario(yard), Limits())
+    yard["planner"] = {"search_expansions": 10000}                              # a smaller search fits
+    request_limits(parse_scenario(yard), Limits())
+    yard["workspace"] = {"x": [0.0, 1900.0], "y": [0.0, 1900.0]}
+    yard["planner"] = {"kg": 0.5}                                               # 0.9 M nodes at kg: passed before
+    with pytest.raises(Refused, match=r"^workspace: the search's distance maps \(motion = \"any\"\) would have "
+                                      r"57775201 nodes \(7601 x 7601 at 0.25 m\).*--max-grid-nodes"):
+        request_limits(parse_scenario(yard), Limits())
+
+
+def test_memory_refusal_is_a_refused_answer_and_the_service_survives(svc):
+    c = svc.connect()
+    c.send({"id": "servo", "scenario": _long_servo_drive(), "budget_s": 20})
+    ans = c.read()
+    assert ans["id"] == "servo" and ans["kind"] == "refused" and "(--max-request-mb)" in ans["error"], ans
+    assert "max_request_mb=700.0" in svc.log()                 # the limit is logged at start
+    c.close()
+    good_plan(svc)
+
+
+def test_a_connection_may_have_two_requests_pending(svc):
+    a, b = svc.connect(), svc.connect()
+    a.send({"id": "run", "scenario": RUNNING, "budget_s": 600})
+    assert "phase" in a.read()
+    a.send({"id": "q", "scenario": QUICK})                    # 2 pending: the cap
+    a.send({"id": "third", "scenario": QUICK})
+    ans = a.next_final()
+    assert ans == {"id": "third", "kind": "busy",
+                   "error": "too many requests pending on this connection (2, --max-pending 2): wait for an answer, "
+                            "or use another connection"}, ans
+    b.send({"id": "other", "scenario": QUICK})                # the queue still has room for others
+    a.send({"cancel": "run"})
+    assert a.answer("run")[0] == {"id": "run", "error": "cancelled", "kind": "cancelled"}
+    assert a.answer("q")[0]["plan"]["status"] == "ok"
+    assert b.answer("other")[0]["plan"]["status"] == "ok"
+    a.send({"id": "fourth", "scenario": QUICK})               # answered: room again
+    assert a.answer("fourth")[0]["plan"]["status"] == "ok"
+    a.close()
+    b.close()
+
+
+def test_scenario_warnings_are_in_the_answer(svc):
+    typo = copy(QUICK)
+    typo["vehicle"]["max_articulaton"] = 0.2                  # a typo: the default is used, and said so
+    c = svc.connect()
+    c.send({"id": "typo", "scenario": typo})
+    ans, _ = c.answer("typo")
+    assert ans["plan"]["status"] == "ok"
+    assert ans["warnings"] == ["vehicle.max_articulaton: unknown key, ignored"], ans.get("warnings")
+    c.send({"id": "clean", "scenario": QUICK})
+    assert c.answer("clean")[0]["warnings"] == []
+    big = copy(typo)
+    big["workspace"] = {"x": [0.0, 800.0], "y": [0.0, 800.0]}
+    c.send({"id": "refused", "scenario": big})               # an error answer carries them too
+    ans = c.read()
+    assert ans["kind"] == "refused" and ans["warnings"] == ["vehicle.max_articulaton: unknown key, ignored"], ans
+    c.close()
+
+
+def test_failed_and_infeasible_plans_are_plan_answers(svc):
+    blocked = copy(QUICK)
+    blocked["obstacles"].append({"vertices": [[5.0, 3.0], [7.0, 3.0], [7.0, 5.0], [5.0, 5.0]]})   # on the start
+    c = svc.connect()
+    c.send({"id": "inf", "scenario": blocked})
+    ans, _ = c.answer("inf")
+    assert "error" not in ans and ans["plan"]["status"] == "infeasible", ans
+    assert ans["plan"]["message"].startswith("start footprint: the truck hits obstacles[")
+    c.close()
