@@ -18,7 +18,7 @@ import numpy as np
 
 from . import kernels as K
 from .planfile import PlanData
-from .plot import COLOURS, _axles, draw_yard
+from .plot import COLOURS, axle_points, draw_yard
 from .scenario import Scenario
 
 
@@ -55,7 +55,7 @@ class Animator:
         v = scenario.vehicle
         self.states = states_at(scenario, plan, self.times)
         self.rects = np.stack([K.footprints(s, v.a, v.d, v.back, v.front, v.width) for s in self.states])
-        self.axles = np.stack([_axles(s, v) for s in self.states])           # (m, n_bodies, 2)
+        self.axles = np.stack([axle_points(s, v) for s in self.states])           # (m, n_bodies, 2)
         nb = self.rects.shape[1]
 
         fig = plt.figure(figsize=(12, 5.4), dpi=dpi)

@@ -81,7 +81,7 @@ from scipy.sparse.csgraph import dijkstra
 from . import dubins, reeds_shepp
 from . import kernels as K
 from .kernels.search import vehicle_clearance
-from .path import NoPath, Path, _Clearance, bounds_of, grid_graph, grid_points, r0_target
+from .path import NoPath, Path, Clearance, bounds_of, grid_graph, grid_points, r0_target
 from .scenario import Scenario, pack_obstacles
 from .settings import Settings
 from .stopping import ShouldStop, check
@@ -391,7 +391,7 @@ def _distance_map(scenario: Scenario, radius: float, res: float, target: np.ndar
     pts, nx, ny = grid_points(scenario, res)
     check(should_stop, WHERE)
     # a grid point is free when R0 could stand within half a cell diagonal of it
-    slack = (_Clearance(scenario)(pts) - (radius - 0.7072 * res)).reshape(nx, ny)
+    slack = (Clearance(scenario)(pts) - (radius - 0.7072 * res)).reshape(nx, ny)
     G = grid_graph(slack, res, should_stop=should_stop, where=WHERE)
     fidx = np.flatnonzero(slack.ravel() > 0)
     if fidx.size == 0:

@@ -94,7 +94,7 @@ def bounds_of(scenario: Scenario) -> tuple[float, float, float, float]:
     return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
 
 
-class _Clearance:
+class Clearance:
     """Exact distance from points to the nearest obstacle or workspace border."""
 
     def __init__(self, scenario: Scenario):
@@ -150,7 +150,7 @@ def grid_graph(slack: np.ndarray, step: float, factor=None, should_stop: ShouldS
     return coo_matrix((w, (rows, cols)), shape=(nx * ny, nx * ny)).tocsr()
 
 
-def _segment_free(clear: _Clearance, p, q, r, step) -> bool:
+def _segment_free(clear: Clearance, p, q, r, step) -> bool:
     n = max(2, int(math.ceil(np.hypot(*(q - p)) / step)) + 1)
     s = np.linspace(0.0, 1.0, n)[:, None]
     return bool(np.all(clear(p + s * (q - p)) > r))
@@ -166,7 +166,7 @@ def shortest_path(scenario: Scenario, kg: float = 5.0, margin: float = 0.3, w_cl
     r = 0.5 * float(np.max(veh.width)) + margin
     hstep = 1.0 / kg
     pts, nx, ny = grid_points(scenario, hstep)
-    clear = _Clearance(scenario)
+    clear = Clearance(scenario)
     slack = np.empty(len(pts))
     for lo in range(0, len(pts), CLEARANCE_CHUNK):
         check(should_stop, where)

@@ -30,7 +30,7 @@ def plot_plan(scenario: Scenario, doc: dict, path: str, dense_states: np.ndarray
     ax = fig.add_subplot(gs[:, 0])
     draw_yard(ax, scenario)
     S, tS = (dense_states, dense_t) if dense_states is not None and dense_t is not None else (X, t)
-    axles = np.stack([_axles(s, v) for s in S])          # (m, n_bodies, 2)
+    axles = np.stack([axle_points(s, v) for s in S])          # (m, n_bodies, 2)
     names = ["truck"] + [f"trailer {i + 1}" for i in range(v.n_trailers)]
     speed = np.asarray(tr["speed"], float)
     cusps = cusp_nodes(speed)
@@ -88,7 +88,7 @@ def draw_yard(ax, scenario: Scenario, face: str = "0.55", edge: str = "0.2", goa
         ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], "k-", lw=1)
 
 
-def _axles(s: np.ndarray, v) -> np.ndarray:
+def axle_points(s: np.ndarray, v) -> np.ndarray:
     """Axle points R_0..R_N of one state (the points whose trajectories the paper plots)."""
     pts = [s[:2].copy()]
     th = s[3]

@@ -14,7 +14,8 @@ the result, so the runner, the CLI, the service and the bench never parse the ta
     objective = "time"            # "time" (default): minimum time from Phase 3 on; "paper": T from Phase 2
 
 `SettingsError(key, rule)` names the offending key; the scenario loader reports it as
-`planner.<key>: <rule>`.  This module imports nothing else of rtplan.
+`planner.<key>: <rule>`.  This module imports nothing else of rtplan but the solver package's
+list of backends (`rtplan.solver.BACKENDS`, their one home).
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-BACKENDS = ("solnp", "pysolnp")
+from .solver import BACKENDS
 
 
 # Iteration caps (major, minor) of each backend when a scenario sets none.  rtplan's SOLNP costs

@@ -16,15 +16,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 
 # module sets forming a circle, and (importer, module, name) private imports, still to be fixed
-KNOWN_CYCLES: set[frozenset[str]] = {
-    # rtplan/solver/__init__.py imports its backends in `solve`, and they import Problem, Solution, ...
-    # from the package: those belong in a module of their own (rtplan/solver/problem.py, say)
-    frozenset({"rtplan.solver", "rtplan.solver.solnp", "rtplan.solver.pysolnp_backend"}),
-}
+KNOWN_CYCLES: set[frozenset[str]] = set()
 KNOWN_PRIVATE: set[tuple[str, str, str]] = {
     ("rtplan.tpcap", "rtplan.scenario", "_polygon"),
-    ("rtplan.hybrid_astar", "rtplan.path", "_Clearance"),
-    ("rtplan.animate", "rtplan.plot", "_axles"),
 }
 
 

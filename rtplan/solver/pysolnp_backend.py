@@ -24,7 +24,7 @@ from typing import Callable
 import numpy as np
 import pysolnp
 
-from . import BudgetExceeded, Problem, Solution, all_fixed_solution, keep_start_if_diverged
+from .problem import BudgetExceeded, Problem, Solution, all_fixed_solution, keep_start_if_diverged
 
 
 class _NonFinite(Exception):

@@ -85,7 +85,7 @@ import scipy.sparse.linalg as spla
 from scipy.linalg import blas, lapack
 from threadpoolctl import threadpool_limits
 
-from . import (CONVERGED, ITERATION_LIMIT, NON_FINITE, STALLED, STOPPED, BudgetExceeded, Problem, Solution,
+from .problem import (CONVERGED, ITERATION_LIMIT, NON_FINITE, STALLED, STOPPED, BudgetExceeded, Problem, Solution,
                all_fixed_solution, keep_start_if_diverged)
 from .fd import Groups, colour_columns, dense_groups, differences, jacobian
 from .jit import merit_on_line, normal_matrix, strictly_inside
