@@ -1,16 +1,15 @@
-"""Every shipped example plans `ok`, and the independent shared checker accepts each plan.
+"""Every shipped example plans `ok`, and the independent shared checker accepts each plan and
+measures the same motion as the dense check.
 
 Each example is planned once (a module-scoped fixture); the shared-checker test skips, visibly,
 when ../shared/tools/verify_plan.py is absent instead of passing without checking."""
 import contextlib
 import io
 import json
-import subprocess
-import sys
 
 import pytest
 
-from conftest import EXAMPLES, VERIFIER, require_verifier
+from conftest import EXAMPLES, shared_verdict
 from rtplan.cli import main
 
 CASES = sorted(p.name for p in EXAMPLES.glob("*.toml"))
@@ -39,16 +38,31 @@ def test_example_plans_ok(planned):
                 "min_clearance_m", "max_articulation_rad"):
         assert m[key] is not None
     assert png.stat().st_size > 10_000
-    assert main(["verify", str(scenario), str(out)]) == 0
 
 
-def test_example_plan_passes_the_shared_verifier(planned):
-    require_verifier()
+def test_the_shared_verifier_accepts_the_plan_and_measures_what_the_dense_check_does(planned, tmp_path, capsys):
+    """The shared checker (its own integrator, DOP853, and its own geometry) accepts the plan file,
+    and `rtplan verify` on the same files (the dense check from the plan file alone) gives the same
+    verdict and the same steering, articulation, clearance and final pose: the two re-simulate the
+    same controls independently.  They agree to 1e-6 on every example but in the articulation and
+    clearance of paper_reverse_bay (1.1e-3 rad, 5e-5 m): the shared checker's dense output spans
+    up to 50 ms steps across the controls' kinks at the nodes (with 2 ms steps it agrees to 4e-6
+    rad), hence 2e-3 rad and 1e-4 m."""
     scenario, out, _, _, code = planned
     assert code == 0
-    r = subprocess.run([sys.executable, str(VERIFIER), str(scenario), str(out)], capture_output=True, text=True)
-    rep = json.loads(r.stdout)
-    assert r.returncode == 0 and rep["executable"], rep["problems"]
+    rep = shared_verdict(scenario, out, tmp_path)
+    assert rep["executable"], rep["problems"]
+    capsys.readouterr()
+    assert main(["verify", str(scenario), str(out)]) == 0
+    ours = json.loads(capsys.readouterr().out)
+    assert ours["passed"] and ours["problems"] == []
+    for key, tol in (("max_steer", 2e-3), ("max_articulation", 2e-3), ("min_clearance_m", 1e-4),
+                     ("final_heading_error", 2e-3)):
+        assert ours[key] == pytest.approx(rep[key], abs=tol), key
+    for key in ("x", "y", "heading"):
+        assert ours["final_pose"][key] == pytest.approx(rep["final_pose"][key], abs=1e-4), key
+    assert ours["samples"] >= rep["driving_time"] / 0.01        # no coarser than the shared 10 ms
+    assert 0.0 <= ours["swept_margin_m"] < 1e-3                   # the swept hulls' growth stays sub-millimetre
 
 
 # the manoeuvre each reversing example must show (issue 11): cusps and metres backwards at least,
