@@ -13,7 +13,7 @@ the error bound h^2 max|p''| / 8 of interpolating a corner's path p linearly ove
 with the corners' accelerations p'' from the samples' second divided differences.  A body moves
 rigidly, so each of its points stays within eps of the straight interpolation of its two sampled
 positions, which the hull holds: every position the body takes between the samples lies inside
-its swept hull (on the paper-like plan eps is at most 22 micrometres).  The hulls are tested with
+its swept hull (on the examples' plans eps is 0.03-0.43 mm).  The hulls are tested with
 exact polygon tests (shapely, after a bounding-box filter) against every obstacle and the
 workspace, and body against body in the towing body's frame (the hull of the other body's relative
 motion against the body's own rectangle; a fifth-wheel trailer and the body that tows it,
