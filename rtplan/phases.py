@@ -132,6 +132,10 @@ class Context:
         return getattr(self.scenario.vehicle, "max_accel", None)
 
     @property
+    def start_speed(self) -> float:
+        return float(getattr(self.scenario, "start_speed", 0.0))
+
+    @property
     def minimum_time(self) -> bool:
         return self.settings.objective == "time"
 
@@ -231,6 +235,7 @@ def _ocp(ctx: Context, n: int, T: float, *, truck_only: bool, segments: Segments
     h = T_sub / (n - 1) if segments is None else float(np.max(segments.steps(T_sub)))
     if kw.get("fixed_speed") is None:
         kw.setdefault("max_accel", ctx.max_accel)
+        kw.setdefault("start_speed", ctx.start_speed)
     return OCP(vehicle=veh, start=ctx.scenario.start[:veh.n_states].copy(), nodes=n, T=T,
                nsub=substeps(h, veh.tau), speed_bounds=ctx.speed_bounds(), xy_bounds=ctx.xy_bounds,
                goal_frame=ctx.goal_frame(), heading_window=ctx.heading_window(), segments=segments, **kw)

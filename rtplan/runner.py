@@ -30,7 +30,7 @@ import shapely
 
 from . import phases as P
 from .hybrid_astar import search
-from .path import NoPath, shortest_path
+from .path import NoPath, Path as Phase1Path, shortest_path
 from .scenario import Scenario
 from .settings import Settings
 from .solver import Solution
@@ -56,6 +56,7 @@ class PlanResult:
     stop: str | None = None           # "budget" | "cancelled": what cut the run short, if anything
     compile_seconds: float = 0.0      # this run's share of compiling the kernels (first run only)
     objective: str = ""               # the objective of the returned plan ("time" or "paper")
+    warm_started: bool | None = None  # a replan: did the warm plan from the remainder pass (None: no replan)
 
 
 class _Stop(Exception):
@@ -154,7 +155,7 @@ class _Run:
         t0 = time.perf_counter()
         traj, sol = fn(*args)
         notes = args[0].notes if args and isinstance(args[0], P.Context) else []
-        extra = {"note": "; ".join(notes)} if notes else {}
+        extra = {"horizon_s": float(traj.T), **({"note": "; ".join(notes)} if notes else {})}
         notes.clear()
         self.record(_phase_record(phase, PHASE_NAMES[phase], time.perf_counter() - t0, len(traj.X), sol, **extra))
         self.res.trajectory, self.res.cost = traj, float(sol.fun)
@@ -215,6 +216,59 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
         res.status, res.message, res.stop = s.status, s.message, s.stop
     except Stopped as s:                  # cancel or budget inside Phase 1 or the dense check
         res.status, res.message, res.stop = "failed", str(s), run.stop_kind()
+    res.seconds = time.monotonic() - t_start
+    return res
+
+
+def plan_warm(scenario: Scenario, guess: P.Trajectory, points: np.ndarray, settings: Settings | None = None, *,
+              budget_s: float | None = None, progress: Progress | None = None,
+              cancel: threading.Event | None = None) -> PlanResult:
+    """Plan from a warm start (a replan's remainder, `rtplan.replan`): Phase 6 from `guess`, whose
+    R0 polyline `points` stands in for Phase 1's path, then the dense check; when that rejects
+    the plan, or the solve cannot go on, a cold plan of the scenario (Phases 1-6) in the budget
+    left.  `PlanResult.warm_started` says which plan came back."""
+    emit = progress or (lambda rec: None)
+    compile_s = compile_kernels(emit)
+    settings = settings or scenario.settings
+    budget = settings.budget_s if budget_s is None else budget_s
+    t_start = time.monotonic()
+    res = PlanResult("failed", "", scenario, compile_seconds=compile_s, objective=settings.objective)
+    run = _Run(res, budget, t_start + budget, cancel, emit)
+    length = float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
+    signs = guess.segments.interval_signs() if guess.segments is not None else None
+    path = Phase1Path(points, length, points[-1].copy(), 0, 0, guess.X.copy(),
+                None if signs is None else signs.astype(float), True)
+    warm_why = ""
+    try:
+        why = precheck(scenario)
+        if why:
+            raise _Stop("infeasible", why)
+        ctx = P.make_context(scenario, settings, path, run.deadline, run.solver_stop())
+        n = len(guess.X)
+        traj, sol = run.phase(6, P.phase6_refine, ctx, guess, n, settings.margins[-1], 1)
+        run.res.phases[-1]["name"] = "refinement (warm, from the remainder)"
+        cand = _candidate(scenario, traj, float(sol.fun), run.should_stop)
+        if cand is not None:
+            res.trajectory, res.cost, res.verdict = cand
+            res.status, res.message, res.warm_started = "ok", "", True
+        else:
+            warm_why = "the dense check rejected the warm plan"
+    except _Stop as s:
+        if s.stop is not None or s.status == "infeasible":
+            res.status, res.message, res.stop = s.status, s.message, s.stop
+        else:
+            warm_why = s.message
+    except Stopped as s:
+        res.status, res.message, res.stop = "failed", str(s), run.stop_kind()
+    if warm_why and res.stop is None:
+        emit({"phase": 1, "name": f"cold plan ({warm_why})", "seconds": 0.0})
+        left = max(0.0, run.deadline - time.monotonic())
+        cold = _plan(scenario, settings, left, emit, (), cancel)
+        cold.phases = res.phases + cold.phases
+        cold.compile_seconds, cold.warm_started = compile_s, False
+        if cold.status != "ok":
+            cold.message = f"warm replan: {warm_why}; cold plan: {cold.message}"
+        res = cold
     res.seconds = time.monotonic() - t_start
     return res
 
@@ -402,6 +456,8 @@ def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float, should_stop=
 def metrics(res: PlanResult) -> dict:
     """The paper's Table 2 columns plus clearance, articulation and timing."""
     m: dict = {"total_seconds": round(res.seconds, 3), "objective": res.objective}
+    if res.warm_started is not None:
+        m["warm_started"] = res.warm_started
     tr = res.trajectory
     if tr is None:
         return m

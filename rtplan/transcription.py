@@ -1,18 +1,20 @@
 """Direct transcription of one phase's optimal-control problem into an NLP (Section 2.2, Eqs. 3-11).
 
 Decision vector z = [X_1..X_{n-1} (states of the free nodes), u2_0..u2_{n-1}, u1 (free nodes),
-T_1..T_S (segment durations, Phase 2 only)].  Node 0 is the start and the end speeds of Phases
-3-6 are zero: those boundary equalities (Eqs. 13, 19-20, 23) are imposed by elimination - they
-are not decision variables - which is exact and gives SOLNP fewer variables and constraints.
+T_1..T_S (segment durations, where free)].  Node 0 is the start (its speed the scenario's start
+speed: 0 but for a replan) and the end speeds of Phases 3-6 are zero: those boundary equalities
+(Eqs. 13, 19-20, 23) are imposed by elimination - they are not decision variables - which is
+exact and gives SOLNP fewer variables and constraints.
 The remaining equalities are the RK4 defects of Eq. (10) over the whole horizon; the step is
 h = T / (n - 1), with T a decision variable in Phase 2 (the time scaling of Eq. 12, written
-with one T instead of a state x_T with x_T' = 0) and fixed afterwards.
+with one T instead of a state x_T with x_T' = 0), fixed afterwards under the paper's objective
+and free again under the minimum-time one (`phases`).
 
 What we added: a manoeuvre with cusps is a sequence of `Segments`, each driven in one direction
 over its own intervals with its own step T_s / m_s.  The speed at a cusp is zero (eliminated
 like the end speeds), the speed of every other node keeps its segment's sign, and the states
-(the steering servo included) are continuous across a cusp.  Phase 2 frees every segment's
-duration; later phases keep them.
+(the steering servo included) are continuous across a cusp.  A phase with a free horizon frees
+every segment's duration.
 
 Cost terms (each phase picks its weights; see `phases`):
     track   sum_n |R0_n - C_n|                       (Eqs. 15, 21: distance to the Phase-1 path)
@@ -157,6 +159,7 @@ class OCP:
     T_bounds: tuple[float, float] = (1.0, 1e3)   # on the whole horizon; a segment's are its share of them
     segments: Segments | None = None         # None: one segment, the speed's sign left to speed_bounds
     max_accel: float | None = None           # bound on |du1/dt| [m/s^2]: one inequality per interval
+    start_speed: float = 0.0                 # u1 at node 0 (eliminated): a replan starts moving
 
     # ---- layout -------------------------------------------------------------------------------
     def __post_init__(self):
@@ -233,6 +236,8 @@ class OCP:
             else np.zeros(0)
         self._track = self.track if self.track is not None else np.zeros((n, 2))
         self._ref_xy = self.ref_xy if self.ref_xy is not None else np.zeros((n, 2))
+        if self.fixed_speed is None:
+            self._U[0, 0] = self.start_speed
         self._u1_fixed = self._U[:, 0].copy()      # u1 of the nodes without a speed variable
         self._n_accel = (n - 1) if (self.max_accel is not None and self.fixed_speed is None) else 0
         self._n_ineq = len(self.ineq_bounds()[0])

@@ -1,0 +1,118 @@
+"""Replanning from where the vehicle is: a new plan from the state the vehicle has T seconds into
+an old plan (re-simulated from its controls), displaced by a measured offset, moving at its
+current speed, to the same goal, with any obstacles that have appeared since.
+
+    scenario' = scenario with [start] = that state and its speed, obstacles + extra
+    warm start = the old plan's remainder (t >= T), shifted by the offset (fading to nothing at
+                 its end), on nodes in proportion to its duration; cusps stay nodes
+    plan       = Phase 6 (the whole vehicle, the barrier, the goal) from that warm start, then the
+                 dense check; a cold plan of scenario' (Phases 1-6) when the warm one is rejected
+
+The remainder already avoids the obstacles and reaches the goal, so the refinement alone is
+enough where the offset is small: that is what makes a replan a fraction of a full plan.  A
+replan that starts moving keeps its start speed as the eliminated u1 at node 0
+(`transcription.OCP.start_speed`).  The offset is in the world frame: (dx, dy) moves R0, dheading
+turns the whole vehicle about R0; steering and articulations are unchanged.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from . import phases as P
+from .planfile import PlanData, check_matches
+from .scenario import Scenario, parse_scenario
+from .transcription import Segments
+from .verify import resimulate
+
+
+def state_at(scenario: Scenario, plan: PlanData, t: float) -> tuple[np.ndarray, float]:
+    """(state, speed) of the vehicle `t` seconds into `plan`, re-simulated from the plan's
+    controls as the dense check does (first-order hold), with u1 interpolated at t."""
+    if not (0.0 <= t <= float(plan.t[-1])):
+        raise ValueError(f"--at {t:g} s lies outside the plan's 0 to {float(plan.t[-1]):g} s")
+    s = resimulate(scenario, plan.t, plan.speed, plan.steer_command, np.array([t]))[0]
+    return np.asarray(s, float), float(np.interp(t, plan.t, plan.speed))
+
+
+def displace(state: np.ndarray, offset: Sequence[float]) -> np.ndarray:
+    """The state moved by the world-frame offset (dx, dy) of R0 and turned by dheading about R0."""
+    out = np.array(state, float)
+    out[0] += offset[0]
+    out[1] += offset[1]
+    out[3] += offset[2]
+    return out
+
+
+def moving_scenario(scenario: Scenario, state: np.ndarray, speed: float,
+                    obstacles: Sequence[Any] = ()) -> Scenario:
+    """The scenario re-parsed with [start] = `state` moving at `speed` and `obstacles` (lists of
+    vertices) added: the document a verifier checks the new plan against (`Scenario.source`)."""
+    doc = copy.deepcopy(scenario.source)
+    start = {"x": float(state[0]), "y": float(state[1]), "heading": float(state[3]), "steer": float(state[2]),
+             "speed": float(speed)}
+    if scenario.vehicle.n_trailers:
+        start["articulation"] = [float(a) for a in state[4:]]
+    doc["start"] = start
+    doc["obstacles"] = list(doc.get("obstacles", [])) + [{"vertices": [list(map(float, v)) for v in o]}
+                                                          for o in obstacles]
+    doc["name"] = f"{doc.get('name', '')} (replan)".strip()
+    return parse_scenario(doc)
+
+
+def _remainder_segments(t: np.ndarray, u1: np.ndarray, n: int) -> tuple[np.ndarray, Segments | None]:
+    """Node times of a warm start with about n nodes over the remainder (t from 0), keeping its
+    cusps (interior nodes where u1 is 0 and changes sign) as nodes, and its Segments (None for
+    one direction)."""
+    T = float(t[-1])
+    sg = np.sign(u1[1:] + u1[:-1])                   # the direction of each interval
+    cut = [0] + [k for k in range(1, len(t) - 1) if u1[k] == 0.0 and sg[k - 1] * sg[k] < 0] + [len(t) - 1]
+    if len(cut) == 2:
+        return np.linspace(0.0, T, n), None
+    durations = np.diff(t[cut])
+    signs = tuple(float(sg[i]) if sg[i] else 1.0 for i in cut[:-1])
+    seg = Segments(P.allocate(durations, n - 1), signs, tuple(durations / T))
+    return seg.times(T), seg
+
+
+def warm_start(plan: PlanData, at: float, state: np.ndarray, n: int) -> tuple[P.Trajectory, np.ndarray]:
+    """The old plan's remainder from `at` as a Phase-6 warm start of about n nodes: states and
+    controls interpolated at the new node times, shifted by (state - the plan's state at `at`)
+    fading linearly to nothing at the end, and that start state at node 0.  Also returns the
+    remainder's R0 polyline (a Phase-1 path for the context)."""
+    keep = plan.t > at + 1e-9
+    t = np.concatenate([[at], plan.t[keep]]) - at
+    X = np.vstack([[np.interp(at, plan.t, plan.X[:, j]) for j in range(plan.X.shape[1])], plan.X[keep]])
+    u1 = np.concatenate([[np.interp(at, plan.t, plan.speed)], plan.speed[keep]])
+    u2 = np.concatenate([[np.interp(at, plan.t, plan.steer_command)], plan.steer_command[keep]])
+    times, seg = _remainder_segments(t, u1, max(6, n))
+    Xn = np.column_stack([np.interp(times, t, X[:, j]) for j in range(X.shape[1])])
+    delta = state - X[0]
+    fade = 1.0 - times / max(times[-1], 1e-12)
+    Xn += fade[:, None] * delta[None, :]
+    Xn[0] = state
+    U = np.column_stack([np.interp(times, t, u1), np.interp(times, t, u2)])
+    if seg is not None:
+        U[seg.cusps(), 0] = 0.0
+    U[-1, 0] = 0.0
+    return P.Trajectory(Xn, U, float(times[-1]), seg), Xn[:, :2].copy()
+
+
+def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[float] = (0.0, 0.0, 0.0),
+           obstacles: Sequence[Any] = (), budget_s: float | None = None,
+           progress: Callable[[dict], None] | None = None, cancel=None):
+    """Plan again from `at` seconds into `plan` (see the module docstring).  Returns the runner's
+    PlanResult for the moving scenario (`result.scenario`), with `warm_started` telling whether
+    the warm plan passed or the cold fallback ran."""
+    from . import runner
+    check_matches(plan, scenario, "plan")
+    s, v = state_at(scenario, plan, at)
+    s = displace(s, offset)
+    moved = moving_scenario(scenario, s, v, obstacles)
+    share = (float(plan.t[-1]) - at) / max(float(plan.t[-1]), 1e-9)
+    n = max(8, int(math.ceil(moved.settings.refine_nodes[0] * share)))
+    guess, points = warm_start(plan, at, s, n)
+    return runner.plan_warm(moved, guess, points, budget_s=budget_s, progress=progress, cancel=cancel)

@@ -1,0 +1,96 @@
+"""Replanning from a moving, displaced state (issue 21): the start state against the shared
+verifier's own re-simulation, the offset's meaning, and a warm replan that is verified and
+cheaper than planning from scratch."""
+import importlib.util
+import json
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from conftest import EXAMPLES, VERIFIER, require_verifier, shared_verdict
+from rtplan import replan as R
+from rtplan import runner
+from rtplan.planfile import plan_data
+from rtplan.scenario import load_scenario
+
+OFFSET = (0.3, -0.2, 0.05)
+
+
+@pytest.fixture(scope="module")
+def paper_plan():
+    sc = load_scenario(EXAMPLES / "paper_like.toml")
+    res = runner.plan(sc)
+    assert res.status == "ok", res.message
+    return sc, plan_data(json.loads(json.dumps(runner.plan_document(res))))
+
+
+def _evaluations(res) -> int:
+    return sum(p.get("evaluations", 0) for p in res.phases)
+
+
+def test_the_start_state_is_the_verifiers_resimulation(paper_plan):
+    """state_at re-simulates the plan's controls; the shared verifier's own model (its rhs,
+    integrated here by DOP853) gives the same state 40 % into the plan."""
+    require_verifier()
+    spec = importlib.util.spec_from_file_location("verify_plan", VERIFIER)
+    vp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(vp)
+    sc, plan = paper_plan
+    at = 0.4 * float(plan.t[-1])
+    p = vp.vehicle_params(sc.source)
+
+    def f(tt, s):
+        return vp.rhs(p, s, np.interp(tt, plan.t, plan.speed), np.interp(tt, plan.t, plan.steer_command))
+    ref = solve_ivp(f, (0.0, at), sc.start.astype(float), method="DOP853", rtol=1e-10, atol=1e-10).y[:, -1]
+    state, speed = R.state_at(sc, plan, at)
+    np.testing.assert_allclose(state, ref, atol=2e-3)
+    assert speed == pytest.approx(np.interp(at, plan.t, plan.speed))
+    assert abs(speed) > 0.1                                   # the vehicle is moving there
+
+
+def test_the_offset_moves_r0_and_turns_the_vehicle_about_it():
+    s = np.array([1.0, 2.0, 0.1, 0.5, 0.2, -0.1])
+    d = R.displace(s, (0.3, -0.2, 0.05))
+    np.testing.assert_allclose(d, [1.3, 1.8, 0.1, 0.55, 0.2, -0.1])
+    with pytest.raises(ValueError, match="outside the plan"):
+        R.state_at(None, type("P", (), {"t": np.array([0.0, 10.0])})(), 11.0)
+
+
+def test_a_warm_replan_is_verified_and_cheaper_than_a_cold_plan(paper_plan, tmp_path):
+    """40 % into the paper-like plan, displaced by (0.3 m, -0.2 m, 0.05 rad) and moving: the warm
+    replan is ok, starts at that state and speed, passes the shared verifier against the moving
+    scenario, and costs fewer evaluations than a cold plan of the same scenario."""
+    sc, plan = paper_plan
+    at = 0.4 * float(plan.t[-1])
+    res = R.replan(sc, plan, at, offset=OFFSET)
+    assert res.status == "ok" and res.warm_started, res.message
+    state, speed = R.state_at(sc, plan, at)
+    moved = res.scenario
+    np.testing.assert_allclose(moved.start, R.displace(state, OFFSET))
+    assert moved.start_speed == pytest.approx(speed)
+    doc = runner.plan_document(res)
+    assert doc["trajectory"]["speed"][0] == pytest.approx(speed, abs=1e-9)
+    assert doc["metrics"]["warm_started"] is True
+    rep = shared_verdict(moved.source, doc, tmp_path)
+    assert rep["executable"], rep["problems"]
+    cold = runner.plan(moved)
+    assert cold.status == "ok", cold.message
+    assert _evaluations(res) < 0.5 * _evaluations(cold), (_evaluations(res), _evaluations(cold))
+
+
+def test_a_rejected_warm_replan_falls_back_to_a_cold_plan(paper_plan, monkeypatch):
+    """When the dense check rejects the warm plan, the replan plans from scratch (and says so)."""
+    sc, plan = paper_plan
+    calls = []
+    real = runner._candidate
+
+    def reject_first(*a, **k):
+        calls.append(1)
+        return None if len(calls) == 1 else real(*a, **k)
+    monkeypatch.setattr(runner, "_candidate", reject_first)
+    res = R.replan(sc, plan, 0.4 * float(plan.t[-1]), offset=OFFSET)
+    assert res.warm_started is False
+    assert res.phases[0]["name"] == "refinement (warm, from the remainder)"
+    assert [p["phase"] for p in res.phases[1:3]] == [1, 2]        # then Phases 1, 2, ... from scratch
+    assert res.status == "ok", res.message
