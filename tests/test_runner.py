@@ -75,7 +75,7 @@ def test_nan_in_a_kernel_fails_that_phase(paper_like, monkeypatch, backend):
 def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
     from rtplan.verify import Verdict
     monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
-    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16)))
+    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16), objective="paper"))
     assert res.status == "failed" and "rejected for the test" in res.message
     # every refinement round was tried from the grid path, then again from the hybrid A*'s path
     assert [p["phase"] for p in res.phases].count(6) == 4
@@ -88,11 +88,24 @@ def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
     assert doc["status"] == "failed" and "trajectory" in doc      # the best attempt is kept
 
 
+def test_a_rejected_minimum_time_plan_is_planned_again_under_the_paper_objective(paper_like, monkeypatch):
+    """Under objective "time" each path gets a second attempt under "paper" (the paper's slower
+    T) before the runner moves on: twice the refinement rounds of the test above."""
+    from rtplan.verify import Verdict
+    monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
+    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16)))
+    assert res.status == "failed"
+    assert [p["phase"] for p in res.phases].count(6) == 8
+    assert res.message.count("objective time: ") == 2 and res.message.count("; again with objective paper: ") == 2
+
+
 def test_unconverged_last_phase_is_named(paper_like, monkeypatch):
     from rtplan.settings import SolverSettings
     from rtplan.verify import Verdict
     monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
-    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14,), solver=SolverSettings(max_major_iter=1, max_minor_iter=1, delta=1e-5, tolerance=1e-12)))
+    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14,), objective="paper",
+                                           solver=SolverSettings(max_major_iter=1, max_minor_iter=1, delta=1e-5,
+                                                                 tolerance=1e-12)))
     assert res.status == "failed"
     assert res.message.startswith("phase 6 (refinement) did not converge (iteration limit reached")
     assert res.message.endswith("dense verification rejected every attempt: rejected for the test")
