@@ -15,12 +15,16 @@ rigidly, so each of its points stays within eps of the straight interpolation of
 positions, which the hull holds: every position the body takes between the samples lies inside
 its swept hull (on the examples' plans eps is 0.03-0.43 mm).  The hulls are tested with
 exact polygon tests (shapely, after a bounding-box filter) against every obstacle and the
-workspace, and body against body in the towing body's frame (the hull of the other body's relative
-motion against the body's own rectangle; a fifth-wheel trailer and the body that tows it,
+workspace, and body against body in the frame of the body ahead (the hull of the other body's
+relative motion against the body's own rectangle; a fifth-wheel trailer and the body that tows it,
 `Vehicle.self_exempt`, are not checked, only the articulation bound limits them).  A contact found
 only between samples is reported as such ("... hits obstacle 3 between samples (t=...)").  The check
 is therefore conservative by at most eps: a plan that comes within eps of an obstacle may be
-rejected, none that touches one between samples is accepted.
+rejected, and none that touches one between samples is accepted, as long as the corners'
+accelerations within an interval stay within twice the larger estimate at its ends (the motion
+is smooth between the plan's nodes, where the controls' kinks make the accelerations jump and the
+estimates either side bracket the jump; on the paper-like plan neighbouring estimates differ by
+under 4 % at the 99th percentile).
 
 Then the final footprint must lie in the goal area, the final heading within tolerance, speed zero
 at both ends, every bound must hold, and the planned nodes may drift at most `max_drift` from the
@@ -96,7 +100,7 @@ def dense_check(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray
         return Verdict(False, ["node times must start at 0 and increase"])
     if not (np.all(np.isfinite(X)) and np.all(np.isfinite(u1)) and np.all(np.isfinite(u2))):
         return Verdict(False, ["trajectory holds non-finite numbers"])
-    probs = _control_problems(scenario, X, u1, u2)
+    probs = _control_problems(scenario, t, X, u1, u2)
     fig: dict = {}
     ts = np.arange(0.0, t[-1] + 1e-12, dt)
     if ts[-1] < t[-1]:
@@ -139,18 +143,31 @@ def direction_figures(t: np.ndarray, u1: np.ndarray, ts: np.ndarray, dense: np.n
     return {"cusps": int(cusp_nodes(np.asarray(u1, float)).size), "reverse_distance_m": float(np.sum(step[mid < 0]))}
 
 
-def _control_problems(scenario: Scenario, X: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> list[str]:
-    """The start state, the control bounds, zero end speeds and the motion's direction."""
+def _control_problems(scenario: Scenario, t: np.ndarray, X: np.ndarray, u1: np.ndarray,
+                      u2: np.ndarray) -> list[str]:
+    """The start state and speed, the control bounds (speed, reverse speed, acceleration: u1 is
+    first-order hold, so its rate on an interval is (u1[k+1] - u1[k]) / (t[k+1] - t[k])), a zero
+    end speed and the motion's direction."""
     v, tol = scenario.vehicle, 1e-6
     probs = []
     if np.max(np.abs(X[0] - scenario.start)) > 1e-3:
         probs.append("first node is not the start state")
-    if np.max(np.abs(u1)) > v.max_speed + tol:
-        probs.append(f"speed {np.max(np.abs(u1)):.4f} exceeds {v.max_speed}")
+    if np.max(u1) > v.max_speed + tol:
+        probs.append(f"speed {np.max(u1):.4f} exceeds {v.max_speed}")
+    if np.max(-u1) > v.max_reverse_speed + tol:
+        probs.append(f"reverse speed {np.max(-u1):.4f} exceeds {v.max_reverse_speed}")
+    if v.max_accel is not None and len(t) > 1:
+        acc = np.abs(np.diff(u1)) / np.diff(t)
+        if acc.max() > v.max_accel * (1 + 1e-3) + tol:
+            k = int(np.argmax(acc))
+            probs.append(f"acceleration {acc[k]:.4f} m/s^2 between t={t[k]:.2f}s and t={t[k + 1]:.2f}s exceeds "
+                         f"{v.max_accel}")
     if np.max(np.abs(u2)) > v.max_steer + tol:
         probs.append(f"steer command {np.max(np.abs(u2)):.4f} exceeds {v.max_steer:.4f}")
-    if abs(u1[0]) > 1e-3 or abs(u1[-1]) > 1e-3:
-        probs.append(f"speed at start/end is {u1[0]:.4f}/{u1[-1]:.4f}, not zero")
+    if abs(u1[0] - scenario.start_speed) > 1e-3:
+        probs.append(f"speed at the start is {u1[0]:.4f}, the scenario's start speed is {scenario.start_speed:g}")
+    if abs(u1[-1]) > 1e-3:
+        probs.append(f"speed at the end is {u1[-1]:.4f}, not zero")
     if scenario.motion == "forward" and np.min(u1) < -tol:
         probs.append("motion is 'forward' but the plan reverses")
     if scenario.motion == "reverse" and np.max(u1) > tol:
@@ -180,7 +197,7 @@ def _motion_problems(scenario: Scenario, X: np.ndarray, sim_nodes: np.ndarray, d
 def _contact_problems(scenario: Scenario, ts: np.ndarray, dense: np.ndarray, fig: dict,
                       should_stop: ShouldStop | None) -> tuple[list[str], np.ndarray]:
     """Every body's swept hull between consecutive samples (`swept_points`) against every obstacle,
-    the workspace and, in the towing body's frame, the other bodies, in chunks of CHUNK intervals.
+    the workspace and, in the frame of the body ahead, the bodies behind it, in chunks of CHUNK intervals.
     A bounding-box test picks the candidate pairs; shapely decides them exactly.  Returns the
     problems and the last sample's body polygons."""
     v = scenario.vehicle
