@@ -67,6 +67,8 @@ class Vehicle:
     front: np.ndarray
     width: np.ndarray
     fifth_wheel: np.ndarray | None = None     # None: every trailer on a drawbar
+    max_accel: float | None = None            # bound on |du1/dt| [m/s^2]; None: none (the paper's model)
+    max_reverse_speed: float | None = None    # bound on -u1 [m/s]; None: max_speed
     self_exempt: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -79,6 +81,8 @@ class Vehicle:
             exempt[i, i + 1] = exempt[i + 1, i] = True
         object.__setattr__(self, "fifth_wheel", fw)
         object.__setattr__(self, "self_exempt", exempt)
+        if self.max_reverse_speed is None:
+            object.__setattr__(self, "max_reverse_speed", self.max_speed)
 
     @property
     def n_trailers(self) -> int:
@@ -92,7 +96,7 @@ class Vehicle:
         """The truck alone: the reduced model and footprint of Phases 2-4."""
         return Vehicle(self.tau, self.max_steer, self.max_speed, self.max_articulation, self.d0,
                        self.a[:1].copy(), self.d[:0].copy(), self.back[:1].copy(), self.front[:1].copy(),
-                       self.width[:1].copy(), np.zeros(0, bool))
+                       self.width[:1].copy(), np.zeros(0, bool), self.max_accel, self.max_reverse_speed)
 
     def straight_extent(self) -> tuple[float, float]:
         """(rear, front): how far the straightened vehicle reaches behind and ahead of R0."""
@@ -135,6 +139,7 @@ class Scenario:
     source: dict[str, Any] = field(default_factory=dict)  # the raw document, for plan files
     settings: Settings = Settings()                        # the [planner] table, parsed
     warnings: tuple[str, ...] = ()                         # every warning the load gave, in order
+    start_speed: float = 0.0                               # u1 at t = 0 ([start] speed: a replan moves)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -265,16 +270,21 @@ def parse_scenario(doc: dict[str, Any]) -> Scenario:
         raise ScenarioError(f"planner.{e.args[0]}", e.args[1]) from None
     _check_fit(vehicle, start, goal, workspace, settings.goal_margin)
     obstacles = _parse_obstacles(doc.get("obstacles", []), said)
-    return Scenario(name, motion, vehicle, start, goal, workspace, obstacles, planner, doc, settings, tuple(said))
+    return Scenario(name, motion, vehicle, start, goal, workspace, obstacles, planner, doc, settings, tuple(said),
+                    _start_speed(doc["start"], vehicle, motion))
 
 
 def _parse_vehicle(v: dict, said: list[str]) -> Vehicle:
     """[vehicle], its [vehicle.truck] and up to three [[vehicle.trailers]]."""
-    _unknown(v, {"steer_time_constant", "max_steer", "max_speed", "max_articulation", "truck", "trailers"}, "vehicle.",
-             said)
+    _unknown(v, {"steer_time_constant", "max_steer", "max_speed", "max_articulation", "max_accel",
+                 "max_reverse_speed", "truck", "trailers"}, "vehicle.", said)
     tau = _number(v, "steer_time_constant", "vehicle.", positive=True)
     max_steer = _angle_bound(v, "max_steer", "vehicle.")
     max_speed = _number(v, "max_speed", "vehicle.", positive=True)
+    max_accel = _number(v, "max_accel", "vehicle.", positive=True) if "max_accel" in v else None
+    max_rev = _number(v, "max_reverse_speed", "vehicle.", positive=True) if "max_reverse_speed" in v else None
+    if max_rev is not None and max_rev > max_speed:
+        raise ScenarioError("vehicle.max_reverse_speed", f"{max_rev:g} exceeds vehicle.max_speed {max_speed:g}")
     max_art = _angle_bound(v, "max_articulation", "vehicle.", default=1.5707963267948966 - 1e-9)
     t = _table(v, "truck", "vehicle.")
     _unknown(t, {"wheelbase", "hitch_offset", "front_overhang", "rear_overhang", "width"}, "vehicle.truck.", said)
@@ -306,13 +316,13 @@ def _parse_vehicle(v: dict, said: list[str]) -> Vehicle:
             raise ScenarioError(p + "coupling", f"must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
         fifth_wheel.append(coupling == "fifth_wheel")
     return Vehicle(tau, max_steer, max_speed, max_art, d0, np.array(a), np.array(d),
-                   np.array(back), np.array(front), np.array(width), np.array(fifth_wheel, bool))
+                   np.array(back), np.array(front), np.array(width), np.array(fifth_wheel, bool), max_accel, max_rev)
 
 
 def _parse_start(s: dict, vehicle: Vehicle, said: list[str]) -> np.ndarray:
     """[start] as the state [x, y, steer, heading, articulation...] within the vehicle's bounds."""
     n = vehicle.n_trailers
-    _unknown(s, {"x", "y", "heading", "steer", "articulation"}, "start.", said)
+    _unknown(s, {"x", "y", "heading", "steer", "articulation", "speed"}, "start.", said)
     art = s.get("articulation", [0.0] * n)
     if not isinstance(art, list):
         raise ScenarioError("start.articulation", "must be an array of numbers")
@@ -328,6 +338,18 @@ def _parse_start(s: dict, vehicle: Vehicle, said: list[str]) -> np.ndarray:
                                 f"|{phi:g}| exceeds vehicle.max_articulation {vehicle.max_articulation:g}")
     return np.array([_number(s, "x", "start."), _number(s, "y", "start."), steer,
                      _number(s, "heading", "start.")] + art_vals)
+
+
+def _start_speed(s: dict, vehicle: Vehicle, motion: str) -> float:
+    """[start] speed: u1 at t = 0 (default 0; a replan starts moving), within the vehicle's speed
+    bounds and the motion's direction."""
+    v = _number(s, "speed", "start.", 0.0)
+    if v > vehicle.max_speed or -v > vehicle.max_reverse_speed:
+        raise ScenarioError("start.speed", f"{v:g} m/s exceeds the vehicle's speed bounds "
+                                           f"(-{vehicle.max_reverse_speed:g} to {vehicle.max_speed:g} m/s)")
+    if (motion == "forward" and v < 0) or (motion == "reverse" and v > 0):
+        raise ScenarioError("start.speed", f"{v:g} m/s goes against motion {motion!r}")
+    return v
 
 
 def _parse_goal(g: dict, said: list[str]) -> Goal:
