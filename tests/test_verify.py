@@ -276,3 +276,23 @@ def test_a_corner_clipping_a_thin_obstacle_between_samples_is_rejected(tip_depth
     else:
         assert v.passed, v.problems
         assert 0.0 < v.figures["swept_margin_m"] < 5e-5
+
+
+def test_the_swept_margin_bounds_how_far_the_corners_stray_from_their_chords():
+    """On the turning car (exact positions from its circle), every corner's distance from the
+    straight interpolation of its two sampled positions, at 50 times inside every 10 ms interval, is
+    within that interval's margin (`swept_margins` from the samples alone), and the margin is no
+    more than 3 times that distance where the car moves (the bound is not vacuous)."""
+    from rtplan.verify import swept_margins
+    _, t, *_, bodies, _ = _turning_car(5e-4)
+    ts = np.arange(0.0, t[-1] + 1e-12, 0.01)
+    eps = swept_margins(ts, bodies(ts)[:, None])[:, 0]
+    s = np.linspace(0.0, 1.0, 51)[1:-1]
+    a, b = bodies(ts[:-1]), bodies(ts[1:])
+    worst = np.zeros(len(ts) - 1)
+    for f in s:
+        true = bodies(ts[:-1] + f * np.diff(ts))
+        worst = np.maximum(worst, np.hypot(*(true - ((1 - f) * a + f * b)).transpose(2, 0, 1)).max(axis=1))
+    assert np.all(worst <= eps), np.max(worst - eps)
+    moving = worst > 1e-7
+    assert moving.sum() > 700 and np.all(eps[moving] <= 3 * worst[moving]), np.max(eps[moving] / worst[moving])
