@@ -1,0 +1,525 @@
+"""Closed-loop drive: the true vehicle follows a plan under disturbances (`rtplan drive`, drive.json).
+
+For each seed, the truck with its trailers is simulated from the plan's start with its TRUE model,
+integrated by scipy's `solve_ivp` (RK45, rtol 1e-7, atol 1e-9; not the planner's RK4), while a
+controller acts at a fixed rate (20 Hz, zero-order hold between its instants):
+  - closed loop: the feedback law of `rtplan.tracker` (time-varying LQR scheduled by the path
+    parameter, speed with an along-track correction) on the MEASURED state;
+  - open loop: the plan's controls at the middle of each control period, no feedback, no replan.
+
+Disturbances (`Disturbances`, defaults of issue 21), the seed drawing the signs and the noise:
+  - initial offset: R0 moved `offset_lateral` m across the start heading and the whole vehicle
+    turned by `offset_heading` rad about R0 (steering and articulations unchanged);
+  - steering bias: the servo's set-point is the command plus `steer_bias` rad;
+  - servo time constant: the true tau is `tau_factor` times the model's (1.3: 30 % slower);
+  - speed tracking error: the true speed is (1 + f) times the command, f uniform in
+    [-speed_error, speed_error], one f per run;
+  - measurement noise: the controller sees the state plus Gaussian noise of `noise_position` m on
+    x and y and `noise_angle` rad on every angle (1 sigma).
+`--obstacle-at T`: at time T a box (0.8 m deep, as wide as the widest body) appears on the plan's
+remaining path `obstacle_ahead_m` ahead of the vehicle's leading point (the truck's front
+driving forward, the last body's rear in reverse), moved further if it would touch the vehicle.
+If it blocks the plan (a planned footprint from T on touches it), the closed loop calls the replan
+hook; without one (or while waiting for it) a safety stop brakes at `brake_decel` once the
+obstacle is within the braking distance v^2 / (2 brake_decel) + v dt + `stop_margin_m` of a body.
+A run that stops so does not reach the goal.
+
+Replanning hook: `replan(state, t, extra_obstacles) -> plan or None` (a `planfile.PlanData` or a
+plan document starting at `state`), called when the path becomes blocked or the tracking error
+passes `replan_error_m`; its latency is a fixed `REPLAN_LATENCY` (0.2 s) of simulated time
+during which the old plan is followed, then the new plan (its time 0 at the call) is tracked.
+The default is no hook: never replan.
+
+Per seed (drive.json, schema rtplan.drive/1, `runs`):
+  reached_goal: the vehicle stopped (speed < 0.01 m/s) within the plan's duration + 10 s with every
+    body inside the goal rectangle and the heading within tolerance;
+  contact: a body touches an obstacle (an appeared one from its time on), leaves the workspace, or
+    overlaps another body (fifth-wheel pairs excepted), tested with shapely on the bodies every
+    CHECK_DT (0.01 s) of the simulated motion;
+  min_clearance_m: the smallest body-obstacle distance over those samples;
+  max_tracking_error_m: the largest distance of any axle point R_i from the active plan's path of
+    that axle point (at the control instants);
+  replans [{t, seconds, status}], trajectory {t, x, y, heading, steer, articulation} every 0.05 s,
+  appeared [{t, vertices}].
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import shapely
+from scipy.integrate import solve_ivp
+
+from . import kernels as K
+from .planfile import PlanData, plan_data
+from .scenario import Scenario, ScenarioError
+from .tracker import DT, Reference, Tracker, axle_points
+
+SCHEMA = "rtplan.drive/1"
+CHECK_DT = 0.01          # contact samples [s]
+REPLAN_LATENCY = 0.2     # simulated replanning time [s]
+EXTRA_TIME = 10.0        # the run ends at the plan's duration + this
+STOP_SPEED = 0.01        # "stopped" [m/s]
+
+Replan = Callable[[np.ndarray, float, list], object]
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    offset_lateral: float = 0.3       # [m]
+    offset_heading: float = 0.05      # [rad]
+    steer_bias: float = 0.02          # [rad]
+    tau_factor: float = 1.3           # true servo time constant / the model's
+    speed_error: float = 0.1          # speed factor error bound (uniform in [-e, e])
+    noise_position: float = 0.02      # [m], 1 sigma
+    noise_angle: float = 0.005        # [rad], 1 sigma
+
+    @classmethod
+    def none(cls) -> "Disturbances":
+        return cls(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+
+
+def parse_disturb(items: list[str] | None) -> Disturbances:
+    """`--disturb` values: 'none', or KEY=VALUE for a field of `Disturbances` (several allowed)."""
+    base = Disturbances()
+    names = {f.name for f in fields(Disturbances)}
+    out = {}
+    for item in items or []:
+        for part in item.replace(",", " ").split():
+            if part == "none":
+                base = Disturbances.none()
+                continue
+            key, eq, val = part.partition("=")
+            if not eq or key not in names:
+                raise ScenarioError("--disturb", f"expected 'none' or KEY=VALUE with KEY one of {sorted(names)}, got {part!r}")
+            try:
+                x = float(val)
+            except ValueError:
+                raise ScenarioError(f"--disturb {key}", f"must be a number, got {val!r}") from None
+            if not math.isfinite(x) or (key == "tau_factor" and x <= 0) or (key != "tau_factor" and x < 0):
+                raise ScenarioError(f"--disturb {key}", f"must be {'positive' if key == 'tau_factor' else 'non-negative'} and finite, got {val}")
+            out[key] = x
+    return Disturbances(**{**asdict(base), **out})
+
+
+@dataclass
+class Options:
+    closed_loop: bool = True
+    obstacle_at: float | None = None
+    obstacle_ahead_m: float = 6.0
+    brake_decel: float = 1.0          # [m/s^2]
+    stop_margin_m: float = 0.5
+    replan_error_m: float = 0.5
+    rate_hz: float = 1.0 / DT
+
+
+def as_plan_data(plan) -> PlanData:
+    return plan if isinstance(plan, PlanData) else plan_data(plan, "<replan>")
+
+
+# ---------------------------------------------------------------------------------------------
+# geometry
+
+def lead_point(S: np.ndarray, v, forward: bool) -> np.ndarray:
+    """(m, 2) the truck's front centre (forward) or the last body's rear centre (reverse)."""
+    P = axle_points(S, v.a, v.d)
+    if forward:
+        return P[:, 0] + v.front[0] * np.column_stack([np.cos(S[:, 3]), np.sin(S[:, 3])])
+    th = S[:, 3] - np.sum(S[:, 4:], axis=1)
+    return P[:, -1] - v.back[-1] * np.column_stack([np.cos(th), np.sin(th)])
+
+
+def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.ndarray, ahead: float) -> np.ndarray | None:
+    """Vertices (4, 2) of the box that appears ahead on the plan's remaining path at plan time tau,
+    or None when the plan has no motion left."""
+    v = scenario.vehicle
+    k0 = int(round(ref.index_at(tau)))
+    moving = np.flatnonzero(np.abs(ref.u1[k0:]) > 1e-3)
+    if not len(moving):
+        return None
+    k0 += int(moving[0])
+    seg = ref.seg[k0]
+    ks = np.flatnonzero(ref.seg == seg)
+    ks = ks[ks >= k0]
+    forward = ref.u1[k0] > 0
+    L = lead_point(ref.X[ks], v, forward)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(L, axis=0).T))])
+    body = shapely.union_all(list(_polygons(scenario, state[None])[0]))
+    wmax = float(np.max(v.width))
+    for dist in np.arange(ahead, ahead + 30.0, 0.5):
+        j = min(int(np.searchsorted(s, dist)), len(s) - 1)
+        c = L[j]
+        jb, ja = max(j - 1, 0), min(j + 1, len(s) - 1)
+        dvec = L[ja] - L[jb]
+        if np.hypot(*dvec) < 1e-9:
+            dvec = np.array([math.cos(ref.X[ks[j], 3]), math.sin(ref.X[ks[j], 3])])
+        e = dvec / np.hypot(*dvec)
+        n = np.array([-e[1], e[0]])
+        box = np.array([c - 0.4 * e - wmax / 2 * n, c + 0.4 * e - wmax / 2 * n, c + 0.4 * e + wmax / 2 * n,
+                        c - 0.4 * e + wmax / 2 * n])
+        if shapely.Polygon(box).distance(body) > 0.5 or j == len(s) - 1:
+            return box
+    return box
+
+
+def _polygons(scenario: Scenario, states: np.ndarray) -> np.ndarray:
+    v = scenario.vehicle
+    rects = np.stack([K.footprints(np.ascontiguousarray(s), v.a, v.d, v.back, v.front, v.width) for s in states])
+    m, nb = rects.shape[:2]
+    return shapely.polygons(rects.reshape(m * nb, 4, 2)).reshape(m, nb)
+
+
+def contacts(scenario: Scenario, ts: np.ndarray, states: np.ndarray, appeared: list[dict]) -> tuple[bool, float | None, list[str]]:
+    """(contact, min clearance, problems) of the motion sampled at ts (module docstring)."""
+    v = scenario.vehicle
+    polys = _polygons(scenario, states)
+    m, nb = polys.shape
+    obst = [shapely.Polygon(o) for o in scenario.obstacles]
+    t_from = [-math.inf] * len(obst)
+    for a in appeared:
+        obst.append(shapely.Polygon(a["vertices"]))
+        t_from.append(a["t"])
+    probs: list[str] = []
+    clear = math.inf
+    for o, t0 in zip(obst, t_from):
+        live = ts >= t0
+        if not live.any():
+            continue
+        P = polys[live]
+        dist = shapely.distance(P, o)
+        clear = min(clear, float(dist.min()))
+        hit = shapely.intersects(P, o)
+        if hit.any():
+            k, b = np.argwhere(hit)[0]
+            probs.append(f"t={ts[live][k]:.2f}s body {b} touches an obstacle")
+    if scenario.workspace is not None:
+        x0, x1, y0, y1 = scenario.workspace
+        ws = shapely.box(x0, y0, x1, y1)
+        out = ~shapely.within(polys, ws)
+        if out.any():
+            k, b = np.argwhere(out)[0]
+            probs.append(f"t={ts[k]:.2f}s body {b} leaves the workspace")
+    for i in range(nb):
+        for j in range(i + 1, nb):
+            if v.self_exempt[i, j]:
+                continue
+            area = shapely.area(shapely.intersection(polys[:, i], polys[:, j]))
+            if np.any(area > 1e-6):
+                probs.append(f"t={ts[int(np.argmax(area > 1e-6))]:.2f}s bodies {i} and {j} overlap")
+    return bool(probs), (clear if math.isfinite(clear) else None), probs
+
+
+def goal_margin(scenario: Scenario, state: np.ndarray) -> float:
+    """How far every body corner lies inside the goal rectangle (negative: outside), or -1 when
+    the heading is out of tolerance."""
+    g = scenario.goal
+    if abs((state[3] - g.heading + math.pi) % (2 * math.pi) - math.pi) > g.heading_tolerance:
+        return -1.0
+    v = scenario.vehicle
+    R = K.footprints(np.ascontiguousarray(state, dtype=float), v.a, v.d, v.back, v.front, v.width).reshape(-1, 2)
+    e = np.array([math.cos(g.heading), math.sin(g.heading)])
+    c = R - np.array([g.x, g.y])
+    a, b = c @ e, c @ np.array([-e[1], e[0]])
+    return float(min(g.length / 2 - np.abs(a).max(), g.width / 2 - np.abs(b).max()))
+
+
+def in_goal(scenario: Scenario, state: np.ndarray) -> bool:
+    """Every body inside the goal rectangle and the heading within tolerance."""
+    g = scenario.goal
+    goal = shapely.Polygon(g.polygon()).buffer(1e-6)
+    herr = abs((state[3] - g.heading + math.pi) % (2 * math.pi) - math.pi)
+    return bool(all(goal.contains(p) for p in _polygons(scenario, state[None])[0])) and herr <= g.heading_tolerance + 1e-6
+
+
+# ---------------------------------------------------------------------------------------------
+# one run
+
+def initial_state(start: np.ndarray, dist: Disturbances, rng: np.random.Generator) -> np.ndarray:
+    """The start displaced by the initial offset, with signs drawn from rng."""
+    s = np.asarray(start, float).copy()
+    sl, sh = rng.choice([-1.0, 1.0], 2)
+    th = s[3]
+    s[0] += -math.sin(th) * sl * dist.offset_lateral
+    s[1] += math.cos(th) * sl * dist.offset_lateral
+    s[3] += sh * dist.offset_heading
+    return s
+
+
+def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = None, opts: Options | None = None,
+               replan: Replan | None = None, ref: Reference | None = None) -> dict:
+    """Simulate one run (module docstring); returns its record for drive.json's `runs`."""
+    dist = dist or Disturbances()
+    opts = opts or Options()
+    v = scenario.vehicle
+    pd = as_plan_data(plan)
+    rng = np.random.default_rng(seed)
+    x = initial_state(pd.X[0], dist, rng)
+    bias = float(rng.choice([-1.0, 1.0])) * dist.steer_bias
+    speed_factor = 1.0 + float(rng.uniform(-dist.speed_error, dist.speed_error))
+    tau_true = v.tau * dist.tau_factor
+    ns = x.shape[0]
+    noise_sd = np.array([dist.noise_position] * 2 + [dist.noise_angle] * (ns - 2))
+
+    ref = ref or Reference.from_plan(v, pd.t, pd.X, pd.speed, pd.steer_command)
+    tracker = Tracker.for_vehicle(ref, v, goal_margin=lambda s: goal_margin(scenario, s))
+    t_plan0 = 0.0                      # simulated time of the active plan's t = 0
+    t_end_max = ref.duration + EXTRA_TIME
+    paths = axle_points(ref.X, v.a, v.d)
+    lines = [shapely.LineString(paths[:, i]) for i in range(paths.shape[1])]
+    h = 1.0 / opts.rate_hz
+
+    rec_t, rec_x = [0.0], [x.copy()]
+    chk_t, chk_x = [0.0], [x.copy()]
+    replans: list[dict] = []
+    appeared: list[dict] = []
+    pending = None                     # (t_ready, plan) of a replan under way
+    blocked = False
+    braking = False
+    max_err = 0.0
+    u1_prev = 0.0
+    t = 0.0
+    k = 0
+    stopped_at_goal = False
+    while t < t_end_max - 1e-9:
+        tau = tracker.tau if opts.closed_loop else t - t_plan0      # the active plan's time
+        # the obstacle
+        if opts.obstacle_at is not None and not appeared and t >= opts.obstacle_at - 1e-9:
+            box = place_obstacle(scenario, ref, tau, x, opts.obstacle_ahead_m)
+            if box is not None:
+                appeared.append({"t": round(t, 6), "vertices": box.tolist()})
+                blocked = _blocks(scenario, ref, tau, box)
+                if blocked and opts.closed_loop and replan is not None and pending is None:
+                    pending = _request(replan, x + rng.normal(0.0, noise_sd), t, appeared, replans)
+        # a replan that is ready
+        if pending is not None and t >= pending[0] - 1e-9:
+            t_req, new = pending[1], pending[2]
+            pending = None
+            if new is not None:
+                npd = as_plan_data(new)
+                ref = Reference.from_plan(v, npd.t, npd.X, npd.speed, npd.steer_command)
+                tracker = Tracker.for_vehicle(ref, v, tau=t - t_req, goal_margin=lambda s: goal_margin(scenario, s))
+                t_plan0 = t_req
+                t_end_max = max(t_end_max, t_req + ref.duration + EXTRA_TIME)
+                paths = axle_points(ref.X, v.a, v.d)
+                lines = [shapely.LineString(paths[:, i]) for i in range(paths.shape[1])]
+                blocked = bool(appeared) and _blocks(scenario, ref, tracker.tau, np.array(appeared[-1]["vertices"]))
+                braking = False
+        meas = x + rng.normal(0.0, noise_sd)
+        if opts.closed_loop:
+            u1, u2 = tracker.control(meas)
+        else:
+            tm = tau + 0.5 * h
+            u1 = float(np.interp(tm, pd.t, pd.speed, right=0.0))
+            u2 = float(np.interp(tm, pd.t, pd.steer_command))
+        # tracking error of the true state, the replan trigger
+        pts = axle_points(x[None], v.a, v.d)[0]
+        err = max(float(shapely.distance(shapely.Point(p), ln)) for p, ln in zip(pts, lines))
+        max_err = max(max_err, err)
+        if (opts.closed_loop and replan is not None and pending is None and tracker.error > opts.replan_error_m):
+            pending = _request(replan, meas, t, appeared, replans)
+        # the safety stop
+        if blocked and appeared:
+            box = shapely.Polygon(appeared[-1]["vertices"])
+            gap = float(min(shapely.distance(p, box) for p in _polygons(scenario, meas[None])[0]))
+            sp = abs(u1_prev * speed_factor)
+            if gap <= sp * sp / (2 * opts.brake_decel) + sp * h + opts.stop_margin_m:
+                braking = True
+        if braking:
+            u1 = math.copysign(max(abs(u1_prev) - opts.brake_decel * h, 0.0), u1_prev)
+        u1_true, u2_true = u1 * speed_factor, u2 + bias
+        t_next = min(t + h, t_end_max)
+        n_sub = max(int(round((t_next - t) / CHECK_DT)), 1)
+        t_ev = np.linspace(t, t_next, n_sub + 1)
+        sol = solve_ivp(lambda _t, s: K.rhs(s, u1_true, u2_true, v.d0, tau_true, v.a, v.d), (t, t_next), x,
+                        method="RK45", t_eval=t_ev, rtol=1e-7, atol=1e-9)
+        if not sol.success:
+            break
+        x = sol.y[:, -1].copy()
+        chk_t.extend(sol.t[1:].tolist())
+        chk_x.extend(sol.y[:, 1:].T)
+        t = t_next
+        k += 1
+        rec_t.append(t)
+        rec_x.append(x.copy())
+        u1_prev = u1
+        done = tracker.done if opts.closed_loop else tau + h >= ref.duration
+        if abs(u1_true) < STOP_SPEED and done and pending is None:
+            stopped_at_goal = True
+            break
+    X = np.array(rec_x)
+    C = np.array(chk_x)
+    contact, clear, probs = contacts(scenario, np.array(chk_t), C, appeared)
+    reached = bool(stopped_at_goal and t <= ref.duration + t_plan0 + EXTRA_TIME + 1e-9 and in_goal(scenario, x))
+    return {
+        "seed": int(seed), "reached_goal": reached, "contact": contact,
+        "min_clearance_m": clear, "max_tracking_error_m": max_err, "replans": replans,
+        "trajectory": {"t": rec_t, "x": X[:, 0].tolist(), "y": X[:, 1].tolist(), "heading": X[:, 3].tolist(),
+                       "steer": X[:, 2].tolist(), "articulation": [X[:, 4 + i].tolist() for i in range(v.n_trailers)]},
+        "appeared": appeared,
+    }
+
+
+def _blocks(scenario: Scenario, ref: Reference, tau: float, box: np.ndarray) -> bool:
+    """Does a planned footprint from plan time tau on touch the box?"""
+    k0 = int(ref.index_at(tau))
+    polys = _polygons(scenario, ref.X[k0:])
+    return bool(np.any(shapely.intersects(polys, shapely.Polygon(box))))
+
+
+def _request(replan: Replan, state: np.ndarray, t: float, appeared: list[dict], replans: list[dict]):
+    """Call the hook; the answer is used REPLAN_LATENCY later (simulated time)."""
+    extra = [np.array(a["vertices"]) for a in appeared]
+    new = replan(state.copy(), t, extra)
+    replans.append({"t": round(t, 6), "seconds": REPLAN_LATENCY, "status": "ok" if new is not None else "failed"})
+    return (t + REPLAN_LATENCY, t, new)
+
+
+# ---------------------------------------------------------------------------------------------
+# many runs, the document
+
+def drive(scenario: Scenario, plan, seeds: int | list[int] = 10, dist: Disturbances | None = None,
+          opts: Options | None = None, replan: Replan | None = None) -> dict:
+    """The rtplan.drive/1 document of `seeds` runs (a count: seeds 0..n-1, or a list)."""
+    dist = dist or Disturbances()
+    opts = opts or Options()
+    pd = as_plan_data(plan)
+    ref = Reference.from_plan(scenario.vehicle, pd.t, pd.X, pd.speed, pd.steer_command)
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    runs = [drive_once(scenario, pd, s, dist, opts, replan, ref) for s in seed_list]
+    ok = sum(r["reached_goal"] and not r["contact"] for r in runs)
+    return {
+        "schema": SCHEMA, "scenario": scenario.name,
+        "mode": "closed_loop" if opts.closed_loop else "open_loop",
+        "disturbances": asdict(dist), "obstacle_at": opts.obstacle_at, "replanning": replan is not None,
+        "plan_duration_s": float(pd.t[-1]),
+        "summary": {"runs": len(runs), "reached_without_contact": ok,
+                    "reached_goal": sum(r["reached_goal"] for r in runs),
+                    "contact": sum(r["contact"] for r in runs),
+                    "max_tracking_error_m": max((r["max_tracking_error_m"] for r in runs), default=None),
+                    "min_clearance_m": min((r["min_clearance_m"] for r in runs if r["min_clearance_m"] is not None),
+                                           default=None)},
+        "runs": runs,
+    }
+
+
+def table(doc: dict) -> str:
+    """One line per run and the total."""
+    lines = [f"{doc['scenario']} ({doc['mode']}):", "seed reached contact clearance_m max_error_m replans"]
+    for r in doc["runs"]:
+        c = r["min_clearance_m"]
+        lines.append(f"{r['seed']:4d} {str(r['reached_goal']):7s} {str(r['contact']):7s} "
+                     f"{'-' if c is None else f'{c:.3f}':>11s} {r['max_tracking_error_m']:11.3f} {len(r['replans']):7d}")
+    s = doc["summary"]
+    lines.append(f"reached without contact: {s['reached_without_contact']}/{s['runs']}")
+    return "\n".join(lines)
+
+
+def animate_run(scenario: Scenario, run: dict, out: str | Path, fps: float = 10.0, dpi: float = 80.0) -> int:
+    """A GIF (or MP4 with ffmpeg) of one run's simulated motion and any appeared obstacle."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    from .animate import write_frames
+    from .plot import draw_yard
+    v = scenario.vehicle
+    tr = run["trajectory"]
+    t = np.asarray(tr["t"])
+    S = np.column_stack([tr["x"], tr["y"], tr["steer"], tr["heading"]] + [np.asarray(a) for a in tr["articulation"]])
+    times = np.arange(0.0, t[-1] + 1e-9, 1.0 / fps)
+    idx = np.clip(np.searchsorted(t, times), 0, len(t) - 1)
+    fig, ax = plt.subplots(figsize=(8, 6), dpi=dpi)
+    draw_yard(ax, scenario)
+    ax.set_aspect("equal")
+    if scenario.workspace is not None:
+        x0, x1, y0, y1 = scenario.workspace
+        ax.set_xlim(x0, x1), ax.set_ylim(y0, y1)
+    ax.plot(tr["x"], tr["y"], "b-", lw=0.8)
+    bodies = [ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, fc="tab:blue", ec="k", alpha=0.6))
+              for _ in range(v.n_trailers + 1)]
+    extra = [ax.add_patch(Polygon(np.array(a["vertices"]), closed=True, fc="orange", ec="k", visible=False))
+             for a in run["appeared"]]
+    title = ax.set_title("")
+    frames = []
+    for tt, k in zip(times, idx):
+        R = K.footprints(np.ascontiguousarray(S[k]), v.a, v.d, v.back, v.front, v.width)
+        for p, r in zip(bodies, R):
+            p.set_xy(r)
+        for p, a in zip(extra, run["appeared"]):
+            p.set_visible(tt >= a["t"])
+        title.set_text(f"seed {run['seed']}  t = {tt:.1f} s")
+        fig.canvas.draw()
+        frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+    size = fig.canvas.get_width_height()
+    plt.close(fig)
+    write_frames(frames, Path(out), fps, size)
+    return len(frames)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rtplan drive", description="Simulate the truck following its plan under disturbances.")
+    p.add_argument("scenario", help="scenario file (TOML or JSON)")
+    p.add_argument("--plan", help="plan file (rtplan.plan/1); default: plan the scenario now")
+    p.add_argument("--seeds", type=int, default=10, help="runs, seeds 0..N-1 (default 10)")
+    p.add_argument("--disturb", action="append", metavar="none|KEY=VALUE",
+                   help="disturbances: 'none' or KEY=VALUE (" + ", ".join(f"{f.name}={f.default}" for f in fields(Disturbances)) + ")")
+    p.add_argument("--obstacle-at", type=float, metavar="T", help="an obstacle appears on the path at time T [s]")
+    p.add_argument("--open-loop", action="store_true", help="drive the plan's controls without feedback (comparison)")
+    p.add_argument("-o", "--output", default="drive.json", help="output file (default drive.json)")
+    p.add_argument("--animate", metavar="GIF", help="animate the first run (.gif, or .mp4 with ffmpeg)")
+    return p
+
+
+def main(argv: list[str] | None = None, replan: Replan | None = None) -> int:
+    """`rtplan drive SCENARIO [--plan PLAN] [--seeds N] [--disturb ...] [--obstacle-at T] [--open-loop]
+    [-o drive.json] [--animate drive.gif]`; exit 0 when every run reached the goal without contact,
+    1 otherwise, 2 on bad input (one line)."""
+    args = build_parser().parse_args(argv)
+    try:
+        return _main(args, replan)
+    except ScenarioError as e:
+        print(f"rtplan: {e}", file=sys.stderr)
+        return 2
+
+
+def _main(args, replan: Replan | None) -> int:
+    from .planfile import check_matches, read_plan
+    from .scenario import load_scenario
+    if args.seeds < 1:
+        raise ScenarioError("--seeds", f"must be at least 1, got {args.seeds}")
+    if args.obstacle_at is not None and not (math.isfinite(args.obstacle_at) and args.obstacle_at >= 0):
+        raise ScenarioError("--obstacle-at", f"must be a non-negative time, got {args.obstacle_at}")
+    if args.animate and Path(args.animate).suffix.lower() not in (".gif", ".mp4"):
+        raise ScenarioError("--animate", f"must end in .gif or .mp4, got {args.animate}")
+    dist = parse_disturb(args.disturb)
+    sc = load_scenario(args.scenario)
+    if args.plan:
+        pd = read_plan(args.plan)
+        check_matches(pd, sc, args.plan)
+    else:
+        from .runner import plan, plan_document
+        res = plan(sc)
+        if res.status != "ok" or res.trajectory is None:
+            print(f"rtplan: the scenario's plan is {res.status}: {res.message}", file=sys.stderr)
+            return 1
+        pd = plan_data(plan_document(res))
+    opts = Options(closed_loop=not args.open_loop, obstacle_at=args.obstacle_at)
+    doc = drive(sc, pd, args.seeds, dist, opts, None if args.open_loop else replan)
+    Path(args.output).write_text(json.dumps(doc))
+    print(table(doc))
+    print(f"rtplan: drive -> {args.output}", file=sys.stderr)
+    if args.animate:
+        n = animate_run(sc, doc["runs"][0], args.animate)
+        print(f"rtplan: {n} frames -> {args.animate}", file=sys.stderr)
+    return 0 if doc["summary"]["reached_without_contact"] == len(doc["runs"]) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
