@@ -8,7 +8,9 @@ one after another on the same service:
 
   servo      a 1 ms steering servo over a 330 m drive past 30 posts (RK4 sub-step caches ~GBs)
   yard       a reversing search at planner.kg = 0.5 in a 1.9 km yard (its 0.25 m maps: 58 M nodes)
-  yard_mid   the same in a 240 m yard (maps pass --max-grid-nodes; the search's nodes do not fit)
+  yard_mid   motion "any" in a 240 m yard (its maps pass --max-grid-nodes): planned, or refused
+  expansions the same with planner.search_expansions = 2 M (the search's nodes cannot fit)
+  budget_cap budget_s = 3600 (above the service's --max-budget-s)
   search_cap planner.search_budget_s = 1e5 inside a 20 s request (the request's budget must hold)
   queue6     one client queueing six 600 s requests at once (--max-pending: two are taken)
   typo       a key with a typo (vehicle.max_articulaton): must come back as a warning
@@ -145,7 +147,7 @@ def outcome(ans) -> str:
     if "plan" in ans:
         p = ans["plan"]
         return f"plan {p['status']}" + (f": {p['message'][:140]}" if p.get("message") else "")
-    return f"error [{ans.get('kind')}]: {ans['error'][:160]}"
+    return f"error [{ans.get('kind')}]: {ans['error'][:300]}"
 
 
 def main(argv=None) -> int:
@@ -201,6 +203,10 @@ def main(argv=None) -> int:
         one("servo", servo_probe(), 60, 120, lambda a: "plan" in a or a.get("kind") == "refused")
         one("yard", yard_probe(1900.0), 60, 180, lambda a: "plan" in a or a.get("kind") == "refused")
         one("yard_mid", yard_probe(240.0, "any"), 60, 180, lambda a: "plan" in a or a.get("kind") == "refused")
+        big_search = yard_probe(240.0, "any")
+        big_search["planner"]["search_expansions"] = 2_000_000
+        one("expansions", big_search, 60, 180, lambda a: "plan" in a or a.get("kind") == "refused")
+        one("budget_cap", QUICK, 3600, 60, lambda a: a.get("kind") == "bad_request" and a["error"].startswith("budget_s"))
         # the request's 20 s budget holds whatever the search's own cap says (+ a few s of answer)
         ans = one("search_cap", search_cap_probe(), 20, 60, lambda a: "plan" in a)
         if ans is not None and "plan" in ans:

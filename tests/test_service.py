@@ -702,7 +702,7 @@ def test_request_cli_reports_a_connection_level_error_instead_of_waiting(svc, tm
     fat["name"] = "n" * 70_000                                 # over this service's 64 KiB line limit
     p = tmp_path / "s.json"
     p.write_text(json.dumps(fat))
-    assert main(["request", str(p), "--socket", svc.sock_path, "-o", str(tmp_path / "p.json")]) == 1
+    assert main(["request", str(p), "--socket", svc.sock_path, "-o", str(tmp_path / "p.json")]) == 2   # bad input
     assert capsys.readouterr().err.strip().splitlines()[-1] == \
         "rtplan: error: request line longer than 65536 bytes (--max-line-bytes): discarded up to its newline"
 
@@ -952,7 +952,10 @@ def test_memory_estimate_bounds_a_measured_run(what, tau, kg):
 
 
 def test_memory_estimate_bounds_a_search():
-    """The search's maps and nodes against a hybrid A* that spends all its expansions."""
+    """The search's maps and nodes against a hybrid A* that spends all its expansions: the whole
+    peak, and the node store alone (traced memory held at the search's stop checks, which it
+    makes every 64 expansions, over what it held at the first)."""
+    import tracemalloc
     from rtplan import hybrid_astar
     from rtplan.resources import estimate
     doc = tomllib.loads((REPO / "rtplan" / "data" / "tiny_reverse.toml").read_text())
@@ -961,11 +964,19 @@ def test_memory_estimate_bounds_a_search():
     doc["planner"] = {"search_expansions": 1500}
     sc = parse_scenario(doc)
     hybrid_astar.search(sc, budget_s=60, max_expansions=50)
-    (path, stats), peak = _traced_peak(lambda: hybrid_astar.search(sc, budget_s=300, max_expansions=1500))
+    held = []
+
+    def look():
+        held.append(tracemalloc.get_traced_memory()[0])
+        return None
+    (path, stats), peak = _traced_peak(lambda: hybrid_astar.search(sc, budget_s=300, max_expansions=1500,
+                                                                    should_stop=look))
     assert stats.outcome == "expansions", stats.outcome        # it used every expansion the estimate counts
     e = estimate(sc)
     est = e.items["search_maps"] + e.items["search_nodes"]
     assert peak <= est <= ESTIMATE_FACTOR * peak, (peak, e.describe())
+    nodes = max(held) - held[0]
+    assert nodes <= e.items["search_nodes"] <= ESTIMATE_FACTOR * nodes, (nodes, e.describe())
 
 
 def test_memory_limit_refuses_before_anything_runs():
