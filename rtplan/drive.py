@@ -26,7 +26,7 @@ A run that stops so does not reach the goal.
 
 Replanning hook: `replan(state, t, extra_obstacles) -> plan or None` (a `planfile.PlanData` or a
 plan document starting at `state`), called when the path becomes blocked or the tracking error
-passes `replan_error_m`; its latency is a fixed `REPLAN_LATENCY` (0.2 s) of simulated time
+passes `replan_error_m` (at most once every `replan_interval`); its latency is a fixed `REPLAN_LATENCY` (0.2 s) of simulated time
 during which the old plan is followed, then the new plan (its time 0 at the call) is tracked.
 The default is no hook: never replan.
 
@@ -116,6 +116,7 @@ class Options:
     brake_decel: float = 1.0          # [m/s^2]
     stop_margin_m: float = 0.5
     replan_error_m: float = 0.5
+    replan_interval: float = 2.0      # [s] at least this between two replans for the tracking error
     rate_hz: float = 1.0 / DT
 
 
@@ -321,7 +322,8 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
         pts = axle_points(x[None], v.a, v.d)[0]
         err = max(float(shapely.distance(shapely.Point(p), ln)) for p, ln in zip(pts, lines))
         max_err = max(max_err, err)
-        if (opts.closed_loop and replan is not None and pending is None and tracker.error > opts.replan_error_m):
+        if (opts.closed_loop and replan is not None and pending is None and tracker.error > opts.replan_error_m
+                and (not replans or t - replans[-1]["t"] >= opts.replan_interval - 1e-9)):
             pending = _request(replan, meas, t, appeared, replans)
         # the safety stop
         if blocked and appeared:
@@ -332,6 +334,10 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
                 braking = True
         if braking:
             u1 = math.copysign(max(abs(u1_prev) - opts.brake_decel * h, 0.0), u1_prev)
+            if opts.closed_loop:
+                tracker.tau = tau                # the plan waits while the vehicle holds
+            if u1 == 0.0 and pending is None and (replan is None or not opts.closed_loop):
+                break                            # stopped for good: nothing will clear the path
         u1_true, u2_true = u1 * speed_factor, u2 + bias
         t_next = min(t + h, t_end_max)
         n_sub = max(int(round((t_next - t) / CHECK_DT)), 1)

@@ -205,6 +205,7 @@ class Reference:
     seg: np.ndarray        # (m,) motion segment ids
     max_steer: float
     max_speed: float
+    max_reverse_speed: float
     weights: Weights = field(default_factory=Weights)
 
     @property
@@ -226,7 +227,8 @@ class Reference:
         A, B = linearise(Xr, ur1, ur2, h, v.d0, v.tau, v.a, v.d)
         Q = path_weights(Xr, v.a, v.d, w)
         G = riccati_gains(A, B, Q, w.command)
-        return cls(grid, Xr, ur1, ur2, G, segments(ur1), v.max_steer, v.max_speed, w)
+        rev = getattr(v, "max_reverse_speed", None) or v.max_speed
+        return cls(grid, Xr, ur1, ur2, G, segments(ur1), v.max_steer, v.max_speed, rev, w)
 
     def at(self, lam: float):
         """State, steering command and gain at the fractional grid index lam."""
@@ -359,7 +361,7 @@ class Tracker:
                 u1 = self._dir * max(self.k_s * togo, self.creep)
         if self.done:
             u1 = 0.0
-        u1 = float(np.clip(u1, -r.max_speed, r.max_speed))
+        u1 = float(np.clip(u1, -r.max_reverse_speed, r.max_speed))
         # model following: a PI on the servo's error against the model's servo
         u2 = want + self.k_p * err + self.k_i * self._integral
         if abs(u2) < r.max_steer:

@@ -1,0 +1,143 @@
+"""The closed-loop drive (rtplan.drive): on a short reverse plan with two trailers the feedback
+law reaches the goal where the open loop does not, the safety stop before an obstacle that
+appears, the replan hook's record, contact against shapely, and the drive.json schema."""
+import json
+import math
+
+import numpy as np
+import pytest
+import shapely
+
+from rtplan import drive as D
+from rtplan import kernels as K
+from rtplan.scenario import parse_scenario
+
+TRUCK = {"wheelbase": 2.0, "hitch_offset": 0.3, "front_overhang": 0.6, "rear_overhang": 0.5, "width": 1.6}
+TRAILER = {"length": 2.6, "hitch_offset": 0.0, "front_overhang": 1.8, "rear_overhang": 0.5, "width": 1.6}
+LENGTH = 14.0      # metres reversed
+
+
+def scenario_doc(obstacles=()):
+    """The paper's vehicle reversing west along y = 10 in an open yard; the goal: a box 1 m
+    wider than the vehicle around where the straight reverse ends."""
+    return {"schema": "rtplan.scenario/1", "name": "straight reverse", "motion": "reverse",
+            "vehicle": {"steer_time_constant": 0.5, "max_steer": 1.0, "max_speed": 3.0, "max_articulation": 1.0,
+                        "truck": TRUCK, "trailers": [TRAILER, dict(TRAILER, front_overhang=1.6)]},
+            "start": {"x": 40.0, "y": 10.0, "heading": 0.0, "articulation": [0.0, 0.0]},
+            "goal": {"x": 40.0 - LENGTH - 2.5, "y": 10.0, "heading": 0.0, "length": 12.0, "width": 2.6,
+                     "heading_tolerance": 0.2},
+            "workspace": {"x": [0.0, 60.0], "y": [0.0, 20.0]},
+            "obstacles": [{"vertices": o} for o in obstacles]}
+
+
+def reverse_plan(sc):
+    """A rest-to-rest straight reverse of LENGTH metres: speed ramps to -1 m/s and back."""
+    t = np.linspace(0.0, LENGTH + 2.0, 81)
+    u1 = -np.clip(np.minimum(t, t[-1] - t), 0.0, 1.0)
+    u2 = np.zeros_like(t)
+    X = K.simulate_at(sc.start.astype(float), t, np.ascontiguousarray(np.column_stack([u1, u2])), t, 0.005,
+                      sc.vehicle.d0, sc.vehicle.tau, sc.vehicle.a, sc.vehicle.d)
+    return {"schema": "rtplan.plan/1", "status": "ok", "scenario": sc.name,
+            "trajectory": {"t": t.tolist(), "x": X[:, 0].tolist(), "y": X[:, 1].tolist(), "heading": X[:, 3].tolist(),
+                           "steer": X[:, 2].tolist(), "articulation": [X[:, 4].tolist(), X[:, 5].tolist()],
+                           "speed": u1.tolist(), "steer_command": u2.tolist()}}
+
+
+@pytest.fixture(scope="module")
+def case():
+    sc = parse_scenario(scenario_doc())
+    return sc, reverse_plan(sc)
+
+
+def test_the_undisturbed_plan_ends_in_the_goal(case):
+    sc, plan = case
+    tr = plan["trajectory"]
+    final = np.array([tr["x"][-1], tr["y"][-1], tr["steer"][-1], tr["heading"][-1], 0.0, 0.0])
+    assert D.in_goal(sc, final)
+
+
+def test_closed_loop_reaches_where_open_loop_fails(case):
+    """Default disturbances (0.3 m / 0.05 rad offset, steering bias, slow servo, speed error, noise)."""
+    sc, plan = case
+    closed = D.drive(sc, plan, [0, 1])
+    opened = D.drive(sc, plan, [0, 1], opts=D.Options(closed_loop=False))
+    assert all(r["reached_goal"] and not r["contact"] for r in closed["runs"])
+    assert not any(r["reached_goal"] and not r["contact"] for r in opened["runs"])
+    # the open loop's trailers fold: its articulation ends far larger than the closed loop's
+    art = lambda r: max(abs(a[-1]) for a in r["trajectory"]["articulation"])
+    assert min(art(r) for r in opened["runs"]) > 5 * max(art(r) for r in closed["runs"])
+
+
+def test_drive_document_schema(case):
+    sc, plan = case
+    doc = D.drive(sc, plan, [3])
+    assert doc["schema"] == "rtplan.drive/1"
+    json.loads(json.dumps(doc))                              # plain JSON
+    (run,) = doc["runs"]
+    assert set(run) == {"seed", "reached_goal", "contact", "min_clearance_m", "max_tracking_error_m", "replans",
+                        "trajectory", "appeared"}
+    tr = run["trajectory"]
+    assert set(tr) == {"t", "x", "y", "heading", "steer", "articulation"}
+    n = len(tr["t"])
+    assert all(len(tr[k]) == n for k in ("x", "y", "heading", "steer"))
+    assert len(tr["articulation"]) == 2 and all(len(a) == n for a in tr["articulation"])
+    assert tr["t"][0] == 0.0 and np.max(np.diff(tr["t"])) <= 0.05 + 1e-9
+    assert run["replans"] == [] and run["appeared"] == []
+    assert run["seed"] == 3 and isinstance(run["reached_goal"], bool) and isinstance(run["contact"], bool)
+
+
+def test_obstacle_appears_ahead_and_the_vehicle_stops_short(case):
+    sc, plan = case
+    seen = []
+
+    def no_plan(state, t, extra):
+        seen.append((t, len(extra)))
+        return None
+
+    doc = D.drive(sc, plan, [0], opts=D.Options(obstacle_at=5.0), replan=no_plan)
+    (run,) = doc["runs"]
+    (app,) = run["appeared"]
+    assert app["t"] == pytest.approx(5.0) and np.array(app["vertices"]).shape == (4, 2)
+    box = shapely.Polygon(app["vertices"])
+    # on the plan's path: the undisturbed motion's footprints run into it
+    tr = plan["trajectory"]
+    X = np.column_stack([tr["x"], tr["y"], tr["steer"], tr["heading"]] + tr["articulation"])
+    assert any(box.intersects(p) for p in D._polygons(sc, X).ravel())
+    assert seen == [(pytest.approx(5.0), 1)]
+    assert run["replans"] == [{"t": pytest.approx(5.0), "seconds": D.REPLAN_LATENCY, "status": "failed"}]
+    assert not run["reached_goal"] and not run["contact"]
+    assert run["min_clearance_m"] > 0.0
+    # it stopped short of the box (and waited, the hook having no plan), and stayed clear of it
+    assert abs(run["trajectory"]["x"][-1] - run["trajectory"]["x"][-20]) < 1e-6
+    final = np.array([run["trajectory"][k][-1] for k in ("x", "y", "steer", "heading")]
+                     + [a[-1] for a in run["trajectory"]["articulation"]])
+    gap = min(box.distance(p) for p in D._polygons(sc, final[None])[0])
+    assert 0.0 < gap < D.Options().stop_margin_m + 1.0
+
+
+def test_contact_against_shapely(case):
+    sc, _ = case
+    s = sc.start.astype(float)
+    truck = shapely.box(s[0] - 0.5, s[1] - 0.8, s[0] + 2.6, s[1] + 0.8)     # formats.md: R0 - rear .. R0 + d0 + front
+    near = [[42.7, 9.0], [44.0, 9.0], [44.0, 11.0], [42.7, 11.0]]          # 0.1 m ahead of the truck's front
+    hit = [[42.5, 9.0], [44.0, 9.0], [44.0, 11.0], [42.5, 11.0]]            # touching it
+    for obst, contact in ((near, False), (hit, True)):
+        sc2 = parse_scenario(scenario_doc([obst]))
+        c, clear, _ = D.contacts(sc2, np.array([0.0]), s[None], [])
+        assert c is contact
+        assert clear == pytest.approx(truck.distance(shapely.Polygon(obst)), abs=1e-9)
+
+
+def test_main_writes_the_file_and_rejects_bad_input(case, tmp_path, capsys):
+    sc, plan = case
+    scen = tmp_path / "s.json"
+    scen.write_text(json.dumps(scenario_doc()))
+    pf = tmp_path / "p.json"
+    pf.write_text(json.dumps(plan))
+    out = tmp_path / "drive.json"
+    code = D.main([str(scen), "--plan", str(pf), "--seeds", "1", "--disturb", "none", "-o", str(out)])
+    doc = json.loads(out.read_text())
+    assert code == 0 and doc["runs"][0]["reached_goal"] and doc["disturbances"]["steer_bias"] == 0.0
+    assert D.main([str(scen), "--plan", str(pf), "--disturb", "bogus=1", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("rtplan: --disturb") and "Traceback" not in "".join(err)
