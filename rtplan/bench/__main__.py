@@ -1,9 +1,14 @@
 """python -m rtplan.bench [--cases DIR|FILE|tpcap ...] [--repeat K] [--budget-s S] [--out REPORT.json] [--quick]
-                         [--skip-phase 4]
+                         [--skip-phase 4] [--objective time paper]
+   python -m rtplan.bench --replan [--cases ...] [--at SHARE] [--offset DX DY DHEADING] [--objective ...] [--quick]
    python -m rtplan.bench compare REPORT ... [--markdown] [--case NAME] [--estimate NAME=SCORE] [--statuses]
+                                  [--objectives] [--replans] [--objective NAME]
    python -m rtplan.bench --robustness [--count 50] [--seed 0] [--jobs 1 | --scheduler tcp://HOST:PORT] [--quick]
-                          [--family kind|hard|reverse|all] [--out FILE]
+                          [--family kind|hard|reverse|all] [--objective time paper] [--out FILE]
    python -m rtplan.bench score
+
+--objective A B plans every case (or yard) under each [planner] objective, overriding the
+scenario's, side by side in one run, the objectives alternating case by case (run by run).
 """
 from __future__ import annotations
 
@@ -14,7 +19,7 @@ import sys
 from pathlib import Path
 
 from ..scenarios.families import FAMILIES
-from ..settings import BACKENDS
+from ..settings import BACKENDS, SettingsError, parse_settings
 
 
 def _say(msg: str) -> None:
@@ -46,6 +51,17 @@ def _cases(items: list[str] | None) -> list[Path]:
     return out
 
 
+def _objectives(names: list[str] | None) -> list[str] | None:
+    """--objective's names, each checked by the settings' own rule (SettingsError naming it)."""
+    if not names:
+        return None
+    for n in names:
+        parse_settings({"objective": n})
+    if len(set(names)) != len(names):
+        raise SettingsError("objective", "names an objective twice")
+    return list(names)
+
+
 def main_bench(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="python -m rtplan.bench", description="Benchmark the planner on this machine.")
     ap.add_argument("--cases", nargs="+", help="case files or folders (default: examples/); TPCAP scenes (.csv) "
@@ -73,9 +89,37 @@ def main_bench(argv: list[str]) -> int:
     ap.add_argument("--family", choices=FAMILIES + ("all",), default="kind",
                     help="--robustness: which random yards (rtplan.scenarios.random, .hard, .reverse, or all "
                          "three: --count each)")
+    ap.add_argument("--objective", nargs="+", metavar="NAME",
+                    help="[planner] objective(s), e.g. `time paper`: every case (or yard) under each, side by side "
+                         "(default: each scenario's own)")
+    ap.add_argument("--replan", action="store_true",
+                    help="plan each case, then replan it from --at of its duration displaced by --offset: both "
+                         "planning times side by side")
+    ap.add_argument("--at", type=float, default=None, metavar="SHARE",
+                    help="--replan: the share of the plan's duration to replan from (default 0.4, "
+                         "paper_reverse_bay 0.5)")
+    ap.add_argument("--offset", type=float, nargs=3, default=None, metavar=("DX", "DY", "DHEADING"),
+                    help="--replan: the world-frame offset of the replan's start (default 0.3 -0.2 0.05)")
     a = ap.parse_args(argv)
     if a.budget_s is not None and not (math.isfinite(a.budget_s) and a.budget_s > 0):
         _say("rtplan.bench: error: --budget-s must be a positive finite number")
+        return 2
+    try:
+        objectives = _objectives(a.objective)
+    except SettingsError as e:
+        _say(f"rtplan.bench: error: --objective: {e.args[1]}")
+        return 2
+    if a.at is not None and not (math.isfinite(a.at) and 0.0 <= a.at < 1.0):
+        _say("rtplan.bench: error: --at must be a share of the plan's duration in [0, 1)")
+        return 2
+    if a.offset is not None and not all(math.isfinite(x) for x in a.offset):
+        _say("rtplan.bench: error: --offset must be three finite numbers")
+        return 2
+    if (a.at is not None or a.offset is not None) and not a.replan:
+        _say("rtplan.bench: error: --at and --offset go with --replan")
+        return 2
+    if a.replan and (a.robustness or a.skip_phase or a.solver):
+        _say("rtplan.bench: error: --replan takes no --robustness, --skip-phase or --solver")
         return 2
     if a.robustness:
         from .robustness import SMOKE, robustness, robustness_on_dask, summary_lines
@@ -89,9 +133,16 @@ def main_bench(argv: list[str]) -> int:
         solver = a.solver[0] if a.solver else None
         planner = dict(SMOKE if a.quick else {}, **({"solver": solver} if solver else {})) or None
         fam = "" if a.family == "kind" else f"-{a.family}"
-        out = Path(a.out or f"bench/reports/robustness{fam}-seed{a.seed}-n{a.count}{'-' + solver if solver else ''}.json")
+        obj = "-" + "-".join(objectives) if objectives else ""
+        out = Path(a.out or f"bench/reports/robustness{fam}-seed{a.seed}-n{a.count}{'-' + solver if solver else ''}"
+                            f"{obj}.json")
         out.parent.mkdir(parents=True, exist_ok=True)
         if a.scheduler:
+            if objectives and len(objectives) > 1:
+                _say("rtplan.bench: error: --scheduler takes one --objective (run one study per objective)")
+                return 2
+            if objectives:
+                planner = dict(planner or {}, objective=objectives[0])
             try:
                 rep = robustness_on_dask(a.scheduler, out.with_suffix(".parquet"), count=a.count, seed=a.seed,
                                          budget_s=budget_s, planner=planner, progress=sys.stderr.isatty(),
@@ -104,7 +155,7 @@ def main_bench(argv: list[str]) -> int:
                 return 1
         else:
             rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs, budget_s=budget_s, planner=planner,
-                             family=a.family)
+                             family=a.family, objectives=objectives)
         out.write_text(json.dumps(rep, indent=1))
         s = {k: v for k, v in rep.items() if k != "runs"}
         if s["ok_share"] is None:
@@ -117,7 +168,7 @@ def main_bench(argv: list[str]) -> int:
             _say(line)
         return 0
     from .harness import load_case, run_bench
-    from .report import render, status_rows
+    from .report import STATUS_LEFT, objective_rows, render, replan_rows, status_rows
     from .verifier import default_verifier
     from rtplan.scenario import ScenarioError
     gb = None
@@ -137,19 +188,38 @@ def main_bench(argv: list[str]) -> int:
         _say(f"rtplan.bench: error: {e}")
         return 2
     found = default_verifier()
-    rep = run_bench(cases, repeat=1 if a.quick else a.repeat, quick=a.quick, skip_phase=a.skip_phase,
-                    label=a.label, geekbench=gb, jit=not (a.no_jit or a.quick), solvers=a.solver,
-                    budget_s=a.budget_s, verifier=str(found) if found else None)
-    out = Path(a.out) if a.out else Path("bench/reports") / f"{rep['label']}-{rep['created'][:19].replace(':', '')}.json"
+    verifier = str(found) if found else None
+    if verifier is None:
+        _say("rtplan.bench: the independent verifier (../shared/tools/verify_plan.py) is absent: no plan is "
+             "checked by it")
+    if a.replan:
+        from .replanning import OFFSET, run_replan_bench
+        rep = run_replan_bench(cases, repeat=1 if a.quick else a.repeat, quick=a.quick, label=a.label, geekbench=gb,
+                               jit=not (a.no_jit or a.quick), at=a.at, offset=tuple(a.offset or OFFSET),
+                               budget_s=a.budget_s, verifier=verifier, objectives=objectives)
+    else:
+        rep = run_bench(cases, repeat=1 if a.quick else a.repeat, quick=a.quick, skip_phase=a.skip_phase,
+                        label=a.label, geekbench=gb, jit=not (a.no_jit or a.quick), solvers=a.solver,
+                        budget_s=a.budget_s, verifier=verifier, objectives=objectives)
+    kind = "-replan" if a.replan else ""
+    out = Path(a.out) if a.out else (Path("bench/reports")
+                                     / f"{rep['label']}{kind}-{rep['created'][:19].replace(':', '')}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(rep, indent=1))
-    print(render(*status_rows(rep), left=(0, 6)))
+    if a.replan:
+        print(render(*replan_rows(rep), left=(0, 1, 2, 6, 11, 12)))
+    else:
+        print(render(*status_rows(rep), left=STATUS_LEFT))
+        if objectives and len(objectives) > 1:
+            print()
+            print(render(*objective_rows(rep), left=(0, 1, 2, 3, 4)))
     _say(f"bench: report -> {out}")
     return 0
 
 
 def main_compare(argv: list[str]) -> int:
-    from .report import ReportError, backend_rows, compare_rows, load, mismatches, render, status_rows
+    from .report import (STATUS_LEFT, ReportError, backend_rows, compare_rows, load, mismatches, objective_rows,
+                         render, replan_rows, status_rows)
     ap = argparse.ArgumentParser(prog="python -m rtplan.bench compare", description="Compare bench reports.")
     ap.add_argument("reports", nargs="+")
     ap.add_argument("--case", default="paper_like")
@@ -158,6 +228,10 @@ def main_compare(argv: list[str]) -> int:
                     help="per case of each report: status, verdicts, median seconds and the reason of a non-ok status")
     ap.add_argument("--backends", action="store_true",
                     help="per case and phase, rtplan's SOLNP beside pysolnp (reports made with --solver solnp pysolnp)")
+    ap.add_argument("--objectives", action="store_true",
+                    help="per case of each report, the objectives side by side (reports made with --objective A B)")
+    ap.add_argument("--replans", action="store_true", help="the replans of each report (made with --replan)")
+    ap.add_argument("--objective", help="the comparison table's objective (default: each report's first)")
     ap.add_argument("--estimate", action="append", default=[], metavar="NAME=SCORE",
                     help="project a machine with no report from its rtplan CPU score (labelled an estimate)")
     a = ap.parse_args(argv)
@@ -172,13 +246,21 @@ def main_compare(argv: list[str]) -> int:
         return 2
     if a.statuses:
         for r in reps:
-            print(render(*status_rows(r), markdown=a.markdown, left=(0, 6)))
+            print(render(*status_rows(r), markdown=a.markdown, left=STATUS_LEFT))
+        return 0
+    if a.objectives:
+        for r in reps:
+            print(render(*objective_rows(r), markdown=a.markdown, left=(0, 1, 2, 3, 4)))
+        return 0
+    if a.replans:
+        for r in reps:
+            print(render(*replan_rows(r), markdown=a.markdown, left=(0, 1, 2, 6, 11, 12)))
         return 0
     if a.backends:
         for r in reps:
             print(render(*backend_rows(r), markdown=a.markdown))
         return 0
-    print(render(*compare_rows(reps, a.case, est), markdown=a.markdown))
+    print(render(*compare_rows(reps, a.case, est, a.objective), markdown=a.markdown))
     for note in mismatches(reps, a.case):
         _say(f"note: {note}")
     return 0
