@@ -242,10 +242,6 @@ def _ocp(ctx: Context, n: int, T: float, *, truck_only: bool, segments: Segments
 
 
 TIME_SLACK = (0.5, 1.25)   # objective "time": T in [0.5 L / v_max, 1.25 T of the phase's warm start]
-STEER_WEIGHT = 1.0         # objective "time": of the smooth L1 norm of steering changes (Weights.steer).
-                           # Faster plans leave the L2 smoothness terms more room to wiggle; on the
-                           # paper-like case with max_accel 0.5 it took the cumulative steering change
-                           # from 3.84 to 3.16 rad and T from 24.2 to 22.9 s (w 3: 2.85 rad, 23.1 s)
 
 
 def _time_terms(ctx: Context, T: float, weights: Weights) -> dict:
@@ -257,7 +253,12 @@ def _time_terms(ctx: Context, T: float, weights: Weights) -> dict:
     v = ctx.scenario.vehicle
     fastest = max(v.max_speed, reverse_speed(v))
     lo = TIME_SLACK[0] * ctx.path.length / fastest
-    return {"weights": replace(weights, time=ctx.settings.time_weight, steer=STEER_WEIGHT), "free_time": True,
+    # the steering's L1 norm (Weights.steer): faster plans leave the L2 smoothness terms more room
+    # to wiggle.  Paper-like case with max_accel 0.5: 3.84 rad and 24.2 s without it, 3.35 rad and
+    # 23.1 s at steer_weight 1, 2.93 rad and 23.4 s at 3 (the default; semi_trailer_forward: 6.4,
+    # 4.1, 2.6 rad)
+    return {"weights": replace(weights, time=ctx.settings.time_weight, steer=ctx.settings.steer_weight),
+            "free_time": True,
             "T_bounds": (min(lo, 0.5 * T), TIME_SLACK[1] * T), "T_sub": TIME_SLACK[1] * T}
 
 

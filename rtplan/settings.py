@@ -66,6 +66,7 @@ class Settings:
     q_inf: float = 100.0
     objective: str = "time"          # "time": T free from Phase 3 on, weighted; "paper": T from Phase 2
     time_weight: float = 4.0         # weight of T [1/s] in Phases 3-6 under objective "time"
+    steer_weight: float = 3.0        # weight of the steering changes' L1 norm [1/rad] under objective "time"
     budget_s: float = 300.0          # wall-clock budget of the whole run
     search_expansions: int = 20_000  # work bound of Phase 1's search over the whole vehicle (expansions)
     search_budget_s: float | None = None   # optional wall-clock cap of that search (past it the run fails)
@@ -86,7 +87,7 @@ class Settings:
 _RANGES = {  # key: (lowest, highest) accepted value
     "kg": (0.5, 20.0), "path_margin": (0.0, 5.0), "nodes": (4, 200), "truck_margin": (0.0, 3.0),
     "goal_margin": (0.0, 1.0), "W1": (0.0, 1e3), "W2": (1e-3, 1e3), "q_inf": (1e-3, 1e9), "budget_s": (1e-3, 1e6), "search_budget_s": (1e-3, 1e5),
-    "search_expansions": (100, 5_000_000), "time_weight": (0.0, 1e3),
+    "search_expansions": (100, 5_000_000), "time_weight": (0.0, 1e3), "steer_weight": (0.0, 1e3),
     "max_major_iter": (1, 10_000), "max_minor_iter": (1, 10_000), "delta": (1e-12, 1.0), "tolerance": (1e-14, 1.0),
 }
 _LISTS = {"refine_nodes": (int, 4, 400), "margins": (float, 0.0, 3.0)}
