@@ -407,7 +407,7 @@ _LIMIT_HELP = {
     "max_scenario_bytes": "largest scenario (as compact JSON)",
     "max_obstacles": "most obstacles in a scenario",
     "max_nodes": "most NLP nodes (planner.nodes and each planner.refine_nodes)",
-    "max_grid_nodes": "largest Phase 1 grid (workspace area x planner.kg^2)",
+    "max_grid_nodes": "largest Phase 1 grid (workspace area x planner.kg^2) and hybrid A* map (at 0.25 m)",
     "max_dense_samples": "most dense-check samples (plan duration / 0.01 s)",
     "max_dense_tests": "most dense-check polygon tests (samples x bodies x obstacles)",
     "max_budget_s": "largest budget_s a request may ask for [s]",

@@ -82,8 +82,8 @@ class Limits:
     """What one request or connection may use; every field is a `rtplan serve --option`.
 
     Defaults fit a Raspberry Pi 4 with 2 GB beside the vehicle's control software (the unit caps
-    the service at MemoryMax=1G): measured on x86, the warmed-up service holds ~200 MB, Phase 1
-    needs ~310 bytes per grid node (1 M nodes: +310 MB, 6 s here; a Pi 4 is perhaps 4x slower), the
+    the service at MemoryMax=1G): measured on x86, the warmed-up service holds ~230 MB (VmHWM at
+    READY), Phase 1 needs ~310 bytes per grid node (1 M nodes: +310 MB, 6 s here; a Pi 4 is perhaps 4x slower), the
     dense check ~2 us per body/obstacle polygon test, in batches of flat memory."""
 
     max_clients: int = 16               # connections at once
@@ -93,13 +93,13 @@ class Limits:
     max_scenario_bytes: int = 256 << 10  # the scenario as compact JSON
     max_obstacles: int = 100
     max_nodes: int = 160                # planner.nodes and each planner.refine_nodes (NLP size)
-    max_grid_nodes: int = 1_000_000     # Phase 1 grid: workspace area x kg^2
+    max_grid_nodes: int = 1_000_000     # Phase 1 grid (area x kg^2) and the search's 0.25 m maps
     max_dense_samples: int = 100_000    # dense-check samples (plan duration / 0.01 s)
     max_dense_tests: int = 10_000_000   # samples x bodies x obstacles polygon tests
     max_budget_s: float = 600.0         # a request's budget_s (one client: max_pending x this at most)
     max_pending: int = 2                # requests queued or running per connection
     max_request_mb: float = 700.0       # a request's memory estimate (rtplan.resources), above the
-                                        # warmed-up service's ~260 MB: 260 + 700 + 64 spare = MemoryMax=1G
+                                        # warmed-up service's ~230 MB: 230 + 700 leaves ~90 MB of MemoryMax=1G
     stall_s: float = 60.0               # planner silent this long = stuck: watchdog pings stop
 
     @classmethod
