@@ -1,10 +1,11 @@
 """rtplan.bench: machine facts from sample /proc trees, the report schema, the compare table."""
 import copy
 import json
+import re
 
 import pytest
 
-from conftest import HERE
+from conftest import HERE, REPO, require_verifier
 from rtplan.bench import report
 from rtplan.bench.__main__ import main as bench_main
 from rtplan.bench.machine import cpu_facts, memory_gib, os_name
@@ -143,3 +144,104 @@ def test_quick_bench_runs_both_backends_side_by_side(tmp_path):
     ours, ref = by["full"]["total_seconds"]["median"], by["full-pysolnp"]["total_seconds"]["median"]
     assert total[2] == f"{ours:.2f}" and total[6] == f"{ref:.2f}" and total[-1] == f"{ref / ours:.1f}x"
     assert [r[1] for r in rows][:5] == ["1", "2", "3", "4", "5"]
+
+
+# --- issue 20: driving figures beside planning time, objectives side by side; issue 21: --replan
+TINY = REPO / "rtplan" / "data" / "tiny.toml"
+QUICK_SETTINGS = dict(nodes=12, refine_nodes=(16,), kg=2)          # what --quick plans with
+
+
+def test_quick_bench_plans_each_objective_side_by_side_with_what_each_plan_drives(tmp_path, capsys):
+    """`--objective time paper` on the tiny case: one record per objective, the runs alternating,
+    each record's plan figures those of the same plan made directly (the planner is
+    deterministic), the minimum-time plan driving faster, and the comparison in the tables."""
+    from rtplan import runner
+    from rtplan.scenario import load_scenario
+    from rtplan.settings import Settings
+    out = tmp_path / "r.json"
+    assert bench_main(["--quick", "--cases", str(TINY), "--objective", "time", "paper", "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    doc = report.load(out)
+    assert doc["settings"]["objectives"] == ["time", "paper"]
+    by = {c["objective"]: c for c in doc["cases"]}
+    assert [c["objective"] for c in doc["cases"]] == ["time", "paper"]
+    order = [m.groups() for m in re.finditer(r"^bench tiny \[\w+, (\w+)\] ([^:]+):", cap.err, re.M)]
+    assert order == [("time", "warm-up"), ("paper", "warm-up"), ("time", "run 1/1"), ("paper", "run 1/1")]
+    sc = load_scenario(TINY)
+    for obj, c in by.items():
+        assert c["planner_settings"]["objective"] == obj and c["status"] == "ok"
+        assert set(c["plan"]) == set(report.DRIVING_KEYS)
+        ref = runner.plan(sc, Settings(**QUICK_SETTINGS, objective=obj))
+        m = runner.metrics(ref)
+        assert c["plan"]["driving_time_s"] == pytest.approx(float(ref.trajectory.t[-1]))
+        for k in ("distance_m", "cumulative_steer_change_rad", "cusps", "max_accel_mps2"):
+            assert c["plan"][k] == pytest.approx(m[k]), k
+        assert c["plan"]["objective"] == obj
+    assert by["time"]["plan"]["driving_time_s"] < 0.8 * by["paper"]["plan"]["driving_time_s"]
+    s = doc["by_objective"]
+    for obj in ("time", "paper"):
+        assert (s[obj]["cases"], s[obj]["ok"], s[obj]["common_cases"]) == (1, 1, 1)
+        assert s[obj]["median_driving_time_s"] == by[obj]["plan"]["driving_time_s"]
+        assert s[obj]["median_planning_s"] == by[obj]["total_seconds"]["median"]
+    header, rows = report.status_rows(doc)
+    col = {h: i for i, h in enumerate(header)}
+    for r in rows:
+        c = by[r[col["objective"]]]
+        assert r[col["planning [s]"]] == f"{c['total_seconds']['median']:.2f}"
+        assert r[col["driving [s]"]] == f"{c['plan']['driving_time_s']:.1f}"
+        assert r[col["distance [m]"]] == f"{c['plan']['distance_m']:.1f}"
+        assert r[col["cusps"]] == f"{c['plan']['cusps']}"
+    header, rows = report.objective_rows(doc)
+    assert header[-2:] == ["planning / paper", "driving / paper"]
+    t_row = next(r for r in rows if r[0] == "tiny" and r[2] == "time")
+    tp, pp = by["time"]["total_seconds"]["median"], by["paper"]["total_seconds"]["median"]
+    assert t_row[-2] == f"{tp / pp:.2f}"
+    assert t_row[-1] == f"{by['time']['plan']['driving_time_s'] / by['paper']['plan']['driving_time_s']:.2f}"
+    assert [r[2] for r in rows if r[0].startswith("all")] == ["time", "paper"]
+    assert "planning / paper" in cap.out and "driving [s]" in cap.out          # both tables printed
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--objective", "fast"], "--objective: must be one of 'time', 'paper', got 'fast'"),
+    (["--objective", "time", "time"], "--objective: names an objective twice"),
+    (["--replan", "--at", "1.5"], "--at must be a share of the plan's duration in [0, 1)"),
+    (["--at", "0.5"], "--at and --offset go with --replan"),
+    (["--replan", "--offset", "0", "nan", "0"], "--offset must be three finite numbers"),
+    (["--replan", "--skip-phase", "4"], "--replan takes no --robustness, --skip-phase or --solver"),
+])
+def test_bad_bench_options_are_one_line_errors(argv, message, capsys):
+    assert bench_main(argv + ["--cases", str(TINY)]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == f"rtplan.bench: error: {message}"
+
+
+def test_quick_replan_bench_times_the_replan_beside_the_full_plan(tmp_path, capsys):
+    """`--replan` on the tiny case and on a copy named paper_reverse_bay: each is planned, then
+    replanned from 40 % (the reverse bay: 50 %) of its duration; the report has both planning
+    times, their ratio, warm_started, and the shared verifier's verdict on the replan."""
+    bay = tmp_path / "paper_reverse_bay.toml"
+    bay.write_text(TINY.read_text())
+    out = tmp_path / "r.json"
+    assert bench_main(["--quick", "--replan", "--cases", str(TINY), str(bay), "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    doc = report.load(out)
+    assert doc["cases"] == [] and doc["settings"]["replan"] is True
+    reps = {r["name"]: r for r in doc["replans"]}
+    assert set(reps) == {"tiny", "paper_reverse_bay"}
+    for name, share in (("tiny", 0.4), ("paper_reverse_bay", 0.5)):
+        r = reps[name]
+        f, p = r["full"], r["replan"]
+        assert r["at_share"] == share and r["offset"] == [0.3, -0.2, 0.05]
+        assert f["status"] == "ok" and p["status"] == "ok", (f["message"], p["message"])
+        assert r["at_s"] == pytest.approx(share * f["plan"]["driving_time_s"])
+        assert isinstance(p["warm_started"], bool) and p["start_speed_mps"] > 0.1     # replanned moving
+        assert r["ratio"] == pytest.approx(p["total_seconds"]["median"] / f["total_seconds"]["median"], abs=1e-4)
+        assert set(p["plan"]) == set(report.DRIVING_KEYS) and p["evaluations"] > 0
+    header, rows = report.replan_rows(doc)
+    row = next(x for x in rows if x[0] == "tiny")
+    assert row[header.index("replan / full")] == f"{reps['tiny']['ratio']:.3f}"
+    assert row[header.index("replan [s]")] == f"{reps['tiny']['replan']['total_seconds']['median']:.3f}"
+    assert "replan / full" in cap.out
+    require_verifier()
+    for r in reps.values():
+        assert r["replan"]["independent_verifier"]["executable"], r["replan"]["independent_verifier"]

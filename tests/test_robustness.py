@@ -140,3 +140,51 @@ def test_random_yards_are_valid_and_start_clear(seed):
     assert runner.precheck(sc) is None, runner.precheck(sc)
     assert sc.vehicle.n_trailers == seed % 4 and len(sc.obstacles) >= 2
     assert random_scenario(seed, seed % 4) == doc          # seeded: the same yard every time
+
+
+def test_the_summary_compares_objectives_on_the_yards_ok_under_both():
+    """Issue 20: per objective the ok count, the verified count and the median driving time,
+    also over the yards ok under every objective only (like for like)."""
+    from rtplan.bench import robustness as rob
+    row = lambda seed, obj, status, drive, secs, **kw: dict(
+        {"seed": seed, "trailers": 0, "status": status, "message": "", "seconds": secs, "objective": obj,
+         "driving_time_s": drive, "distance_m": 10.0 + seed, "cumulative_steer_change_rad": 0.5, "cusps": seed},
+        **dict({"verified": True} if status == "ok" else {}, **kw))
+    rows = [row(0, "time", "ok", 20.0, 1.0), row(0, "paper", "ok", 50.0, 2.0),
+            row(1, "time", "failed", None, 9.0), row(1, "paper", "ok", 40.0, 3.0),
+            row(2, "time", "ok", 10.0, 1.5), row(2, "paper", "ok", 30.0, 1.0, verified=False)]
+    rep = rob.summarise(rows, len(rows), 0, True, family="kind", objectives=["time", "paper"])
+    t, p = rep["by_objective"]["time"], rep["by_objective"]["paper"]
+    assert (t["ok"], t["count"], t["verified"], t["rejected"]) == (2, 3, 2, 0)
+    assert (p["ok"], p["count"], p["verified"], p["rejected"]) == (3, 3, 2, 1)
+    assert t["median_driving_time_s"] == 15.0 and p["median_driving_time_s"] == 40.0
+    assert t["common_yards"] == p["common_yards"] == 2                       # seeds 0 and 2
+    assert t["median_driving_time_s_common"] == 15.0 and p["median_driving_time_s_common"] == 40.0
+    assert p["median_distance_m_common"] == 11.0 and p["median_cusps_common"] == 1.0
+    assert t["median_seconds"] == 1.5 and t["median_seconds_common"] == 1.25
+    assert t["by_family"]["kind"]["ok"] == 2
+    lines = rob.summary_lines(rep)
+    assert any(ln.startswith("robustness kind [objective time]: 2/3 ok (67%), 2/2 of ok verified")
+               and "median driving time 15.0 s" in ln for ln in lines)
+    assert any(ln.startswith("  [objective paper] on the 2 yards ok under every objective") and "driving time 40.0 s"
+               in ln for ln in lines)
+    assert "by_objective" not in rob.summarise([{k: v for k, v in r.items() if k != "objective"} for r in rows],
+                                               len(rows), 0, True)
+
+
+def test_quick_robustness_plans_each_yard_under_each_objective(tmp_path):
+    """`--robustness --objective time paper` on one kind yard (--quick): a row per objective, in
+    turn, each planned under it (the minimum-time plan drives faster), with its driving figures."""
+    from rtplan.bench.__main__ import main as bench
+    out = tmp_path / "rob.json"
+    assert bench(["--robustness", "--quick", "--count", "1", "--objective", "time", "paper", "--out", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["objectives"] == ["time", "paper"]
+    assert [(r["seed"], r["objective"]) for r in rep["runs"]] == [(0, "time"), (0, "paper")]
+    by = {r["objective"]: r for r in rep["runs"]}
+    assert all(r["status"] == "ok" for r in rep["runs"]), [r["message"] for r in rep["runs"]]
+    assert by["paper"]["plan_objective"] == "paper"
+    assert by["time"]["driving_time_s"] < 0.8 * by["paper"]["driving_time_s"]
+    for r in rep["runs"]:
+        assert {"distance_m", "cumulative_steer_change_rad", "cusps", "max_accel_mps2"} <= set(r)
+    assert rep["by_objective"]["time"]["ok"] == rep["by_objective"]["paper"]["ok"] == 1

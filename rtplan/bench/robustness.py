@@ -48,7 +48,7 @@ SMOKE = {"nodes": 6, "refine_nodes": [8], "kg": 2}
 def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, planner: dict | None = None,
             family: str = "kind", objective: str | None = None) -> dict:
     """Plan one yard (under `objective`, if given, over the planner table); its row."""
-    from rtplan.runner import plan, plan_document
+    from rtplan.runner import compile_kernels, plan, plan_document
     from rtplan.scenario import ScenarioError, parse_scenario
     doc, meta = yard(family, seed, n_trailers)
     if objective:
@@ -63,6 +63,7 @@ def run_one(seed: int, n_trailers: int, verifier: str | None, budget_s: float, p
     except ScenarioError as e:      # a generator bug, not a planning outcome: say so, keep going
         return {"seed": seed, "trailers": n_trailers, "status": "error", "message": f"invalid yard: {e}",
                 "seconds": 0.0, **meta}
+    compile_kernels()               # a worker's first yard must not pay for loading the kernels
     t0 = time.perf_counter()
     try:
         res = plan(sc, budget_s=budget_s)
@@ -220,11 +221,11 @@ def _line(label: str, f: dict) -> str:
 
 def summary_lines(rep: dict) -> list[str]:
     """The printed summary: one line per family, then its ok rate by trailer count (and slot, or
-    kind and vehicle); with objectives, then per objective one line per family and one comparing
-    the yards ok under every objective."""
+    kind and vehicle); with objectives (the rows of each family then mix them), the same per
+    objective: a line per family, and one over the yards ok under every objective."""
     out = []
     for fam, f in rep.get("by_family", {}).items():
-        out.append(_line(fam, f))
+        out.append(_line(fam + (" [all objectives]" if rep.get("by_objective") else ""), f))
         line = "  ok by trailers: " + ", ".join(f"{n}: {b['ok']}/{b['count']}" for n, b in f["by_trailers"].items()
                                               if b["count"])
         for key in ("by_slot", "by_kind", "by_vehicle"):
