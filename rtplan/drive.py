@@ -18,7 +18,9 @@ Disturbances (`Disturbances`, defaults of issue 21), the seed drawing the signs 
     x and y and `noise_angle` rad on every angle (1 sigma).
 `--obstacle-at T`: at time T a box (0.8 m deep, as wide as the widest body) appears on the plan's
 remaining path `obstacle_ahead_m` ahead of the vehicle's leading point (the truck's front
-driving forward, the last body's rear in reverse), moved further if it would touch the vehicle.
+driving forward, the last body's rear in reverse) along the current motion segment, moved further
+(or nearer, at the segment's end) so that it appears at least 0.5 m clear of the vehicle; none
+appears when there is no such place (`place_obstacle`).
 If it blocks the plan (a planned footprint from T on touches it), the closed loop calls the replan
 hook; without one (or while waiting for it) a safety stop brakes at `brake_decel` once the
 obstacle is within the braking distance v^2 / (2 brake_decel) + v dt + `stop_margin_m` of a body.
@@ -137,8 +139,10 @@ def lead_point(S: np.ndarray, v, forward: bool) -> np.ndarray:
 
 
 def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.ndarray, ahead: float) -> np.ndarray | None:
-    """Vertices (4, 2) of the box that appears ahead on the plan's remaining path at plan time tau,
-    or None when the plan has no motion left."""
+    """Vertices (4, 2) of the box that appears on the plan's remaining path at plan time tau: on the
+    path of the leading point of the current motion segment, `ahead` metres on (or as near to that
+    as it can be while 0.5 m clear of the vehicle), across the path, 0.8 m deep and as wide as the
+    widest body; None when the plan has no motion left or no such place."""
     v = scenario.vehicle
     k0 = int(round(ref.index_at(tau)))
     moving = np.flatnonzero(np.abs(ref.u1[k0:]) > 1e-3)
@@ -153,7 +157,8 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(L, axis=0).T))])
     body = shapely.union_all(list(_polygons(scenario, state[None])[0]))
     wmax = float(np.max(v.width))
-    for dist in np.arange(ahead, ahead + 30.0, 0.5):
+    clear_of = 0.5                        # the box appears at least this far from every body
+    for dist in np.concatenate([np.arange(ahead, max(s[-1], ahead) + 0.5, 0.5), np.arange(ahead - 0.5, -0.01, -0.5)]):
         j = min(int(np.searchsorted(s, dist)), len(s) - 1)
         c = L[j]
         jb, ja = max(j - 1, 0), min(j + 1, len(s) - 1)
@@ -164,9 +169,9 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
         n = np.array([-e[1], e[0]])
         box = np.array([c - 0.4 * e - wmax / 2 * n, c + 0.4 * e - wmax / 2 * n, c + 0.4 * e + wmax / 2 * n,
                         c - 0.4 * e + wmax / 2 * n])
-        if shapely.Polygon(box).distance(body) > 0.5 or j == len(s) - 1:
+        if shapely.Polygon(box).distance(body) > clear_of:
             return box
-    return box
+    return None
 
 
 def _polygons(scenario: Scenario, states: np.ndarray) -> np.ndarray:

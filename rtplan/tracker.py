@@ -1,46 +1,57 @@
 """A feedback law that follows a plan: time-varying discrete LQR on the model linearised along it.
 
-The plan gives states and controls at its nodes (u1 speed and u2 steering command, both first-order
-hold between nodes).  `Reference.from_plan` turns it into a reference on a fixed grid of
-`dt` seconds (the control period, 0.05 s by default):
-
-    x_ref(t_k)   the plan's controls re-simulated from its first node (the planner's model,
-                 `kernels.simulate_at`), so the reference is a motion of the model;
-    u1_ref(t_k), u2_ref(t_k) the plan's controls at the grid times.
+Reference.  The plan gives states and controls at its nodes (u1 speed and u2 steering command, both
+first-order hold between nodes).  `Reference.from_plan` puts it on a grid of `dt` seconds (the
+control period, 0.05 s): x_ref(t_k) is the plan's controls re-simulated from its first node by the
+planner's model (`kernels.simulate_at`), so the reference is a motion of the model, and
+u1_ref(t_k), u2_ref(t_k) are the plan's controls there.  `segments` numbers the motion segments
+between cusps (sign changes of the speed).
 
 Linearisation.  One control period is the step map x_{k+1} = F_k(x_k, v) of the model (state
-[x, y, steer, heading, articulation_1..N], `kernels.model`) under the reference speed (linear over
-the period) and a steering command v held constant over it (the controller's zero-order hold),
-integrated by RK4 (4 sub-steps).  A_k = dF_k/dx and B_k = dF_k/dv are central finite differences
-of F_k at (x_ref(t_k), u2_ref(t_k)), computed for all k at once by a NumPy twin of the model
-(`rhs_batch`).
+[x, y, steer, heading, articulation_1..N], `kernels.model`, here its NumPy twin `rhs_batch`) under
+the reference speed (linear over the period) and a steering command v held over it (the
+controller's zero-order hold), integrated by RK4 with 4 sub-steps.  A_k = dF_k/dx and
+B_k = dF_k/dv are central differences at (x_ref(t_k), u2_ref(t_k)), all k at once.
 
-Gains.  The error e = x - x_ref is weighted in the reference's own frame: with the rotation T_k that
-maps (dx, dy) to (along-track, lateral) at heading theta_ref(t_k),
-    Q_k = T_k' diag(q_along, q_lat, q_steer, q_heading, q_art, ..., q_art) T_k,   R = r,
-q_along ~ 0 (the steering cannot, and need not, correct the along-track error: the speed does).
+Gains.  The cost weights the lateral error of every axle point R_i (across its reference body's
+heading; L_ik = n_ik' dR_i/dx), R0's along-track error lightly (the speed loop handles it), and the
+steering, heading and articulation errors:
+    Q_k = w_lat sum_i L_ik' L_ik + w_along T_k' T_k + diag(0, 0, w_steer, w_heading, w_art, ...),
+    R = w_command  (`Weights`, Bryson's rule).
 The backward Riccati recursion over the grid, once per plan,
     P_m = Q_m,   S_k = R + B_k' P_{k+1} B_k,   K_k = S_k^-1 B_k' P_{k+1} A_k,
     P_k = Q_k + A_k' P_{k+1} (A_k - B_k K_k),
-gives the steering law  u2 = u2_ref + K_k (x_ref - x)  (clipped to max_steer).  Reversing with
-trailers is open-loop unstable (the articulations diverge); the recursion sees that in A_k and the
-gains on the articulation errors stabilise it (`tests/test_tracker.py`: a straight reverse with two
-trailers, whose articulation offset decays in closed loop and grows in open loop).
+gives the steering law  u2 = u2_ref + K_k (x_ref - x), clipped to max_steer.  Reversing with
+trailers is open-loop unstable (the one-period map's articulation block has an eigenvalue
+outside the unit circle); the gains make A_k - B_k K_k stable, and on a straight reverse with two
+trailers an articulation offset decays under the law and grows without it (tests/test_tracker.py).
 
-Scheduling.  The lateral law is scheduled by the path parameter, not the clock: the reference point
-is the nearest point of the reference R0 path to the measured R0 (projection onto the polyline,
-interpolated between grid points), searched within the current motion segment (between cusps)
-and within `window_s` seconds of the plan time, so that a speed error does not turn into a
-lateral one.  The speed follows the plan's u1 at the plan's time with a correction on the
-along-track error to the reference point at that time,
-    u1 = u1_ref(t) - k_s e_along(t),     e_along = (p - p_ref(t)) . (cos theta_ref, sin theta_ref),
-(the same sign rule forward and in reverse), so speed errors do not accumulate either; after the
-plan's end the reference holds its last point and the vehicle stops once |e_along| < stop_tol.
+Scheduling.  The steering law is scheduled by the path parameter: the reference point is the
+nearest point of the reference R0 path to the estimated R0 (projection onto the polyline,
+interpolated between grid points), searched within the motion segment of the plan time and
+within `window_s` of it, so that a speed error does not become a lateral one.  The plan time tau
+is the tracker's own: it advances by scale * dt per period (below).  The speed follows the plan's
+u1 at tau with a correction on the along-track error to the reference point at tau,
+    u1 = scale u1_ref(tau) / g - k_s e_along,   e_along = (p - p_ref(tau)) . (cos th_ref, sin th_ref)
+(the same sign rule forward and in reverse), where g, the vehicle's speed per speed commanded, is
+adapted as g' = k_adapt dir e_along while the plan moves (so a 10 % slow vehicle does not lag
+20 cm); after the plan's end the vehicle creeps on to the plan's end point and stops there.
 
-What we changed from the textbook law: the weights are in path coordinates (no weight on the
-along-track error, which the speed loop handles), the gains are interpolated at the projected path
-parameter, and at a cusp (speed zero) the linearisation has B_k ~ 0 for the path states, so the
-law only holds the steering there.
+What we added to the textbook law, each because a measured drive failed without it:
+  - an observer: the estimate is the model's one-period prediction under the last command, moved
+    towards the measurement by `blend` (0.3): on the noisy measurement itself the command jumped
+    by several tenths of a radian from one period to the next (paper_reverse_bay);
+  - servo model following: the command adds a PI on (model servo angle - measured steering), the
+    model servo being driven by the law's commands: it removes a steering bias and makes a servo
+    30 % slower than the model's behave like it;
+  - a speed scale (the plan time runs at `scale` <= 1): 1 / (1 + lag^2 + demand^2), with lag the
+    servo's error against the model servo and demand the distance from the steering angle to the
+    steering wanted, each past a dead band, rising at most `scale_rate` per second: a servo's lag
+    is a distance, shorter when slower (the semi-trailer reversing at 2.5 m/s diverged without it;
+    scaling on the tracking error instead slowed the reversing two-trailer truck so much that it
+    ran out of time);
+  - with a goal test (`goal_margin`), the vehicle stops in the plan's last `goal_window` seconds
+    as soon as its estimate is `goal_min` inside the goal: the plans end a few centimetres inside.
 """
 from __future__ import annotations
 
@@ -270,37 +281,35 @@ class Reference:
 
 @dataclass
 class Tracker:
-    """The feedback law on a `Reference`; `control(state, tau)` -> (u1, u2) at plan time tau, called
-    once per control period `ref.t[1] - ref.t[0]` (see the module docstring)."""
+    """The feedback law on a `Reference` (the module docstring): `control(measured_state)` ->
+    (u1, u2), called once per control period `ref.t[1] - ref.t[0]`; it keeps its own plan time
+    `tau`, its state estimate and its servo model between calls."""
 
     ref: Reference
     d0: float                 # the vehicle's model: wheelbase,
     a: np.ndarray             # hitch offsets and trailer lengths,
     d: np.ndarray
-    tau_model: float          # the model's servo time constant [s]
+    tau_model: float          # and servo time constant [s]
+    blend: float = 0.3        # observer: weight of the measurement against the model's prediction
     k_s: float = 2.0          # along-track gain [1/s]
     k_adapt: float = 1.0      # adaptation rate of speed_gain [1/(m s)]
-    speed_gain: float = 1.0   # estimated true speed / commanded speed
-    creep: float = 0.05       # least speed after the plan's end, until the end point is passed [m/s]
+    speed_gain: float = 1.0   # estimated true speed per commanded speed
+    k_p: float = 1.0          # servo model following: proportional gain
+    k_i: float = 1.0          # and integral gain [1/s]
+    slow_lag: float = 0.05    # speed scale 1 / (1 + lag^2 + demand^2): lag = (|servo model - steer|
+    slow_lag_scale: float = 0.1        # - slow_lag)+ / slow_lag_scale,
+    slow_demand: float = 0.2           # demand = (|u2 wanted - steer| - slow_demand)+ / slow_demand_scale
+    slow_demand_scale: float = 0.2
+    min_scale: float = 0.3    # the scale's floor
+    scale_rate: float = 0.5   # and how fast it may rise [1/s]
+    creep: float = 0.05       # least speed after the plan's end, until the end point is reached [m/s]
     overshoot: float = 0.0    # how far past the plan's end point (along its last direction) to stop [m]
     goal_margin: Callable[[np.ndarray], float] | None = None   # state -> how far inside the goal [m]
-    goal_min: float = 0.03    # stop once goal_margin(estimate) >= this ...
+    goal_min: float = 0.03    # stop once goal_margin(estimate) >= goal_min ...
     goal_window: float = 0.5  # ... in the plan's last goal_window seconds or after its end
-    max_overshoot: float = 0.0
-    k_p: float = 1.0          # steering servo model-following: proportional gain
-    k_i: float = 1.0          # and integral gain [1/s]
-    slow_lag: float = 0.05    # the speed is scaled by 1 / (1 + lag^2 + over^2), lag = (|model servo -
-    slow_lag_scale: float = 0.1   # steer| - slow_lag)+ / slow_lag_scale, over = (error - slow_from)+ / slow_error,
-    slow_demand: float = 0.2      # demand = (|u2 - steer| - slow_demand)+ / slow_demand_scale
-    slow_demand_scale: float = 0.2
-    slow_from: float = 100.0
-    slow_error: float = 0.3
-    min_scale: float = 0.3    # but not below min_scale
-    scale_rate: float = 0.5   # and rises at most this fast [1/s]
-    window_s: float = 3.0
-    blend: float = 0.3        # observer: weight of the measurement against the model's prediction
+    window_s: float = 3.0     # the projection's search window [s of plan time]
     tau: float = 0.0          # plan time: advances by scale * period per call
-    done: bool = False
+    done: bool = False        # stopped at the end
     scale: float = 1.0
     error: float = 0.0        # the worst axle point's distance from its reference (last call) [m]
     _xhat: np.ndarray | None = None
@@ -316,25 +325,24 @@ class Tracker:
         h = float(r.t[1] - r.t[0])
         tau = self.tau
         x = self.observe(x) if self.blend < 1.0 else np.asarray(x, float)
-        # steering: LQR at the projected path parameter
+        # steering: the LQR at the projected path parameter
         lam = r.project(x[:2], tau, self.window_s)
         xr, u2r, g = r.at(lam)
         e = xr - x
         e[3:] = wrap(e[3:])
         self.error = body_error(x, xr, self.a, self.d)
         want = float(np.clip(u2r + g @ e, -r.max_steer, r.max_steer))
-        # slow down while the true servo lags far behind the model's (the servo's lag is a
-        # distance: shorter when slower) or the error is large
         # the model's servo under the commands so far, which the true servo is driven to follow
         if self._servo is None:
             self._servo = float(x[2])
         else:
             self._servo = self._last + (self._servo - self._last) * math.exp(-h / self.tau_model)
         err = self._servo - float(x[2])
+        # slow down while the true servo lags the model's or the steering wanted is far from the
+        # steering angle (a servo's lag is a distance: shorter when slower)
         lag = max(abs(err) - self.slow_lag, 0.0) / self.slow_lag_scale
         demand = max(abs(want - float(x[2])) - self.slow_demand, 0.0) / self.slow_demand_scale
-        over = max(self.error - self.slow_from, 0.0) / self.slow_error
-        want_scale = max(self.min_scale, 1.0 / (1.0 + lag ** 2 + demand ** 2 + over ** 2))
+        want_scale = max(self.min_scale, 1.0 / (1.0 + lag ** 2 + demand ** 2))
         self.scale = min(want_scale, self.scale + self.scale_rate * h)
         # speed: the plan's, scaled, with the along-track correction at the plan time
         xt, _, _ = r.at(r.index_at(tau))
@@ -346,15 +354,13 @@ class Tracker:
             # the speed the vehicle makes per speed commanded, adapted on the along-track error
             self.speed_gain = float(np.clip(self.speed_gain + self.k_adapt * self._dir * e_along * h, 0.7, 1.3))
         u1 = self.scale * u1r / self.speed_gain - self.k_s * e_along
-        in_goal = (self.goal_margin is not None and tau >= r.duration - self.goal_window
-                   and self.goal_margin(x) >= self.goal_min)
-        if in_goal:
+        if (self.goal_margin is not None and tau >= r.duration - self.goal_window
+                and self.goal_margin(x) >= self.goal_min):
             self.done = True                      # the plan's last moments: stop once inside the goal
         elif tau >= r.duration:
-            # after the plan's end: on to the end point (past it by `overshoot`, or with a goal test
-            # by up to `max_overshoot` while the vehicle is not inside the goal) at least at creep
+            # after the plan's end: on to its end point (and `overshoot` past it) at least at creep
             # speed, then stop
-            togo = -self._dir * e_along + (self.overshoot if self.goal_margin is None else self.max_overshoot)
+            togo = -self._dir * e_along + self.overshoot
             if togo <= 0.0 or self._dir == 0.0:
                 self.done = True
             else:
