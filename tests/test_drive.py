@@ -120,8 +120,9 @@ def test_contact_against_shapely(case):
     s = sc.start.astype(float)
     truck = shapely.box(s[0] - 0.5, s[1] - 0.8, s[0] + 2.6, s[1] + 0.8)     # formats.md: R0 - rear .. R0 + d0 + front
     near = [[42.7, 9.0], [44.0, 9.0], [44.0, 11.0], [42.7, 11.0]]          # 0.1 m ahead of the truck's front
-    hit = [[42.5, 9.0], [44.0, 9.0], [44.0, 11.0], [42.5, 11.0]]            # touching it
-    for obst, contact in ((near, False), (hit, True)):
+    into = [[42.5, 9.0], [44.0, 9.0], [44.0, 11.0], [42.5, 11.0]]           # overlapping it
+    touch = [[42.6, 9.0], [44.0, 9.0], [44.0, 11.0], [42.6, 11.0]]          # touching it: a contact too
+    for obst, contact in ((near, False), (into, True), (touch, True)):
         sc2 = parse_scenario(scenario_doc([obst]))
         c, clear, _ = D.contacts(sc2, np.array([0.0]), s[None], [])
         assert c is contact
