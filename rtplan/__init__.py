@@ -1,7 +1,7 @@
 """rtplan: optimisation-based parking planner for a truck with 0-3 trailers.
 
-The Python API (see the README and `rtplan.api`): `load_scenario`, `plan`, `plan_document`,
-`read_plan`.  They are loaded on first use, so `import rtplan` stays light.
+The Python API (see the README and `rtplan.api`): `load_scenario`, `plan`, `replan`,
+`plan_document`, `read_plan`.  They are loaded on first use, so `import rtplan` stays light.
 """
 import os
 import sys
@@ -39,7 +39,7 @@ def _numba_cache_dir() -> None:
 
 _numba_cache_dir()
 
-_API = ("load_scenario", "plan", "plan_document", "read_plan", "Scenario", "ScenarioError", "PlanData")
+_API = ("load_scenario", "plan", "replan", "plan_document", "read_plan", "Scenario", "ScenarioError", "PlanData")
 __all__ = list(_API)
 
 

@@ -1,4 +1,5 @@
-"""The Python API: `rtplan.load_scenario`, `rtplan.plan`, `rtplan.plan_document`, `rtplan.read_plan`.
+"""The Python API: `rtplan.load_scenario`, `rtplan.plan`, `rtplan.replan`, `rtplan.plan_document`,
+`rtplan.read_plan`.
 
     import rtplan
     sc = rtplan.load_scenario("examples/paper_like.toml")
@@ -22,7 +23,7 @@ from typing import Any, Callable, Mapping
 from .planfile import PlanData, read_plan as _read_plan
 from .scenario import Scenario, ScenarioError, parse_scenario, read_document
 
-__all__ = ["load_scenario", "plan", "plan_document", "read_plan", "Scenario", "ScenarioError", "PlanData"]
+__all__ = ["load_scenario", "plan", "replan", "plan_document", "read_plan", "Scenario", "ScenarioError", "PlanData"]
 
 
 def load_scenario(source: str | Path | Mapping[str, Any]) -> Scenario:
@@ -99,6 +100,48 @@ def plan(scenario: Scenario | str | Path | Mapping[str, Any], *, planner: Mappin
             warnings.simplefilter("ignore")        # the file's own warnings were given when it loaded
             scenario = parse_scenario(doc)
     return run_plan(scenario, budget_s=budget_s, progress=progress, cancel=cancel)
+
+
+def replan(scenario: Scenario | str | Path | Mapping[str, Any], plan: PlanData | str | Path | Mapping[str, Any],
+           at: float, *, offset: tuple[float, float, float] = (0.0, 0.0, 0.0), obstacles=(),
+           budget_s: float | None = None, progress: Callable[[dict], None] | None = None,
+           cancel: threading.Event | None = None):
+    """Plan again from where the vehicle is: `at` seconds into `plan`, displaced by `offset`.
+
+    Parameters
+    ----------
+    scenario:
+        The scenario `plan` was made for (a `Scenario`, a file or a document).
+    plan:
+        The plan being driven (`PlanData`, a plan file or its document).
+    at:
+        Seconds into `plan`: the state there (re-simulated from its controls) and its speed are
+        the new start.
+    offset:
+        (dx, dy, dheading) in the world frame: dx, dy move R0, dheading turns the whole vehicle
+        about R0 (steering and articulations unchanged): where the vehicle really is.
+    obstacles:
+        Obstacles that appeared since, each a list of vertices [[x, y], ...].
+    budget_s, progress, cancel:
+        As for `plan`.
+
+    Returns
+    -------
+    rtplan.runner.PlanResult
+        As `plan`'s, for the moving scenario (``result.scenario``, whose ``source`` is the
+        document to verify the new plan against); ``warm_started`` says whether the plan came
+        from the old plan's remainder (True) or from scratch after that was rejected (False).
+    """
+    from .planfile import plan_data
+    from .replan import replan as run_replan
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    if isinstance(plan, Mapping):
+        plan = plan_data(dict(plan))
+    elif not isinstance(plan, PlanData):
+        plan = _read_plan(plan)
+    return run_replan(scenario, plan, at, offset=offset, obstacles=obstacles, budget_s=budget_s, progress=progress,
+                      cancel=cancel)
 
 
 def plan_document(result) -> dict[str, Any]:

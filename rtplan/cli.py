@@ -65,7 +65,11 @@ def _settings(sc, backend: str | None = None):
 def format_progress(rec: dict) -> str:
     if rec.get("name") == "dense check":
         return f"phase 6 dense check: {'passed' if rec['passed'] else 'rejected'}"
-    if "seconds" not in rec:               # e.g. {"phase": 0, "name": "compiling kernels, first run only"}
+    if rec.get("phase") == 0:              # the kernels' first compile, outside the budget
+        if rec.get("starting") or "seconds" not in rec:
+            return f"{rec.get('name', 'compiling kernels')} ..."
+        return f"kernels compiled in {rec['seconds']:.2f} s (not counted in the budget)"
+    if "seconds" not in rec:
         return f"phase {rec.get('phase')}: {rec.get('name', '')}".rstrip(": ")
     s = f"phase {rec['phase']} ({rec['name']}): {rec['seconds']:.2f} s"
     if "objective" in rec:
@@ -78,6 +82,10 @@ def format_progress(rec: dict) -> str:
         s += f", path {rec['length_m']:.2f} m, {rec['grid_nodes']} grid nodes"
         if "cusps" in rec:
             s += f", {rec['cusps']} cusps" + ("" if rec["reached"] else " (not reached: the search's best attempt)")
+    if "horizon_s" in rec:
+        s += f", T {rec['horizon_s']:.2f} s"
+    if rec.get("note"):
+        s += f" ({rec['note']})"
     return s
 
 
@@ -154,6 +162,72 @@ def cmd_plan(args) -> int:
                   dense_t=v.dense_t if v is not None else None)
         _say(f"plot -> {args.plot}")
     return EXIT_OK if res.status == "ok" else EXIT_FAILED
+
+
+def _obstacles_file(path: str | None) -> list:
+    """The [[obstacles]] of a TOML (or JSON) file as vertex lists; validated when the moving
+    scenario is parsed (a bad polygon names obstacles[k] there)."""
+    if not path:
+        return []
+    from .scenario import read_document
+    doc = read_document(path)
+    obs = doc.get("obstacles")
+    if not isinstance(obs, list) or not all(isinstance(o, dict) and "vertices" in o for o in obs):
+        raise ScenarioError(f"{path}: obstacles", "must be an array of tables with vertices")
+    return [o["vertices"] for o in obs]
+
+
+def cmd_replan(args) -> int:
+    import threading
+    from .planfile import read_plan
+    from .replan import replan
+    from .runner import plan_document
+    sc = _load(args.scenario)
+    pd = read_plan(args.plan)
+    extra = _obstacles_file(args.obstacles)
+    cancel = threading.Event()
+    try:
+        res, interrupted = run_cancellable(
+            lambda: replan(sc, pd, args.at, offset=tuple(args.offset), obstacles=extra, budget_s=args.budget_s,
+                           progress=lambda r: _say(format_progress(r)), cancel=cancel), cancel)
+    except ValueError as e:
+        raise ScenarioError("--at", str(e).removeprefix("--at ")) from None
+    doc = plan_document(res)
+    out = Path(args.output)
+    out.write_text(json.dumps(doc, indent=1))
+    start = Path(args.scenario_out) if args.scenario_out else out.with_suffix(".scenario.json")
+    start.write_text(json.dumps(res.scenario.source, indent=1))
+    how = {True: "warm, from the remainder", False: "cold"}.get(res.warm_started, "")
+    line = f"status {res.status} in {res.seconds:.2f} s ({how}) -> {out}; its scenario (the moving start) -> {start}"
+    if res.message:
+        line += f": {res.message}"
+    _say(line)
+    if interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if res.status == "ok" else EXIT_FAILED
+
+
+def cmd_drive(argv: list[str]) -> int:
+    """`rtplan drive ...` (`rtplan.drive`), replanning through `rtplan.replan.drive_hook` from the
+    scenario and the plan it drives (planned here first when --plan is absent)."""
+    import tempfile
+    from .drive import build_parser as drive_parser, main as drive_main
+    from .planfile import read_plan
+    from .replan import drive_hook
+    from .runner import plan, plan_document
+    args, _ = drive_parser().parse_known_args(argv)
+    sc = _load(args.scenario)
+    with tempfile.TemporaryDirectory() as tmp:
+        if not args.plan:
+            res = plan(sc, progress=lambda r: _say(format_progress(r)))
+            if res.status != "ok":
+                _say(f"the scenario's plan is {res.status}: {res.message}")
+                return EXIT_FAILED
+            path = Path(tmp) / "plan.json"
+            path.write_text(json.dumps(plan_document(res)))
+            argv = [*argv, "--plan", str(path)]
+            args.plan = str(path)
+        return drive_main(argv, replan=drive_hook(sc, read_plan(args.plan)))
 
 
 def cmd_verify(args) -> int:
@@ -468,6 +542,21 @@ def build_parser() -> argparse.ArgumentParser:
     rq.add_argument("--timeout", type=_positive_arg(float), default=None, metavar="S",
                     help="give up after S seconds of waiting for the answer (exit 4; the request is cancelled)")
     rq.set_defaults(func=cmd_request)
+    rp = sub.add_parser("replan", help="plan again from T seconds into a plan, displaced and moving")
+    rp.add_argument("scenario")
+    rp.add_argument("plan", help="the plan being driven (rtplan.plan/1)")
+    rp.add_argument("--at", type=float, required=True, metavar="T", help="seconds into PLAN: the new start")
+    rp.add_argument("--offset", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("DX", "DY", "DHEADING"),
+                    help="world-frame offset of the vehicle from the plan there: DX, DY move R0, DHEADING [rad] "
+                         "turns the vehicle about R0 (default 0 0 0)")
+    rp.add_argument("--obstacles", metavar="TOML", help="obstacles that appeared since ([[obstacles]] vertices)")
+    rp.add_argument("-o", "--output", default="replan.json", help="plan file to write (default replan.json)")
+    rp.add_argument("--scenario-out", metavar="FILE",
+                    help="the moving scenario the new plan is for (default: OUTPUT with .scenario.json)")
+    rp.add_argument("--budget-s", type=float, default=None, help="wall-clock budget [s]")
+    rp.set_defaults(func=cmd_replan)
+    sub.add_parser("drive", help="simulate following a plan with the feedback law, under disturbances "
+                                 "(rtplan drive --help)", add_help=False)
     im = sub.add_parser("import", help="convert a scene of a public benchmark to an rtplan.scenario/1 file")
     imsub = im.add_subparsers(dest="format", required=True)
     tp = imsub.add_parser("tpcap", help="a TPCAP case (CaseN.csv, B. Li et al., IEEE T-IV 2023); see rtplan/tpcap.py")
@@ -480,6 +569,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["drive"]:             # its own parser (rtplan.drive), with the replan hook
+        try:
+            return cmd_drive(argv[1:])
+        except KeyboardInterrupt:
+            _say("interrupted")
+            return EXIT_INTERRUPTED
     args = build_parser().parse_args(argv)
     if getattr(args, "budget_s", None) is not None and not (math.isfinite(args.budget_s) and args.budget_s > 0):
         _say("error: --budget-s must be a positive finite number")

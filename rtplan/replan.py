@@ -103,16 +103,54 @@ def warm_start(plan: PlanData, at: float, state: np.ndarray, n: int) -> tuple[P.
 
 def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[float] = (0.0, 0.0, 0.0),
            obstacles: Sequence[Any] = (), budget_s: float | None = None,
-           progress: Callable[[dict], None] | None = None, cancel=None):
+           progress: Callable[[dict], None] | None = None, cancel=None,
+           state: np.ndarray | None = None, speed: float | None = None):
     """Plan again from `at` seconds into `plan` (see the module docstring).  Returns the runner's
     PlanResult for the moving scenario (`result.scenario`), with `warm_started` telling whether
-    the warm plan passed or the cold fallback ran."""
+    the warm plan passed or the cold fallback ran.  `state` and `speed`, where given, are where
+    the vehicle is (a measured state, `offset` then unused); else the plan's own state at `at`,
+    displaced by `offset`."""
     from . import runner
     check_matches(plan, scenario, "plan")
     s, v = state_at(scenario, plan, at)
-    s = displace(s, offset)
+    s = displace(s, offset) if state is None else np.asarray(state, float)
+    v = v if speed is None else float(speed)
     moved = moving_scenario(scenario, s, v, obstacles)
     share = (float(plan.t[-1]) - at) / max(float(plan.t[-1]), 1e-9)
     n = max(8, int(math.ceil(moved.settings.refine_nodes[0] * share)))
     guess, points = warm_start(plan, at, s, n)
     return runner.plan_warm(moved, guess, points, budget_s=budget_s, progress=progress, cancel=cancel)
+
+
+def drive_hook(scenario: Scenario, plan: PlanData, budget_s: float = 10.0):
+    """The replanning hook of `rtplan.drive`: called with the measured state, the drive's time
+    and the obstacles that have appeared, it replans from that state (moving at the speed the
+    plan it follows has there) and returns the new plan's PlanData, or None when the replan is
+    not ok.  It follows its own answers: the plan it returned last starts at the time it was
+    asked for.  A call at an earlier time than the last is a new run (the drive's next seed):
+    the hook starts again from `plan`."""
+    from .planfile import plan_data
+    from .runner import plan_document
+    first = {"plan": plan, "t0": 0.0, "scenario": scenario, "t": -math.inf}
+    current = dict(first)
+
+    def hook(state: np.ndarray, t: float, extra: list):
+        if t < current["t"]:
+            current.update(first)
+        current["t"] = t
+        pd, sc = current["plan"], current["scenario"]
+        at = float(np.clip(t - current["t0"], 0.0, float(pd.t[-1])))
+        speed = float(np.interp(at, pd.t, pd.speed))
+        try:
+            res = replan(sc, pd, at, obstacles=[np.asarray(o).tolist() for o in extra], budget_s=budget_s,
+                         state=state, speed=speed)
+        except ValueError:                    # a state the scenario refuses (e.g. beyond a bound)
+            return None
+        if res.status != "ok":
+            return None
+        new = plan_data(plan_document(res))
+        base = copy.deepcopy(scenario.source)
+        base["start"] = res.scenario.source["start"]
+        current.update(plan=new, t0=t, scenario=parse_scenario(base))
+        return new
+    return hook

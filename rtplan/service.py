@@ -2,6 +2,12 @@
 
 Protocol: line-delimited JSON over a UNIX stream socket.
     request   {"id": ..., "scenario": {...rtplan.scenario/1...}, "budget_s": 60}
+    replan    the same with "replan": {"plan": {...rtplan.plan/1...}, "at": T, "offset": [dx, dy, dh],
+              "obstacles": [[[x, y], ...], ...]}, or with "state": {"x", "y", "heading", "steer",
+              "articulation", "speed"} instead of "at"/"offset" (where the vehicle is): a plan from
+              that moving state to the scenario's goal, warm-started from the plan's remainder
+              (`rtplan.replan`); its answer also carries "scenario", the moving scenario the new
+              plan is for
     progress  {"id": ..., "phase": 2, "seconds": 1.93}              (one per phase)
     answer    exactly one per request:
               {"id": ..., "plan": {...rtplan.plan/1...}, "warnings": [...]}
@@ -217,6 +223,68 @@ def dense_limits(scenario, duration_s: float, limits: Limits, how: str) -> None:
                       f"polygon tests, this service takes at most {limits.max_dense_tests} (--max-dense-tests)")
 
 
+def _finite(value, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{key}: must be a finite number, got {value!r}")
+    return float(value)
+
+
+def parse_replan(rp, scenario) -> dict:
+    """A request's "replan" field, checked (ValueError naming the key): the plan being driven,
+    where the vehicle is (`at` and `offset` into it, or `state` directly), the new obstacles,
+    and the moving scenario they make (for the limits)."""
+    import numpy as np
+    from .planfile import check_matches, plan_data
+    from .replan import displace, moving_scenario, state_at
+    from .scenario import ScenarioError
+    if not isinstance(rp, dict):
+        raise ValueError("replan: must be an object with plan and at (or state)")
+    unknown = set(rp) - {"plan", "at", "offset", "obstacles", "state"}
+    if unknown:
+        raise ValueError(f"replan.{sorted(unknown)[0]}: unknown key")
+    try:
+        pd = plan_data(rp.get("plan"), "replan.plan")
+        check_matches(pd, scenario, "replan.plan")
+    except ScenarioError as e:
+        raise ValueError(str(e)) from None
+    obstacles = rp.get("obstacles", [])
+    if not isinstance(obstacles, list):
+        raise ValueError("replan.obstacles: must be an array of vertex arrays")
+    T = float(pd.t[-1])
+    if "state" in rp:
+        st = rp["state"]
+        if not isinstance(st, dict):
+            raise ValueError("replan.state: must be an object")
+        n = scenario.vehicle.n_trailers
+        art = st.get("articulation", [0.0] * n)
+        if not isinstance(art, list) or len(art) != n:
+            raise ValueError(f"replan.state.articulation: needs one angle per trailer ({n})")
+        state = np.array([_finite(st.get("x"), "replan.state.x"), _finite(st.get("y"), "replan.state.y"),
+                          _finite(st.get("steer", 0.0), "replan.state.steer"),
+                          _finite(st.get("heading"), "replan.state.heading")]
+                         + [_finite(a, f"replan.state.articulation[{i}]") for i, a in enumerate(art)])
+        speed = _finite(st.get("speed", 0.0), "replan.state.speed")
+        at = float(np.clip(_finite(rp.get("at", 0.0), "replan.at"), 0.0, T))
+        offset = (0.0, 0.0, 0.0)
+    else:
+        at = _finite(rp.get("at"), "replan.at")
+        if not 0.0 <= at <= T:
+            raise ValueError(f"replan.at: {at:g} s lies outside the plan's 0 to {T:g} s")
+        offset = rp.get("offset", [0.0, 0.0, 0.0])
+        if not isinstance(offset, list) or len(offset) != 3:
+            raise ValueError("replan.offset: must be [dx, dy, dheading]")
+        offset = tuple(_finite(x, f"replan.offset[{i}]") for i, x in enumerate(offset))
+        state, speed = None, None
+        s, v = state_at(scenario, pd, at)
+    try:
+        moved = moving_scenario(scenario, displace(s, offset) if state is None else state,
+                                v if speed is None else speed, obstacles)
+    except ScenarioError as e:
+        raise ValueError(f"replan: {e}") from None
+    return {"plan": pd, "at": at, "offset": offset, "obstacles": obstacles, "state": state, "speed": speed,
+            "moved": moved}
+
+
 def check_id(value, key: str = "id"):
     """A request id: a string of 1..200 characters or an integer within +-2**53; else ValueError."""
     if isinstance(value, str) and 0 < len(value) <= MAX_ID_CHARS:
@@ -299,6 +367,7 @@ class Request:
     refusal: str | None = None            # set by the Phase 1 dense-check bound, then cancel is set
     dropped: bool = False                 # its client left: nobody to answer
     warnings: tuple[str, ...] = ()        # the scenario's (Scenario.warnings)
+    replan: dict | None = None            # a replan's parsed fields (`parse_replan`)
 
 
 class Connection:
@@ -494,7 +563,7 @@ class Service:
             budget = check_budget(msg.get("budget_s", min(DEFAULT_BUDGET_S, self.limits.max_budget_s)), self.limits)
             if "scenario" not in msg:
                 raise ValueError("scenario: missing")
-            self.submit(conn, rid, msg["scenario"], budget)
+            self.submit(conn, rid, msg["scenario"], budget, msg.get("replan"))
         except Refused as e:
             conn.send(dict(error(rid, REFUSED, f"refused: {_one_line(e)}"), **_warned(getattr(e, "warnings", ()))))
         except Busy as e:
@@ -506,7 +575,7 @@ class Service:
                      f"{traceback.format_exc()}")
             conn.send(error(rid, INTERNAL, f"internal error: {type(e).__name__}: {_one_line(e)}"))
 
-    def submit(self, conn: Connection, rid, doc, budget: float) -> None:
+    def submit(self, conn: Connection, rid, doc, budget: float, replan=None) -> None:
         from .scenario import ScenarioError, parse_scenario
         if self.stopping.is_set():
             raise Busy("service stopping")
@@ -522,12 +591,13 @@ class Service:
         found = tuple(getattr(sc, "warnings", ()) or ())
         if found:
             self.log(f"client {conn.number} request {rid!r}: warnings: " + "; ".join(found))
+        rp = parse_replan(replan, sc) if replan is not None else None
         try:
-            request_limits(sc, self.limits)
+            request_limits(sc if rp is None else rp["moved"], self.limits)
         except Refused as e:
             e.warnings = found
             raise
-        req = Request(rid, sc, budget, conn, warnings=found)
+        req = Request(rid, sc, budget, conn, warnings=found, replan=rp)
         with self.cv:
             if len(self.queue) >= self.queue_size:
                 raise Busy(f"queue full ({self.queue_size} requests waiting, --queue), try again later")
@@ -608,8 +678,15 @@ class Service:
             if "seconds" in rec:
                 self._to_loop(req.conn.send, {"id": rid, "phase": rec["phase"], "seconds": rec["seconds"]})
         try:
-            res = runner.plan(req.scenario, _settings(req.scenario), budget_s=req.budget_s, cancel=req.cancel,
-                              progress=progress)
+            if req.replan is not None:
+                from .replan import replan
+                r = req.replan
+                res = replan(req.scenario, r["plan"], r["at"], offset=r["offset"], obstacles=r["obstacles"],
+                             budget_s=req.budget_s, progress=progress, cancel=req.cancel, state=r["state"],
+                             speed=r["speed"])
+            else:
+                res = runner.plan(req.scenario, _settings(req.scenario), budget_s=req.budget_s, cancel=req.cancel,
+                                  progress=progress)
             who = f"request {rid!r} of client {req.conn.number}"
             stop = getattr(res, "stop", None)
             self.log(f"{who}: {res.status} in {res.seconds:.2f} s {res.message}".rstrip()
@@ -621,7 +698,10 @@ class Service:
                 # Phase 1 refusal above: never by the budget, which ends as a "failed" plan below
                 return dict(error(rid, CANCELLED, "cancelled" + (": service stopping" if self.stopping.is_set() else "")),
                             **_warned(req.warnings))
-            return {"id": rid, "plan": runner.plan_document(res), "warnings": list(req.warnings)}
+            answer = {"id": rid, "plan": runner.plan_document(res), "warnings": list(req.warnings)}
+            if req.replan is not None:
+                answer["scenario"] = res.scenario.source
+            return answer
         except Exception as e:            # a bug must not take the service down: answer and go on
             self.log(f"request {rid!r}: internal error {type(e).__name__}: {e}\n{traceback.format_exc()}")
             return error(rid, INTERNAL, f"internal error: {type(e).__name__}: {_one_line(e)}")

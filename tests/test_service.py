@@ -1060,3 +1060,34 @@ def test_failed_and_infeasible_plans_are_plan_answers(svc):
     assert "error" not in ans and ans["plan"]["status"] == "infeasible", ans
     assert ans["plan"]["message"].startswith("start footprint: the truck hits obstacles[")
     c.close()
+
+
+# ---- replanning --------------------------------------------------------------------------------
+
+def test_a_replan_request_plans_from_the_moving_displaced_state(svc, tmp_path):
+    """{"replan": {"plan", "at", "offset"}}: the answer's plan starts at the plan's state 40 %
+    in, displaced and moving, and the shared verifier accepts it against the answer's scenario;
+    the same from a state given directly; and bad fields are bad requests naming the key."""
+    plan, _ = good_plan(svc, "base", QUICK)
+    T = plan["trajectory"]["t"][-1]
+    c = svc.connect()
+    c.send({"id": "r", "scenario": QUICK, "budget_s": 120,
+            "replan": {"plan": plan, "at": 0.4 * T, "offset": [0.1, -0.05, 0.02]}})
+    ans, _ = c.answer("r")
+    assert "plan" in ans and ans["plan"]["status"] == "ok", ans
+    moved = ans["scenario"]
+    assert moved["start"]["speed"] > 0.05 and ans["plan"]["trajectory"]["speed"][0] == pytest.approx(moved["start"]["speed"])
+    assert "warm_started" in ans["plan"]["metrics"]
+    rep = run_verifier(tmp_path, moved, ans["plan"])
+    assert rep["executable"], rep["problems"]
+    st = {k: moved["start"][k] for k in ("x", "y", "heading", "steer", "speed")}
+    st["articulation"] = moved["start"].get("articulation", [])
+    c.send({"id": "s", "scenario": QUICK, "budget_s": 120, "replan": {"plan": plan, "at": 0.4 * T, "state": st}})
+    ans2, _ = c.answer("s")
+    assert ans2["plan"]["status"] == "ok" and ans2["scenario"]["start"] == moved["start"], ans2
+    for bad, key in (({"plan": plan, "at": 10 * T}, "replan.at"), ({"plan": plan, "at": "x"}, "replan.at"),
+                     ({"plan": {"schema": "nope"}, "at": 1.0}, "replan.plan"), ({"plan": plan, "at": 1, "typo": 1}, "replan.typo")):
+        c.send({"id": "b", "scenario": QUICK, "replan": bad})
+        err, _ = c.answer("b")
+        assert err.get("kind") == "bad_request" and key in err["error"], err
+    c.close()
