@@ -199,6 +199,14 @@ def test_quick_bench_plans_each_objective_side_by_side_with_what_each_plan_drive
     assert t_row[-1] == f"{by['time']['plan']['driving_time_s'] / by['paper']['plan']['driving_time_s']:.2f}"
     assert [r[2] for r in rows if r[0].startswith("all")] == ["time", "paper"]
     assert "planning / paper" in cap.out and "driving [s]" in cap.out          # both tables printed
+    assert bench_main(["compare", str(out), "--objectives"]) == 0
+    assert "planning / paper" in capsys.readouterr().out.splitlines()[0]
+    for obj in ("time", "paper"):
+        assert bench_main(["compare", str(out), "--case", "tiny", "--objective", obj]) == 0
+        rows = {ln.split("  ")[0]: ln.split() for ln in capsys.readouterr().out.splitlines()}
+        assert rows["objective"][1] == obj
+        assert rows["driving time [s]"][3] == f"{by[obj]['plan']['driving_time_s']:.1f}"
+        assert rows["total median [s]"][3] == f"{by[obj]['total_seconds']['median']:.2f}"
 
 
 @pytest.mark.parametrize("argv,message", [
@@ -242,6 +250,8 @@ def test_quick_replan_bench_times_the_replan_beside_the_full_plan(tmp_path, caps
     assert row[header.index("replan / full")] == f"{reps['tiny']['ratio']:.3f}"
     assert row[header.index("replan [s]")] == f"{reps['tiny']['replan']['total_seconds']['median']:.3f}"
     assert "replan / full" in cap.out
+    assert bench_main(["compare", str(out), "--replans"]) == 0
+    assert capsys.readouterr().out.splitlines()[2].split()[:3] == ["tiny", "time", "ok"]
     require_verifier()
     for r in reps.values():
         assert r["replan"]["independent_verifier"]["executable"], r["replan"]["independent_verifier"]

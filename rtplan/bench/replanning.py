@@ -114,7 +114,9 @@ def _record(path: Path, sha: str, sc, runs: list[dict], share: float, offset, ve
                       "start_speed_mps": float(rp.scenario.start_speed),
                       "verified": bool(rp.verdict.passed) if rp.verdict is not None else False,
                       "independent_verifier": independent, "plan": driving_figures(rp)}
-    ratio = (rp_s["median"] / full_s["median"]) if (rp_s and full_s and full_s["median"] > 0) else None
+    # the ratio of ok replans only: a replan refused at once (its start inside an obstacle) says nothing
+    ok = rp is not None and rp.status == "ok" and full_s and full_s["median"] > 0
+    ratio = rp_s["median"] / full_s["median"] if ok else None
     return {"name": path.stem, "file": str(path), "scenario_sha256": sha, "objective": sc.settings.objective,
             "at_share": share, "at_s": last["at_s"], "offset": list(offset),
             "full": {"status": full.status, "message": full.message, "total_seconds": full_s,
