@@ -62,6 +62,7 @@ from . import kernels as K
 from .planfile import PlanData, plan_data
 from .scenario import Scenario, ScenarioError
 from .tracker import DT, Reference, Tracker, axle_points
+from .verify import body_polygons
 
 SCHEMA = "rtplan.drive/1"
 CHECK_DT = 0.01          # contact samples [s]
@@ -155,7 +156,7 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
     forward = ref.u1[k0] > 0
     L = lead_point(ref.X[ks], v, forward)
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(L, axis=0).T))])
-    body = shapely.union_all(list(_polygons(scenario, state[None])[0]))
+    body = shapely.union_all(list(body_polygons(scenario, state[None])[0]))
     wmax = float(np.max(v.width))
     clear_of = 0.5                        # the box appears at least this far from every body
     for dist in np.concatenate([np.arange(ahead, max(s[-1], ahead) + 0.5, 0.5), np.arange(ahead - 0.5, -0.01, -0.5)]):
@@ -174,17 +175,10 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
     return None
 
 
-def _polygons(scenario: Scenario, states: np.ndarray) -> np.ndarray:
-    v = scenario.vehicle
-    rects = np.stack([K.footprints(np.ascontiguousarray(s), v.a, v.d, v.back, v.front, v.width) for s in states])
-    m, nb = rects.shape[:2]
-    return shapely.polygons(rects.reshape(m * nb, 4, 2)).reshape(m, nb)
-
-
 def contacts(scenario: Scenario, ts: np.ndarray, states: np.ndarray, appeared: list[dict]) -> tuple[bool, float | None, list[str]]:
     """(contact, min clearance, problems) of the motion sampled at ts (module docstring)."""
     v = scenario.vehicle
-    polys = _polygons(scenario, states)
+    polys = body_polygons(scenario, states)
     m, nb = polys.shape
     obst = [shapely.Polygon(o) for o in scenario.obstacles]
     t_from = [-math.inf] * len(obst)
@@ -240,7 +234,7 @@ def in_goal(scenario: Scenario, state: np.ndarray) -> bool:
     g = scenario.goal
     goal = shapely.Polygon(g.polygon()).buffer(1e-6)
     herr = abs((state[3] - g.heading + math.pi) % (2 * math.pi) - math.pi)
-    return bool(all(goal.contains(p) for p in _polygons(scenario, state[None])[0])) and herr <= g.heading_tolerance + 1e-6
+    return bool(all(goal.contains(p) for p in body_polygons(scenario, state[None])[0])) and herr <= g.heading_tolerance + 1e-6
 
 
 # ---------------------------------------------------------------------------------------------
@@ -333,7 +327,7 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
         # the safety stop
         if blocked and appeared:
             box = shapely.Polygon(appeared[-1]["vertices"])
-            gap = float(min(shapely.distance(p, box) for p in _polygons(scenario, meas[None])[0]))
+            gap = float(min(shapely.distance(p, box) for p in body_polygons(scenario, meas[None])[0]))
             sp = abs(u1_prev * speed_factor)
             if gap <= sp * sp / (2 * opts.brake_decel) + sp * h + opts.stop_margin_m:
                 braking = True
@@ -379,7 +373,7 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
 def _blocks(scenario: Scenario, ref: Reference, tau: float, box: np.ndarray) -> bool:
     """Does a planned footprint from plan time tau on touch the box?"""
     k0 = int(ref.index_at(tau))
-    polys = _polygons(scenario, ref.X[k0:])
+    polys = body_polygons(scenario, ref.X[k0:])
     return bool(np.any(shapely.intersects(polys, shapely.Polygon(box))))
 
 

@@ -11,6 +11,7 @@ import shapely
 from rtplan import drive as D
 from rtplan import kernels as K
 from rtplan.scenario import parse_scenario
+from rtplan.verify import body_polygons
 
 TRUCK = {"wheelbase": 2.0, "hitch_offset": 0.3, "front_overhang": 0.6, "rear_overhang": 0.5, "width": 1.6}
 TRAILER = {"length": 2.6, "hitch_offset": 0.0, "front_overhang": 1.8, "rear_overhang": 0.5, "width": 1.6}
@@ -102,7 +103,7 @@ def test_obstacle_appears_ahead_and_the_vehicle_stops_short(case):
     # on the plan's path: the undisturbed motion's footprints run into it
     tr = plan["trajectory"]
     X = np.column_stack([tr["x"], tr["y"], tr["steer"], tr["heading"]] + tr["articulation"])
-    assert any(box.intersects(p) for p in D._polygons(sc, X).ravel())
+    assert any(box.intersects(p) for p in body_polygons(sc, X).ravel())
     assert seen == [(pytest.approx(5.0), 1)]
     assert run["replans"] == [{"t": pytest.approx(5.0), "seconds": D.REPLAN_LATENCY, "status": "failed"}]
     assert not run["reached_goal"] and not run["contact"]
@@ -111,7 +112,7 @@ def test_obstacle_appears_ahead_and_the_vehicle_stops_short(case):
     assert abs(run["trajectory"]["x"][-1] - run["trajectory"]["x"][-20]) < 1e-6
     final = np.array([run["trajectory"][k][-1] for k in ("x", "y", "steer", "heading")]
                      + [a[-1] for a in run["trajectory"]["articulation"]])
-    gap = min(box.distance(p) for p in D._polygons(sc, final[None])[0])
+    gap = min(box.distance(p) for p in body_polygons(sc, final[None])[0])
     assert 0.0 < gap < D.Options().stop_margin_m + 1.0
 
 
