@@ -133,7 +133,7 @@ def replan(scenario: Scenario | str | Path | Mapping[str, Any], plan: PlanData |
         from the old plan's remainder (True) or from scratch after that was rejected (False).
     """
     from .planfile import plan_data
-    from .replan import replan as run_replan
+    from .replanning import replan as run_replan
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     if isinstance(plan, Mapping):

@@ -180,7 +180,7 @@ def _obstacles_file(path: str | None) -> list:
 def cmd_replan(args) -> int:
     import threading
     from .planfile import read_plan
-    from .replan import replan
+    from .replanning import replan
     from .runner import plan_document
     sc = _load(args.scenario)
     pd = read_plan(args.plan)
@@ -208,12 +208,12 @@ def cmd_replan(args) -> int:
 
 
 def cmd_drive(argv: list[str]) -> int:
-    """`rtplan drive ...` (`rtplan.drive`), replanning through `rtplan.replan.drive_hook` from the
+    """`rtplan drive ...` (`rtplan.drive`), replanning through `rtplan.replanning.drive_hook` from the
     scenario and the plan it drives (planned here first when --plan is absent)."""
     import tempfile
     from .drive import build_parser as drive_parser, main as drive_main
     from .planfile import read_plan
-    from .replan import drive_hook
+    from .replanning import drive_hook
     from .runner import plan, plan_document
     args, _ = drive_parser().parse_known_args(argv)
     sc = _load(args.scenario)

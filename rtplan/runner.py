@@ -223,7 +223,7 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
 def plan_warm(scenario: Scenario, guess: P.Trajectory, points: np.ndarray, settings: Settings | None = None, *,
               budget_s: float | None = None, progress: Progress | None = None,
               cancel: threading.Event | None = None) -> PlanResult:
-    """Plan from a warm start (a replan's remainder, `rtplan.replan`): Phase 6 from `guess`, whose
+    """Plan from a warm start (a replan's remainder, `rtplan.replanning`): Phase 6 from `guess`, whose
     R0 polyline `points` stands in for Phase 1's path, then the dense check; when that rejects
     the plan, or the solve cannot go on, a cold plan of the scenario (Phases 1-6) in the budget
     left.  `PlanResult.warm_started` says which plan came back."""

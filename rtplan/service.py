@@ -6,7 +6,7 @@ Protocol: line-delimited JSON over a UNIX stream socket.
               "obstacles": [[[x, y], ...], ...]}, or with "state": {"x", "y", "heading", "steer",
               "articulation", "speed"} instead of "at"/"offset" (where the vehicle is): a plan from
               that moving state to the scenario's goal, warm-started from the plan's remainder
-              (`rtplan.replan`); its answer also carries "scenario", the moving scenario the new
+              (`rtplan.replanning`); its answer also carries "scenario", the moving scenario the new
               plan is for
     progress  {"id": ..., "phase": 2, "seconds": 1.93}              (one per phase)
     answer    exactly one per request:
@@ -235,7 +235,7 @@ def parse_replan(rp, scenario) -> dict:
     and the moving scenario they make (for the limits)."""
     import numpy as np
     from .planfile import check_matches, plan_data
-    from .replan import displace, moving_scenario, state_at
+    from .replanning import displace, moving_scenario, state_at
     from .scenario import ScenarioError
     if not isinstance(rp, dict):
         raise ValueError("replan: must be an object with plan and at (or state)")
@@ -679,7 +679,7 @@ class Service:
                 self._to_loop(req.conn.send, {"id": rid, "phase": rec["phase"], "seconds": rec["seconds"]})
         try:
             if req.replan is not None:
-                from .replan import replan
+                from .replanning import replan
                 r = req.replan
                 res = replan(req.scenario, r["plan"], r["at"], offset=r["offset"], obstacles=r["obstacles"],
                              budget_s=req.budget_s, progress=progress, cancel=req.cancel, state=r["state"],

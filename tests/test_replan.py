@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from conftest import EXAMPLES, VERIFIER, require_verifier, shared_verdict
-from rtplan import replan as R
+from rtplan import replanning as R
 from rtplan import runner
 from rtplan.planfile import plan_data
 from rtplan.scenario import load_scenario
