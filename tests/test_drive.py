@@ -143,3 +143,19 @@ def test_main_writes_the_file_and_rejects_bad_input(case, tmp_path, capsys):
     assert D.main([str(scen), "--plan", str(pf), "--disturb", "bogus=1", "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("rtplan: --disturb") and "Traceback" not in "".join(err)
+
+
+def test_reverse_bay_needs_the_law():
+    """Issue 21's example: the two-trailer truck reversing into the bay (planned here, once) reaches
+    it in closed loop under the default disturbances and misses it in open loop."""
+    from conftest import EXAMPLES
+    from rtplan.runner import plan, plan_document
+    from rtplan.scenario import load_scenario
+    sc = load_scenario(EXAMPLES / "paper_reverse_bay.toml")
+    res = plan(sc)
+    assert res.status == "ok", res.message
+    doc = plan_document(res)
+    closed = D.drive(sc, doc, [0, 1])
+    opened = D.drive(sc, doc, [0, 1], opts=D.Options(closed_loop=False))
+    assert closed["summary"]["reached_without_contact"] == 2
+    assert opened["summary"]["reached_without_contact"] == 0
