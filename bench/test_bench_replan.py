@@ -1,12 +1,13 @@
 """pytest-benchmark: a replan of the paper-like plan (`pytest bench --benchmark-only`).
 
 Issue 21: 40 % into the paper-like plan, displaced by (0.3 m, -0.2 m, 0.05 rad) and moving, the
-replan (rtplan.replan.replan, warm-started from the plan's remainder) must plan `ok` and warm
+replan (rtplan.replanning.replan, warm-started from the plan's remainder) must plan `ok` and warm
 (not through the cold fallback); its target, at most 20 % of a full plan's time (goal: 0.1 s at
-CPU score 1000), is measured, not asserted (no wall-clock assertions).  The full plan is made once, in this process, from the plan file's contents (as `rtplan
-replan` reads it); its planning time and the replan's (both metrics.total_seconds, the kernels'
-compile excluded) and their ratio go to extra_info.  A warm-up round is not timed; every round
-must plan ok and warm, with the same trajectory (the planner is deterministic).
+CPU score 1000), is measured, not asserted (no wall-clock assertions).  The full plan is made
+once, in this process, from the plan file's contents (as `rtplan replan` reads it); its planning
+time and the replan's (both metrics.total_seconds, the kernels' compile excluded) and their ratio
+go to extra_info.  A warm-up round is not timed; every round must plan ok and warm, with the same
+trajectory (the planner is deterministic).
 """
 import json
 from pathlib import Path
@@ -17,7 +18,7 @@ import pytest
 from rtplan import runner
 from rtplan.bench.replanning import OFFSET, REPLAN_AT
 from rtplan.planfile import plan_data
-from rtplan.replan import replan
+from rtplan.replanning import replan
 from rtplan.scenario import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"

@@ -4,8 +4,8 @@ For each case (and each objective, alternating, where several are asked for) and
 (after a warm-up run): plan it from scratch, write the plan out and read it back as a plan file
 (rtplan.planfile.plan_data, as `rtplan replan` does), then replan from `at` of its duration
 (default REPLAN_AT, AT_BY_CASE for the cases whose issue names another point) displaced by
-`offset` (default OFFSET: 0.3 m, -0.2 m, 0.05 rad, issue 21) through rtplan.replan.replan.  Both
-planning times are the plans' own metrics.total_seconds (the kernels' first compile excluded),
+`offset` (default OFFSET: 0.3 m, -0.2 m, 0.05 rad, issue 21) through rtplan.replanning.replan.
+Both planning times are the plans' own metrics.total_seconds (the kernels' first compile excluded),
 measured side by side in one process; the report keeps their medians and the ratio, the replan's
 status, warm_started (the warm plan passed, or the cold fallback ran), its start speed, the
 evaluations of both, what both plans drive, and the independent verifier's verdict on the last
@@ -61,7 +61,7 @@ def replan_case(path: Path, repeat: int, quick: bool, progress, at: float | None
     (default: the scenario's own) in turn within each run; one record per objective."""
     from rtplan import runner
     from rtplan.planfile import plan_data
-    from rtplan.replan import replan
+    from rtplan.replanning import replan
     _, sha, doc = load_case(path)
     objs = list(objectives) if objectives else [None]
     scenarios = {o: case_scenario(doc, quick, o) for o in objs}
