@@ -159,3 +159,30 @@ def test_reverse_bay_needs_the_law():
     opened = D.drive(sc, doc, [0, 1], opts=D.Options(closed_loop=False))
     assert closed["summary"]["reached_without_contact"] == 2
     assert opened["summary"]["reached_without_contact"] == 0
+
+
+def test_a_replan_is_followed_after_its_latency(case):
+    """A hook that answers the first call (the tracking error passes 0.2 m at once: the start is
+    offset by 0.3 m) with a straight reverse from the state it is given, along that state's
+    heading: after REPLAN_LATENCY the vehicle follows the new plan, not the old one."""
+    sc, plan = case
+    calls, answers = [], []
+
+    def hook(state, t, extra):
+        calls.append(t)
+        if len(calls) > 1:
+            return None
+        s0 = parse_scenario(dict(scenario_doc(), start={"x": float(state[0]), "y": float(state[1]),
+                                                         "heading": float(state[3]), "articulation": [0.0, 0.0]}))
+        answers.append(reverse_plan(s0))
+        return answers[-1]
+
+    opts = D.Options(replan_error_m=0.2)
+    (run,) = D.drive(sc, plan, [0], D.Disturbances(steer_bias=0.0), opts, replan=hook)["runs"]
+    assert calls[0] == 0.0 and run["replans"][0] == {"t": 0.0, "seconds": D.REPLAN_LATENCY, "status": "ok"}
+    assert all(b["t"] - a["t"] >= opts.replan_interval - 1e-9 for a, b in zip(run["replans"], run["replans"][1:]))
+    new_end = answers[0]["trajectory"]["y"][-1]          # 14 m along a heading 0.05 rad off: 0.7 m apart
+    old_end = plan["trajectory"]["y"][-1]
+    y_end = run["trajectory"]["y"][-1]
+    assert abs(new_end - old_end) > 0.5
+    assert abs(y_end - new_end) < 0.15 < abs(y_end - old_end)
