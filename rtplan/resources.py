@@ -42,7 +42,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-CACHE_SLOTS = 8              # transcription.OCP's ring of cached points (its _MAX_REFS)
+from .transcription import CACHE_SLOTS
+
 SOLVER_MATRICES = 5          # dense variables x (variables + rows) float64 matrices SOLNP holds (measured ~3.6)
 GRID_BYTES_PER_NODE = 300    # Phase 1 grid / distance map while it is built (measured: ~220 by tracemalloc, ~310 RSS)
 MAP_KEPT_BYTES_PER_NODE = 8  # a finished distance map (float64 distances)

@@ -45,6 +45,9 @@ from .scenario import ObstacleArrays, Vehicle
 from .solver import Problem
 
 
+CACHE_SLOTS = 8     # points of the per-interval cache ring every OCP preallocates (`OCP._rows_at`)
+
+
 @dataclass(frozen=True)
 class Weights:
     """Cost weights of one phase.  `time` multiplies u1_ref * T: Eq. (15)'s time term read as the
@@ -194,19 +197,19 @@ class OCP:
         # Per-interval results (RK4 end states E, collision cost q) of the last few fully
         # evaluated points; a point near one of them (a finite-difference probe) recomputes only
         # the intervals whose start state or inputs differ.
-        self._ref_z = np.empty((self._MAX_REFS, self.size))
-        self._ref_E = np.empty((self._MAX_REFS, n - 1, ns))
-        self._ref_q = np.zeros((self._MAX_REFS, n - 1))
+        self._ref_z = np.empty((CACHE_SLOTS, self.size))
+        self._ref_E = np.empty((CACHE_SLOTS, n - 1, ns))
+        self._ref_q = np.zeros((CACHE_SLOTS, n - 1))
         # and for a probe's first-order collision cost (`probes`): each point's sub-step states, and
         # once a probe asks for it, the body-obstacle barrier and its gradient in the body poses
-        self._ref_S = np.empty((self._MAX_REFS, n - 1, self.nsub, ns))
+        self._ref_S = np.empty((CACHE_SLOTS, n - 1, self.nsub, ns))
         nb, nobs = self.vehicle.n_trailers + 1, (0 if self.obstacles is None else len(self.obstacles.offs) - 1)
-        self._ref_grad = np.empty((self._MAX_REFS, n - 1, self.nsub, ns)) if nobs else None
-        self._ref_near = np.zeros((self._MAX_REFS, n - 1, self.nsub), bool) if nobs else None
-        self._ref_q_obs = np.empty((self._MAX_REFS, n - 1, self.nsub)) if nobs else None
-        self._ref_feat = np.zeros((self._MAX_REFS, n - 1, self.nsub, nb, nobs), np.int64) if nobs else None
+        self._ref_grad = np.empty((CACHE_SLOTS, n - 1, self.nsub, ns)) if nobs else None
+        self._ref_near = np.zeros((CACHE_SLOTS, n - 1, self.nsub), bool) if nobs else None
+        self._ref_q_obs = np.empty((CACHE_SLOTS, n - 1, self.nsub)) if nobs else None
+        self._ref_feat = np.zeros((CACHE_SLOTS, n - 1, self.nsub, nb, nobs), np.int64) if nobs else None
         self._hint = np.zeros((0, self.nsub, nb, nobs), np.int64)      # none until a probe linearises a point
-        self._ref_linearised = np.zeros(self._MAX_REFS, bool)
+        self._ref_linearised = np.zeros(CACHE_SLOTS, bool)
         self._no_lin = (np.empty((0, self.nsub, ns)), np.empty((0, self.nsub)), np.zeros((0, self.nsub), bool))
         self._ring = np.zeros(2, np.int64)                 # [filled, next slot]
         self._counts = np.zeros(2, np.int64)               # full and partial evaluations
@@ -284,7 +287,6 @@ class OCP:
         return lb, ub
 
     # ---- evaluation ---------------------------------------------------------------------------
-    _MAX_REFS = 8
 
     def _rows_at(self, z: np.ndarray, full: bool = False) -> np.ndarray:
         """The rows [elements; defects; inequalities] at z, exact, integrated only where z differs
@@ -387,7 +389,7 @@ class OCP:
         if r >= 0:
             return r
         self._rows_at(base, full=True)
-        return (int(self._ring[1]) - 1) % self._MAX_REFS
+        return (int(self._ring[1]) - 1) % CACHE_SLOTS
 
     def pattern(self) -> sp.csr_matrix:
         """Which variables each row of `elements` depends on: element and defect k on nodes k and
