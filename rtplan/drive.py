@@ -4,7 +4,8 @@ For each seed, the truck with its trailers is simulated from the plan's start wi
 integrated by scipy's `solve_ivp` (RK45, rtol 1e-7, atol 1e-9; not the planner's RK4), while a
 controller acts at a fixed rate (20 Hz, zero-order hold between its instants):
   - closed loop: the feedback law of `rtplan.tracker` (time-varying LQR scheduled by the path
-    parameter, speed with an along-track correction) on the MEASURED state;
+    parameter, speed with an along-track correction, an observer, servo model following) on the
+    MEASURED state, told the goal (`goal_margin`) so that it stops once inside;
   - open loop: the plan's controls at the middle of each control period, no feedback, no replan.
 
 Disturbances (`Disturbances`, defaults of issue 21), the seed drawing the signs and the noise:
@@ -24,17 +25,19 @@ appears when there is no such place (`place_obstacle`).
 If it blocks the plan (a planned footprint from T on touches it), the closed loop calls the replan
 hook; without one (or while waiting for it) a safety stop brakes at `brake_decel` once the
 obstacle is within the braking distance v^2 / (2 brake_decel) + v dt + `stop_margin_m` of a body.
-A run that stops so does not reach the goal.
+A run that stops so does not reach the goal (without a hook it ends there: nothing clears the path).
 
 Replanning hook: `replan(state, t, extra_obstacles) -> plan or None` (a `planfile.PlanData` or a
 plan document starting at `state`), called when the path becomes blocked or the tracking error
-passes `replan_error_m` (at most once every `replan_interval`); its latency is a fixed `REPLAN_LATENCY` (0.2 s) of simulated time
-during which the old plan is followed, then the new plan (its time 0 at the call) is tracked.
+passes `replan_error_m` (at most once every `replan_interval`); its latency is a fixed
+`REPLAN_LATENCY` (0.2 s) of simulated time during which the old plan is followed, then the new
+plan (its time 0 at the call) is tracked.
 The default is no hook: never replan.
 
 Per seed (drive.json, schema rtplan.drive/1, `runs`):
-  reached_goal: the vehicle stopped (speed < 0.01 m/s) within the plan's duration + 10 s with every
-    body inside the goal rectangle and the heading within tolerance;
+  reached_goal: the vehicle stopped (speed < 0.01 m/s) within the plan's duration + 10 s (after a
+    replan: the new plan's, counted from its request) with every body inside the goal rectangle
+    and the heading within tolerance;
   contact: a body touches an obstacle (an appeared one from its time on), leaves the workspace, or
     overlaps another body (fifth-wheel pairs excepted), tested with shapely on the bodies every
     CHECK_DT (0.01 s) of the simulated motion;
@@ -43,6 +46,8 @@ Per seed (drive.json, schema rtplan.drive/1, `runs`):
     that axle point (at the control instants);
   replans [{t, seconds, status}], trajectory {t, x, y, heading, steer, articulation} every 0.05 s,
   appeared [{t, vertices}].
+The document also says what was driven: scenario, mode (closed_loop | open_loop), disturbances,
+obstacle_at, replanning, plan_duration_s, and a summary (the table's totals, `table` prints it).
 """
 from __future__ import annotations
 
