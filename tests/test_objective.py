@@ -162,3 +162,20 @@ def test_the_dense_check_rejects_a_plan_beyond_max_accel(paper_like):
         assert v.passed == passes, v.problems
         if not passes:
             assert any("accel" in p for p in v.problems), v.problems
+
+
+def test_the_paper_like_case_with_max_accel_plans_fast_and_smooth(tmp_path):
+    """Issue 20's case: the paper-like case with max_accel = 0.5 m/s^2 under objective "time"
+    drives in at most 25 s (a CasADi/IPOPT planner: 22.8 s) with at most 3.5 rad of cumulative
+    steering change, and the shared verifier, which checks the acceleration, accepts it."""
+    from conftest import REPO
+    path = REPO / "bench" / "data" / "paper_like_accel.toml"
+    from rtplan.scenario import load_scenario
+    res = runner.plan(load_scenario(path))
+    assert res.status == "ok" and res.objective == "time", res.message
+    doc = runner.plan_document(res)
+    m = doc["metrics"]
+    assert m["driving_time_s"] <= 25.0 and m["cumulative_steer_change_rad"] <= 3.5, m
+    assert m["max_accel_mps2"] <= 0.5 * (1 + 1e-3)
+    rep = shared_verdict(path, doc, tmp_path)
+    assert rep["executable"] and rep["max_accel"] <= 0.5 * (1 + 1e-3) + 1e-6, rep
