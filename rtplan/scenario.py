@@ -189,7 +189,9 @@ def _unknown(doc: dict, known: set[str], path: str, said: list[str]) -> None:
             warnings.warn(said[-1], stacklevel=3)
 
 
-def _polygon(raw, key: str) -> np.ndarray:
+def convex_polygon(raw, key: str) -> np.ndarray:
+    """`raw` ([[x, y], ...]) as a convex polygon with its vertices counter-clockwise, or a
+    ScenarioError naming `key` (too few, repeated, collinear, self-intersecting or non-convex)."""
     if not isinstance(raw, list) or len(raw) < 3:
         raise ScenarioError(key, "must be a list of at least three [x, y] vertices")
     pts = []
@@ -406,7 +408,7 @@ def _parse_obstacles(obs, said: list[str]) -> list[np.ndarray]:
         _unknown(o, {"vertices"}, f"obstacles[{i}].", said)
         if "vertices" not in o:
             raise ScenarioError(f"obstacles[{i}].vertices", "missing required key")
-        obstacles.append(_polygon(o["vertices"], f"obstacles[{i}].vertices"))
+        obstacles.append(convex_polygon(o["vertices"], f"obstacles[{i}].vertices"))
     return obstacles
 
 

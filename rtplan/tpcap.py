@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 import shapely
 
-from .scenario import SCHEMA, ScenarioError, _polygon, parse_scenario
+from .scenario import SCHEMA, ScenarioError, convex_polygon, parse_scenario
 
 WHEELBASE = 2.8
 FRONT_OVERHANG = 0.96
@@ -235,7 +235,7 @@ def _obstacle(P: np.ndarray, where: str, label: str) -> tuple[list[np.ndarray], 
     if len(Q) < 3:
         _fail(where, f"{label} has fewer than three distinct vertices")
     try:
-        _polygon(Q.tolist(), "x")
+        convex_polygon(Q.tolist(), "x")
         return [Q], (f"{dropped} repeated vertices dropped" if dropped else None)
     except ScenarioError as e:
         if "non-convex" not in e.rule:
@@ -247,7 +247,7 @@ def _obstacle(P: np.ndarray, where: str, label: str) -> tuple[list[np.ndarray], 
         _fail(where, f"{label} is non-convex and could not be split into convex pieces")
     for piece in pieces:                         # the loader's own rules hold for every piece
         try:
-            _polygon(piece.tolist(), "x")
+            convex_polygon(piece.tolist(), "x")
         except ScenarioError as e:
             _fail(where, f"{label} is non-convex and one of its convex pieces {e.rule}")
     note = f"non-convex, split into {len(pieces)} convex pieces"

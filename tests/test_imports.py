@@ -17,9 +17,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 # module sets forming a circle, and (importer, module, name) private imports, still to be fixed
 KNOWN_CYCLES: set[frozenset[str]] = set()
-KNOWN_PRIVATE: set[tuple[str, str, str]] = {
-    ("rtplan.tpcap", "rtplan.scenario", "_polygon"),
-}
+KNOWN_PRIVATE: set[tuple[str, str, str]] = set()
 
 
 def modules(packages: dict[str, Path]) -> dict[str, Path]:
