@@ -221,7 +221,7 @@ def planned(request):
         d["motion"] = CASES[request.param]
     sc = parse_scenario(d)
     t0 = time.perf_counter()
-    path, stats = H.search(sc, margin=MARGIN, budget_s=20.0)
+    path, stats = H.search(sc, margin=MARGIN)
     return request.param, sc, path, stats, time.perf_counter() - t0
 
 
@@ -287,8 +287,8 @@ def test_example_cusps(planned):
 
 def test_search_is_deterministic():
     sc = load_scenario(EXAMPLES / "car_parallel_park.toml")
-    p1, s1 = H.search(sc, budget_s=20.0)
-    p2, s2 = H.search(sc, budget_s=20.0)
+    p1, s1 = H.search(sc)
+    p2, s2 = H.search(sc)
     np.testing.assert_array_equal(p1.states, p2.states)
     np.testing.assert_array_equal(p1.direction, p2.direction)
     assert s1.expansions == s2.expansions and s1.cost == s2.cost
@@ -325,8 +325,8 @@ def test_reverse_penalty_steers_the_analytic_expansion():
     Cheap reversing takes it; expensive reversing must not (a tracker that ranks its expansions
     by length alone reverses anyway)."""
     sc = _empty_lot((6.0, 0.0, 0.0), (-3.75, 0.0))
-    cheap, s1 = H.search(sc, budget_s=10.0, reverse_factor=1.0, max_reverse_shot=20.0)
-    dear, s2 = H.search(sc, budget_s=10.0, reverse_factor=6.0, max_reverse_shot=20.0, settle_after_goal=10 ** 6)
+    cheap, s1 = H.search(sc, reverse_factor=1.0, max_reverse_shot=20.0)
+    dear, s2 = H.search(sc, reverse_factor=6.0, max_reverse_shot=20.0, settle_after_goal=10 ** 6)
     assert cheap.reached and dear.reached
     assert _reverse_length(cheap) > 10.0 and np.all(cheap.direction < 0)
     assert _reverse_length(dear) < 0.5 * _reverse_length(cheap)
@@ -339,7 +339,7 @@ def test_expansions_never_reverse_further_than_the_cap():
     assert not H.shot_allowed([0], [-7.0], 0.0, 0.0, 0, t, "any")
     assert H.shot_allowed([0], [-5.0], 0.0, 0.0, 0, t, "any")
     assert H.shot_allowed([0], [-7.0], 0.0, 0.0, 0, t, "reverse")     # motion "reverse": only max_shot
-    path, stats = H.search(sc, budget_s=10.0, max_reverse_shot=6.0)
+    path, stats = H.search(sc, max_reverse_shot=6.0)
     assert path.reached
     assert all(length <= 6.0 + 1e-6 for sign, length in stats.shot_runs if sign < 0)
 
@@ -382,10 +382,11 @@ def test_a_slow_machine_gets_the_same_path():
     the same best guess: the clock decides nothing."""
     sc = _pocket_narrower_than_the_car()
     fast, s1 = H.search(sc, max_expansions=600)
-    slow, s2 = H.search(sc, max_expansions=600, should_stop=lambda: time.sleep(0.01))
+    naps = []
+    slow, s2 = H.search(sc, max_expansions=600, should_stop=lambda: naps.append(time.sleep(0.01)))
     np.testing.assert_array_equal(fast.states, slow.states)
     assert (s1.expansions, s1.nodes, s1.cost) == (s2.expansions, s2.nodes, s2.cost)
-    assert s2.seconds > s1.seconds
+    assert len(naps) >= 600 // H.STOP_EVERY                 # it was slowed at every stop check
 
 
 def test_the_wall_clock_cap_only_cuts_the_search_short():
@@ -400,7 +401,7 @@ def test_walled_off_goal_raises_no_path():
     d["obstacles"].append({"vertices": [[4.0, 0.0], [12.5, 0.0], [12.5, 0.25], [4.0, 0.25]]})
     d["obstacles"].append({"vertices": [[4.4, 2.1], [12.1, 2.1], [12.1, 2.4], [4.4, 2.4]]})   # a lid on the gap
     with pytest.raises(NoPath, match="cannot be reached"):
-        H.hybrid_astar(parse_scenario(d), budget_s=5.0)
+        H.hybrid_astar(parse_scenario(d))
 
 
 def test_should_stop_ends_the_search():
@@ -411,7 +412,7 @@ def test_should_stop_ends_the_search():
         calls.append(1)
         return "cancelled" if len(calls) >= 3 else None
     with pytest.raises(Stopped, match=r"^cancelled in phase 1 \(hybrid A\*\)$"):
-        H.hybrid_astar(sc, should_stop=stop_on_third, budget_s=10.0)
+        H.hybrid_astar(sc, should_stop=stop_on_third)
 
 
 def test_unknown_tuning_is_refused(paper_like):
@@ -448,7 +449,7 @@ def test_a_start_closer_than_the_margin_is_not_no_path():
     w = float(sc.vehicle.width[0])
     d["obstacles"] = [{"vertices": [[-3.0, 0.5 * w + 0.12], [3.0, 0.5 * w + 0.12], [3.0, 0.5 * w + 1.0],
                                     [-3.0, 0.5 * w + 1.0]]}]
-    path, stats = H.search(parse_scenario(d), budget_s=10.0)
+    path, stats = H.search(parse_scenario(d))
     assert path.reached and stats.margin < 0.12
 
 
@@ -456,7 +457,7 @@ def test_tpcap_case20_tight_start_is_reached():
     """TPCAP Case20 starts 0.148 m from an obstacle, and its way out is closed at 0.1 m: it was a
     false NoPath after 1 expansion."""
     sc = _tpcap(20)
-    path, stats = H.search(sc, budget_s=10.0)
+    path, stats = H.search(sc)
     assert path.reached and stats.outcome == "reached"
     assert stats.margin <= 0.05
 
@@ -465,7 +466,7 @@ def test_tpcap_case20_tight_start_is_reached():
 def test_tpcap_tight_parallel_slot_is_reached(n):
     """A parallel slot 1 m longer than the car: found from inside (`_escape`) and reached."""
     sc = _tpcap(n)
-    path, stats = H.search(sc, budget_s=10.0)
+    path, stats = H.search(sc)
     assert path.reached and stats.outcome == "reached" and stats.via_exit, stats
     g = sc.goal
     final = body_polygons(sc, path.states[-1:])[0]

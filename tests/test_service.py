@@ -963,13 +963,13 @@ def test_memory_estimate_bounds_a_search():
     doc["goal"].update(x=50.0, y=30.0)
     doc["planner"] = {"search_expansions": 1500}
     sc = parse_scenario(doc)
-    hybrid_astar.search(sc, budget_s=60, max_expansions=50)
+    hybrid_astar.search(sc, max_expansions=50)
     held = []
 
     def look():
         held.append(tracemalloc.get_traced_memory()[0])
         return None
-    (path, stats), peak = _traced_peak(lambda: hybrid_astar.search(sc, budget_s=300, max_expansions=1500,
+    (path, stats), peak = _traced_peak(lambda: hybrid_astar.search(sc, max_expansions=1500,
                                                                     should_stop=look))
     assert stats.outcome == "expansions", stats.outcome        # it used every expansion the estimate counts
     e = estimate(sc)
