@@ -123,17 +123,17 @@ class Context:
     def speed_bounds(self) -> tuple[float, float]:
         """The scenario's bounds on u1 (max_speed forwards, max_reverse_speed backwards); with
         segments, each node also keeps its segment's sign."""
-        vmax, vrev = self.scenario.vehicle.max_speed, reverse_speed(self.scenario.vehicle)
+        vmax, vrev = self.scenario.vehicle.max_speed, self.scenario.vehicle.max_reverse_speed
         m = self.scenario.motion
         return (0.0, vmax) if m == "forward" else (-vrev, 0.0) if m == "reverse" else (-vrev, vmax)
 
     @property
     def max_accel(self) -> float | None:
-        return getattr(self.scenario.vehicle, "max_accel", None)
+        return self.scenario.vehicle.max_accel
 
     @property
     def start_speed(self) -> float:
-        return float(getattr(self.scenario, "start_speed", 0.0))
+        return self.scenario.start_speed
 
     @property
     def minimum_time(self) -> bool:
@@ -251,7 +251,7 @@ def _time_terms(ctx: Context, T: float, weights: Weights) -> dict:
     if not ctx.minimum_time:
         return {"weights": weights}
     v = ctx.scenario.vehicle
-    fastest = max(v.max_speed, reverse_speed(v))
+    fastest = max(v.max_speed, v.max_reverse_speed)
     lo = TIME_SLACK[0] * ctx.path.length / fastest
     # the steering's L1 norm (Weights.steer): faster plans leave the L2 smoothness terms more room
     # to wiggle.  Paper-like case with max_accel 0.5: 3.84 rad and 24.2 s without it, 3.35 rad and
@@ -260,12 +260,6 @@ def _time_terms(ctx: Context, T: float, weights: Weights) -> dict:
     return {"weights": replace(weights, time=ctx.settings.time_weight, steer=ctx.settings.steer_weight),
             "free_time": True,
             "T_bounds": (min(lo, 0.5 * T), TIME_SLACK[1] * T), "T_sub": TIME_SLACK[1] * T}
-
-
-def reverse_speed(v) -> float:
-    """The bound on -u1 (max_reverse_speed, max_speed when the scenario sets none)."""
-    r = getattr(v, "max_reverse_speed", None)
-    return v.max_speed if r is None else r
 
 
 def rest_to_rest_duration(length: float, vmax: float, amax: float | None) -> float:
@@ -405,7 +399,7 @@ def phase3_durations(ctx: Context, prev: Trajectory) -> np.ndarray | None:
     for i, j, sg, D in _segment_nodes(prev):
         sg = sg or ctx.sign
         L = float(np.sum(np.hypot(*np.diff(prev.X[i:j + 1, :2], axis=0).T)))
-        vmax = v.max_speed if sg > 0 else reverse_speed(v)
+        vmax = v.max_speed if sg > 0 else v.max_reverse_speed
         old.append(D)
         if ctx.minimum_time:
             out.append(1.1 * rest_to_rest_duration(L, 0.8 * vmax, amax))

@@ -128,18 +128,6 @@ class _Run:
     def stop_kind(self) -> str:
         return "cancelled" if self.cancelled() else "budget"
 
-    def search_stop(self, cap_s: float | None) -> Callable[[], str | None]:
-        """`should_stop` for Phase 1's search, with its own optional wall-clock cap
-        (`search_budget_s`): past it the run fails, it never changes the path."""
-        if cap_s is None:
-            return self.should_stop
-        until = time.monotonic() + cap_s
-
-        def stop():
-            return self.should_stop() or (f"search_budget_s of {cap_s:g} s exhausted"
-                                          if time.monotonic() > until else None)
-        return stop
-
     def solver_stop(self) -> Callable[[], str | None] | None:
         """The solver's own cancel test (it watches the deadline itself)."""
         return (lambda: "cancelled" if self.cancel.is_set() else None) if self.cancel is not None else None
@@ -191,11 +179,8 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
 def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None, emit: Progress,
           skip_phases: tuple[int, ...], cancel: threading.Event | None) -> PlanResult:
     """`plan` without the first compile."""
-    settings = settings or scenario.settings
-    budget = settings.budget_s if budget_s is None else budget_s
-    t_start = time.monotonic()
-    res = PlanResult("failed", "", scenario)
-    run = _Run(res, budget, t_start + budget, cancel, emit)
+    settings, run, t_start = _new_run(scenario, settings, budget_s, emit, cancel)
+    res = run.res
     try:
         why = precheck(scenario)
         if why:
@@ -220,6 +205,15 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
     return res
 
 
+def _new_run(scenario: Scenario, settings: Settings | None, budget_s: float | None, emit: Progress,
+             cancel: threading.Event | None) -> tuple[Settings, _Run, float]:
+    """A run's settings (the scenario's unless given), its record and clock, and its start time."""
+    settings = settings or scenario.settings
+    budget = settings.budget_s if budget_s is None else budget_s
+    t_start = time.monotonic()
+    return settings, _Run(PlanResult("failed", "", scenario), budget, t_start + budget, cancel, emit), t_start
+
+
 def plan_warm(scenario: Scenario, guess: P.Trajectory, points: np.ndarray, settings: Settings | None = None, *,
               budget_s: float | None = None, progress: Progress | None = None,
               cancel: threading.Event | None = None) -> PlanResult:
@@ -229,11 +223,9 @@ def plan_warm(scenario: Scenario, guess: P.Trajectory, points: np.ndarray, setti
     left.  `PlanResult.warm_started` says which plan came back."""
     emit = progress or (lambda rec: None)
     compile_s = compile_kernels(emit)
-    settings = settings or scenario.settings
-    budget = settings.budget_s if budget_s is None else budget_s
-    t_start = time.monotonic()
-    res = PlanResult("failed", "", scenario, compile_seconds=compile_s, objective=settings.objective)
-    run = _Run(res, budget, t_start + budget, cancel, emit)
+    settings, run, t_start = _new_run(scenario, settings, budget_s, emit, cancel)
+    res = run.res
+    res.compile_seconds, res.objective = compile_s, settings.objective
     length = float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
     signs = guess.segments.interval_signs() if guess.segments is not None else None
     path = Phase1Path(points, length, points[-1].copy(), 0, 0, guess.X.copy(),
@@ -330,7 +322,7 @@ def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failur
         return None
     t0 = time.perf_counter()
     try:
-        second, _ = search(scenario, should_stop=run.search_stop(settings.search_budget_s),
+        second, _ = search(scenario, budget_s=settings.search_budget_s, should_stop=run.should_stop,
                            max_expansions=settings.search_expansions, **tuning)
     except NoPath:
         return None
@@ -355,7 +347,7 @@ def _phase1(run: _Run, scenario: Scenario, settings: Settings):
         if scenario.motion == "forward":
             path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=run.should_stop)
         else:
-            path, stats = search(scenario, should_stop=run.search_stop(settings.search_budget_s),
+            path, stats = search(scenario, budget_s=settings.search_budget_s, should_stop=run.should_stop,
                                  max_expansions=settings.search_expansions)
             run.via_exit = stats.via_exit
     except NoPath as e:

@@ -238,7 +238,7 @@ class Reference:
         A, B = linearise(Xr, ur1, ur2, h, v.d0, v.tau, v.a, v.d)
         Q = path_weights(Xr, v.a, v.d, w)
         G = riccati_gains(A, B, Q, w.command)
-        rev = getattr(v, "max_reverse_speed", None) or v.max_speed
+        rev = v.max_reverse_speed
         return cls(grid, Xr, ur1, ur2, G, segments(ur1), v.max_steer, v.max_speed, rev, w)
 
     def at(self, lam: float):
