@@ -81,14 +81,13 @@ from scipy.sparse.csgraph import dijkstra
 from . import dubins, reeds_shepp
 from . import kernels as K
 from .kernels.search import vehicle_clearance
-from .path import NoPath, Path, Clearance, bounds_of, grid_graph, grid_points, r0_target
+from .path import NoPath, Path, Clearance, bounds_of, grid_graph, grid_points, margins_to_try, r0_target
 from .scenario import Scenario, pack_obstacles
 from .settings import Settings
 from .stopping import ShouldStop, check
 
 WHERE = "phase 1 (hybrid A*)"
 STOP_EVERY = 64            # expansions between should_stop() calls (and clock reads)
-MIN_MARGIN = 0.02          # the smallest margin of the ladder (`search`) [m]
 
 
 @dataclass(frozen=True)
@@ -777,12 +776,6 @@ def _exit_of(i, states, parent, gcost, dirs, samples) -> _Exit:
     return _Exit(R[0].copy(), R[1:], sdir, float(gcost[chain[-1]]), float(sdir[0]), runs_of(sdir * ds))
 
 
-def margins_to_try(margin: float, smallest: float = MIN_MARGIN) -> list[float]:
-    """The margins of the ladder, largest first: margin, its half, its quarter, then `smallest`."""
-    out = [m for m in (margin, 0.5 * margin, 0.25 * margin) if m > smallest + 1e-9]
-    return out + [min(margin, smallest)]
-
-
 def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float | None = None,
            should_stop: ShouldStop | None = None, **tuning) -> tuple[Path, Stats]:
     """`hybrid_astar`, also returning what the search did (`Stats`).
@@ -795,7 +788,7 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float | None = 
     The margin is a wish, not a verdict: a margin at which the start is not free is skipped, and
     when the open set runs out at one margin the search starts again at the next smaller one
     (`margins_to_try`), within the same expansions; NoPath only when the goal is unreachable at
-    the smallest (MIN_MARGIN).  A solvable scene must never be called infeasible."""
+    the smallest (path.MIN_MARGIN).  A solvable scene must never be called infeasible."""
     t_start = time.perf_counter()
     should_stop = _with_cap(should_stop, budget_s, t_start)
     check(should_stop, WHERE)
@@ -1071,6 +1064,18 @@ class _Search:
                 if h2 < self.best_h:
                     self.best_node, self.best_h = j, float(h2)
 
+    def _moving_start(self) -> tuple[float, float]:
+        """(direction, run) of the start node.  At rest: none yet (0, 0).  Moving (a replan, `[start]
+        speed` v): the direction of v, and a run that allows the first cusp only once the vehicle
+        can have stopped, v^2 / (2 max_accel) metres on (at once without an acceleration bound):
+        the run rules count the motion before the start as a run already long enough."""
+        v = float(self.scenario.start_speed)
+        if v == 0.0:
+            return 0.0, 0.0
+        a = self.scenario.vehicle.max_accel
+        stop = 0.0 if a is None else v * v / (2.0 * a)
+        return math.copysign(1.0, v), self.t.min_segment - stop
+
     def run(self) -> tuple[Path, Stats]:
         """The A* loop, until a goal node is popped, the expansions run out or the open set does."""
         t, nodes, stats = self.t, self.nodes, self.stats
@@ -1079,12 +1084,13 @@ class _Search:
         if not np.isfinite(self.dmap(start[None, :2])[0]):
             raise NoPath(f"hybrid A*: the goal area cannot be reached: no way for R0 from the start to the goal "
                          f"with {self.r_keep:.2f} m clearance")
-        nodes.add(start, -1, 0.0, 0.0, float(start[2]), 0.0, 0, start[None, :0], 0.0)
+        dir0, run0 = self._moving_start()
+        nodes.add(start, -1, 0.0, dir0, float(start[2]), run0, 0, start[None, :0], 0.0)
         if self.in_goal(start):
             stats.outcome, stats.cost = "reached", 0.0
             return _path_to(nodes, 0, start, self.target, self.dmap, True), stats
         self.open_heap = [(t.h_weight * float(h0[0]), self.counter, 0)]
-        self.best_g = {_cell(start, 0.0, False, t): 0.0}
+        self.best_g = {_cell(start, dir0, run0 >= t.min_segment, t): 0.0}
         self.closed: set = set()
         self.best_node, self.best_h = 0, float(h0[0])
         P = len(self.prims.sgns)

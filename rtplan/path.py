@@ -13,6 +13,12 @@ length times (1 + w_clear (1 - slack / slack_pref)) while its clearance slack be
 inflation radius is below slack_pref: the path keeps to the middle of gaps where it can, which
 leaves room for the trailers' off-tracking at corners (the shortest path hugs every corner).
 The grid staircase is then smoothed by a moving average over about 1.5 m.
+
+The margin is a wish, not a verdict (as in the hybrid A*): when the goal area is not reachable
+at `margin`, the search runs again at the smaller margins of `margins_to_try` (half, quarter, then
+MIN_MARGIN) on the same clearances; NoPath only when it is unreachable at the smallest.  A gap
+narrower than the vehicle plus twice the wished margin (an obstacle that appeared on the path,
+a tight yard) is then still a way through; the later phases keep every body clear exactly.
 """
 from __future__ import annotations
 
@@ -28,6 +34,7 @@ from .scenario import Scenario
 from .stopping import ShouldStop, check
 
 CLEARANCE_CHUNK = 65536    # grid points per clearance computation between stop checks
+MIN_MARGIN = 0.02          # the smallest margin of a ladder (`margins_to_try`) [m]
 
 
 class NoPath(Exception):
@@ -51,6 +58,7 @@ class Path:
     states: np.ndarray | None = None      # (k, ns) whole-vehicle states at the points, or None
     direction: np.ndarray | None = None   # (k - 1,) +1 / -1 per piece, or None: the scenario's sign
     reached: bool = True                  # False: a search's best attempt when its budget ran out
+    margin: float = math.nan              # the clearance margin it was found at [m]
 
     def directions(self, sign: float) -> np.ndarray:
         """(k - 1,) sign of motion of every piece (`sign` everywhere when the path has none)."""
@@ -70,6 +78,12 @@ class Path:
         s = np.concatenate([[0.0], np.cumsum(seg)])
         q = np.linspace(0.0, s[-1], n)
         return np.column_stack([np.interp(q, s, self.points[:, 0]), np.interp(q, s, self.points[:, 1])])
+
+
+def margins_to_try(margin: float, smallest: float = MIN_MARGIN) -> list[float]:
+    """The margins of the ladder, largest first: margin, its half, its quarter, then `smallest`."""
+    out = [m for m in (margin, 0.5 * margin, 0.25 * margin) if m > smallest + 1e-9]
+    return out + [min(margin, smallest)]
 
 
 def motion_sign(scenario: Scenario) -> float:
@@ -158,20 +172,38 @@ def _segment_free(clear: Clearance, p, q, r, step) -> bool:
 
 def shortest_path(scenario: Scenario, kg: float = 5.0, margin: float = 0.3, w_clear: float = 2.0,
                   slack_pref: float = 2.0, should_stop: ShouldStop | None = None) -> Path:
-    """Phase 1.  Raises NoPath when start and goal are not connected at this clearance, and
-    `stopping.Stopped` when `should_stop` asks to stop (checked between chunks of the grid)."""
+    """Phase 1.  Raises NoPath when start and goal are not connected at any margin of the ladder
+    (module docstring), and `stopping.Stopped` when `should_stop` asks to stop (checked between
+    chunks of the grid)."""
     where = "phase 1 (path)"
     check(should_stop, where)
-    veh = scenario.vehicle
-    r = 0.5 * float(np.max(veh.width)) + margin
-    hstep = 1.0 / kg
-    pts, nx, ny = grid_points(scenario, hstep)
+    half = 0.5 * float(np.max(scenario.vehicle.width))
+    pts, nx, ny = grid_points(scenario, 1.0 / kg)
     clear = Clearance(scenario)
-    slack = np.empty(len(pts))
+    dist = np.empty(len(pts))
     for lo in range(0, len(pts), CLEARANCE_CHUNK):
         check(should_stop, where)
-        slack[lo:lo + CLEARANCE_CHUNK] = clear(pts[lo:lo + CLEARANCE_CHUNK]) - r
-    slack = slack.reshape(nx, ny)
+        dist[lo:lo + CLEARANCE_CHUNK] = clear(pts[lo:lo + CLEARANCE_CHUNK])
+    reasons = []
+    for m in margins_to_try(margin):
+        try:
+            return _shortest_at(scenario, kg, half + m, m, pts, dist.reshape(nx, ny), clear, w_clear, slack_pref,
+                                should_stop)
+        except NoPath as e:
+            reasons.append(str(e))
+    raise NoPath(reasons[0] if len(reasons) == 1 else f"{reasons[0]}, nor at any margin down to "
+                 f"{min(margin, MIN_MARGIN)} m")
+
+
+def _shortest_at(scenario: Scenario, kg: float, r: float, margin: float, pts: np.ndarray, dist: np.ndarray,
+                 clear: Clearance, w_clear: float, slack_pref: float, should_stop: ShouldStop | None) -> Path:
+    """The grid path at one inflation radius r (= half width + margin) over the grid `pts` whose
+    clearances are `dist` (nx, ny); NoPath when the goal area is not reachable at r."""
+    where = "phase 1 (path)"
+    veh = scenario.vehicle
+    hstep = 1.0 / kg
+    nx, ny = dist.shape
+    slack = dist - r
     free = slack > 0
     G = grid_graph(slack, hstep, lambda mid: 1.0 + w_clear * np.maximum(0.0, 1.0 - mid / slack_pref), should_stop,
                    where)
@@ -221,4 +253,4 @@ def shortest_path(scenario: Scenario, kg: float = 5.0, margin: float = 0.3, w_cl
     out = raw[keep]
     P = np.array(out)
     length = float(np.sum(np.hypot(*np.diff(P, axis=0).T)))
-    return Path(P, length, target, nx * ny, int(flat_free.sum()))
+    return Path(P, length, target, nx * ny, int(flat_free.sum()), margin=margin)

@@ -333,6 +333,8 @@ def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failur
 def _path_record(name: str, seconds: float, path, via_exit: bool) -> dict:
     """The record of one Phase-1 path: its length and grid, and a search's cusps and outcome."""
     extra = dict(length_m=round(path.length, 3), grid_nodes=path.grid_nodes, free_nodes=path.free_nodes)
+    if math.isfinite(path.margin):
+        extra.update(margin_m=path.margin)
     if path.direction is not None:
         extra.update(cusps=len(path.segments(1.0)) - 1, reached=path.reached, via_exit=via_exit)
     return _phase_record(1, name, seconds, len(path.points), None, **extra)

@@ -433,11 +433,6 @@ def _tpcap(n):
     return parse_scenario(tpcap.convert(TPCAP / f"Case{n}.csv")[0])
 
 
-def test_margin_ladder():
-    assert H.margins_to_try(0.2) == [0.2, 0.1, 0.05, 0.02]
-    assert H.margins_to_try(0.02) == [0.02]
-
-
 def test_a_start_closer_than_the_margin_is_not_no_path():
     """The car starts 0.12 m from a wall, below the 0.2 m margin: the search starts at a margin
     the start allows instead of calling a solvable scene infeasible."""
@@ -477,3 +472,24 @@ def test_tpcap_tight_parallel_slot_is_reached(n):
     dp = np.diff(path.points, axis=0)
     along = dp[:, 0] * np.cos(path.states[:-1, 3]) + dp[:, 1] * np.sin(path.states[:-1, 3])
     assert np.all(np.sign(along) == path.direction)
+
+
+def test_a_moving_start_cusps_only_once_it_can_have_stopped():
+    """The goal lies 15 m straight ahead, but the car is reversing at 1 m/s with |du1/dt| <= 0.125:
+    at rest the search drives straight ahead; moving, its first run is backwards and at least
+    the stopping distance v^2 / (2 a) = 4 m long before the cusp (longer than the 2 m run rule)."""
+    at_rest = _empty_lot((0.0, 0.0, 0.0), (15.0, 0.0))
+    path, _ = H.search(at_rest)
+    assert path.reached and np.all(path.direction > 0)
+    d = _doc("car_parallel_park.toml")
+    d["motion"], d["obstacles"] = "any", []
+    d["workspace"] = {"x": [-30.0, 30.0], "y": [-30.0, 30.0]}
+    d["vehicle"]["max_accel"] = 0.125
+    d["start"] = {"x": 0.0, "y": 0.0, "heading": 0.0, "speed": -1.0}
+    d["goal"] = {"x": 15.0, "y": 0.0, "heading": 0.0, "length": 5.0, "width": 2.2, "heading_tolerance": 0.1}
+    path, _ = H.search(parse_scenario(d))
+    assert path.reached
+    first, last, sign = path.segments(1.0)[0]
+    assert sign < 0 and len(path.segments(1.0)) >= 2
+    run = np.sum(np.hypot(*np.diff(path.points[first:last + 1], axis=0).T))
+    assert run >= 1.0 ** 2 / (2 * 0.125) - 1e-6

@@ -62,3 +62,26 @@ def test_should_stop_ends_phase1_between_chunks(paper_like):
     # a callable that never stops changes nothing
     a, b = shortest_path(paper_like, kg=5), shortest_path(paper_like, kg=5, should_stop=lambda: None)
     np.testing.assert_array_equal(a.points, b.points)
+
+
+def test_margin_ladder():
+    from rtplan.path import margins_to_try
+    assert margins_to_try(0.3) == [0.3, 0.15, 0.075, 0.02]
+    assert margins_to_try(0.02) == [0.02]
+
+
+def test_a_gap_narrower_than_the_wished_margin_is_still_a_way_through(paper_like):
+    """A box in the corridor to the goal (as `rtplan drive --obstacle-at` places one) leaves gaps
+    of 1.9 m: no way at the wished 0.3 m margin (2.2 m needed), one at a smaller margin of the
+    ladder, and the path keeps that margin's clearance (shapely, within a grid diagonal)."""
+    d = tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
+    d["obstacles"].append({"vertices": [[23.0, 30.9], [25.0, 30.9], [25.0, 33.1], [23.0, 33.1]]})
+    sc = parse_scenario(d)
+    p = shortest_path(sc, kg=5, margin=0.3)
+    assert p.margin < 0.3
+    obst = shapely.union_all([shapely.Polygon(o) for o in sc.obstacles])
+    gap_needed = 2 * (0.8 + p.margin)
+    assert gap_needed <= 1.9 + 0.2                                  # it can only have passed a 1.9 m gap at this margin
+    assert shapely.LineString(p.points).distance(obst) > 0.8 + p.margin - 0.2 / 2 ** 0.5 - 1e-9
+    # the same scene at the margin it found gives the same path: the ladder only goes on when blocked
+    np.testing.assert_array_equal(shortest_path(sc, kg=5, margin=p.margin).points, p.points)
