@@ -18,18 +18,26 @@ Disturbances (`Disturbances`, defaults of issue 21), the seed drawing the signs 
   - measurement noise: the controller sees the state plus Gaussian noise of `noise_position` m on
     x and y and `noise_angle` rad on every angle (1 sigma).
 `--obstacle-at T`: at time T a box (0.8 m deep, as wide as the widest body) appears on the plan's
-remaining path `obstacle_ahead_m` ahead of the vehicle's leading point (the truck's front
-driving forward, the last body's rear in reverse) along the current motion segment, moved further
-(or nearer, at the segment's end) so that it appears at least 0.5 m clear of the vehicle; none
-appears when there is no such place (`place_obstacle`).
+remaining path ahead of the vehicle's leading point (the truck's front driving forward, the last
+body's rear in reverse) along the current motion segment, moved further (or nearer, at the
+segment's end) so that it appears at least 0.5 m clear of the vehicle; none appears when there is
+no such place (`place_obstacle`).  How far ahead (`sighting_distance`): `obstacle_ahead_m`, or
+farther where the vehicle moving at the plan's speed v needs more to stop within its own limits,
+v * REPLAN_LATENCY + v^2 / (2 a) + `sight_margin_m` with a = max_accel (brake_decel where the
+vehicle has none).  An obstacle nearer than that can only be met by the safety stop: no plan
+within the vehicle's limits avoids it, so a test of replanning would test nothing.
 If it blocks the plan (a planned footprint from T on touches it), the closed loop calls the replan
 hook; without one (or while waiting for it) a safety stop brakes at `brake_decel` once the
 obstacle is within the braking distance v^2 / (2 brake_decel) + v dt + `stop_margin_m` of a body.
+While the path stays blocked after a failed replan, the hook is asked again every
+`replan_interval` (the vehicle braking or stopped: from rest there are more ways round).
 A run that stops so does not reach the goal (without a hook it ends there: nothing clears the path).
 
-Replanning hook: `replan(state, t, extra_obstacles) -> plan or None` (a `planfile.PlanData` or a
-plan document starting at `state`), called when the path becomes blocked or the tracking error
-passes `replan_error_m` (at most once every `replan_interval`); its latency is a fixed
+Replanning hook: `replan(state, t, extra_obstacles, speed=..., plan_time=...) -> plan or None` (a
+`planfile.PlanData` or a plan document starting at `state`; `speed` the commanded speed, and
+`plan_time` the time of the active plan the tracker is at, which stands still while the vehicle
+holds), called when the path becomes blocked or the tracking error passes `replan_error_m` (at
+most once every `replan_interval`); its latency is a fixed
 `REPLAN_LATENCY` (0.2 s) of simulated time during which the old plan is followed, then the new
 plan (its time 0 at the call) is tracked.
 The default is no hook: never replan.
@@ -75,7 +83,7 @@ REPLAN_LATENCY = 0.2     # simulated replanning time [s]
 EXTRA_TIME = 10.0        # the run ends at the plan's duration + this
 STOP_SPEED = 0.01        # "stopped" [m/s]
 
-Replan = Callable[[np.ndarray, float, list], object]
+Replan = Callable[..., object]     # (state, t, extra_obstacles, *, speed, plan_time) -> plan or None
 
 
 @dataclass(frozen=True)
@@ -120,7 +128,8 @@ def parse_disturb(items: list[str] | None) -> Disturbances:
 class Options:
     closed_loop: bool = True
     obstacle_at: float | None = None
-    obstacle_ahead_m: float = 6.0
+    obstacle_ahead_m: float = 6.0     # the nearest an obstacle appears ahead [m] (`sighting_distance`)
+    sight_margin_m: float = 2.0
     brake_decel: float = 1.0          # [m/s^2]
     stop_margin_m: float = 0.5
     replan_error_m: float = 0.5
@@ -142,6 +151,15 @@ def lead_point(S: np.ndarray, v, forward: bool) -> np.ndarray:
         return P[:, 0] + v.front[0] * np.column_stack([np.cos(S[:, 3]), np.sin(S[:, 3])])
     th = S[:, 3] - np.sum(S[:, 4:], axis=1)
     return P[:, -1] - v.back[-1] * np.column_stack([np.cos(th), np.sin(th)])
+
+
+def sighting_distance(vehicle, speed: float, opts: Options) -> float:
+    """How far ahead of the leading point an obstacle appears at `speed` (module docstring): at
+    least `obstacle_ahead_m`, and no nearer than the vehicle needs to stop within its own limits
+    after the replan's latency, plus `sight_margin_m`."""
+    a = vehicle.max_accel if vehicle.max_accel is not None else opts.brake_decel
+    v = abs(speed)
+    return max(opts.obstacle_ahead_m, v * REPLAN_LATENCY + v * v / (2.0 * a) + opts.sight_margin_m)
 
 
 def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.ndarray, ahead: float) -> np.ndarray | None:
@@ -295,12 +313,13 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
         tau = tracker.tau if opts.closed_loop else t - t_plan0      # the active plan's time
         # the obstacle
         if opts.obstacle_at is not None and not appeared and t >= opts.obstacle_at - 1e-9:
-            box = place_obstacle(scenario, ref, tau, x, opts.obstacle_ahead_m)
+            ahead = sighting_distance(v, float(np.interp(tau, ref.t, ref.u1)), opts)
+            box = place_obstacle(scenario, ref, tau, x, ahead)
             if box is not None:
                 appeared.append({"t": round(t, 6), "vertices": box.tolist()})
                 blocked = _blocks(scenario, ref, tau, box)
                 if blocked and opts.closed_loop and replan is not None and pending is None:
-                    pending = _request(replan, x + rng.normal(0.0, noise_sd), t, appeared, replans)
+                    pending = _request(replan, x + rng.normal(0.0, noise_sd), t, appeared, replans, u1_prev, tau)
         # a replan that is ready
         if pending is not None and t >= pending[0] - 1e-9:
             t_req, new = pending[1], pending[2]
@@ -326,9 +345,11 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
         pts = axle_points(x[None], v.a, v.d)[0]
         err = max(float(shapely.distance(shapely.Point(p), ln)) for p, ln in zip(pts, lines))
         max_err = max(max_err, err)
-        if (opts.closed_loop and replan is not None and pending is None and tracker.error > opts.replan_error_m
+        still_blocked = blocked and replans and replans[-1]["status"] == "failed"
+        if (opts.closed_loop and replan is not None and pending is None
+                and (tracker.error > opts.replan_error_m or still_blocked)
                 and (not replans or t - replans[-1]["t"] >= opts.replan_interval - 1e-9)):
-            pending = _request(replan, meas, t, appeared, replans)
+            pending = _request(replan, meas, t, appeared, replans, u1_prev, tau)
         # the safety stop
         if blocked and appeared:
             box = shapely.Polygon(appeared[-1]["vertices"])
@@ -382,10 +403,11 @@ def _blocks(scenario: Scenario, ref: Reference, tau: float, box: np.ndarray) -> 
     return bool(np.any(shapely.intersects(polys, shapely.Polygon(box))))
 
 
-def _request(replan: Replan, state: np.ndarray, t: float, appeared: list[dict], replans: list[dict]):
+def _request(replan: Replan, state: np.ndarray, t: float, appeared: list[dict], replans: list[dict],
+             speed: float, plan_time: float):
     """Call the hook; the answer is used REPLAN_LATENCY later (simulated time)."""
     extra = [np.array(a["vertices"]) for a in appeared]
-    new = replan(state.copy(), t, extra)
+    new = replan(state.copy(), t, extra, speed=float(speed), plan_time=float(plan_time))
     replans.append({"t": round(t, 6), "seconds": REPLAN_LATENCY, "status": "ok" if new is not None else "failed"})
     return (t + REPLAN_LATENCY, t, new)
 

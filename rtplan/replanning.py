@@ -6,7 +6,9 @@ current speed, to the same goal, with any obstacles that have appeared since.
     warm start = the old plan's remainder (t >= T), shifted by the offset (fading to nothing at
                  its end), on nodes in proportion to its duration; cusps stay nodes
     plan       = Phase 6 (the whole vehicle, the barrier, the goal) from that warm start, then the
-                 dense check; a cold plan of scenario' (Phases 1-6) when the warm one is rejected
+                 dense check; a cold plan of scenario' (Phases 1-6) when the warm one is rejected;
+                 where scenario' allows one direction only and that fails too, a cold plan with
+                 motion "any" (scenario' then says so): pull forward, reverse again
 
 The remainder already avoids the obstacles and reaches the goal, so the refinement alone is
 enough where the offset is small: that is what makes a replan a fraction of a full plan.  A
@@ -48,10 +50,13 @@ def displace(state: np.ndarray, offset: Sequence[float]) -> np.ndarray:
 
 
 def moving_scenario(scenario: Scenario, state: np.ndarray, speed: float,
-                    obstacles: Sequence[Any] = ()) -> Scenario:
+                    obstacles: Sequence[Any] = (), motion: str | None = None) -> Scenario:
     """The scenario re-parsed with [start] = `state` moving at `speed` and `obstacles` (lists of
-    vertices) added: the document a verifier checks the new plan against (`Scenario.source`)."""
+    vertices) added, and `motion` where given: the document a verifier checks the new plan
+    against (`Scenario.source`)."""
     doc = copy.deepcopy(scenario.source)
+    if motion is not None:
+        doc["motion"] = motion
     start = {"x": float(state[0]), "y": float(state[1]), "heading": float(state[3]), "steer": float(state[2]),
              "speed": float(speed)}
     if scenario.vehicle.n_trailers:
@@ -119,28 +124,48 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
     share = (float(plan.t[-1]) - at) / max(float(plan.t[-1]), 1e-9)
     n = max(8, int(math.ceil(moved.settings.refine_nodes[0] * share)))
     guess, points = warm_start(plan, at, s, n)
-    return runner.plan_warm(moved, guess, points, budget_s=budget_s, progress=progress, cancel=cancel)
+    res = runner.plan_warm(moved, guess, points, budget_s=budget_s, progress=progress, cancel=cancel)
+    if res.status == "ok" or res.stop is not None or moved.motion == "any":
+        return res
+    # A one-way scenario (motion "forward" or "reverse") can leave a displaced vehicle no way in:
+    # reversing trailers cannot take out a lateral error of the last axle in the few metres left.
+    # A driver pulls forward and reverses again; so does the replan, once, in the budget left.
+    if progress is not None:
+        progress({"phase": 1, "name": f"cold plan with motion \"any\" (motion \"{moved.motion}\": {res.message})",
+                  "seconds": 0.0})
+    budget = moved.settings.budget_s if budget_s is None else budget_s
+    both = moving_scenario(scenario, s, v, obstacles, motion="any")
+    res2 = runner.plan(both, budget_s=max(0.0, budget - res.seconds), progress=progress, cancel=cancel)
+    res2.phases = res.phases + res2.phases
+    res2.seconds += res.seconds
+    res2.warm_started = False
+    if res2.status != "ok":
+        res2.message = f"motion {moved.motion!r}: {res.message}; motion 'any': {res2.message}"
+    return res2
 
 
-def drive_hook(scenario: Scenario, plan: PlanData, budget_s: float = 10.0):
+def drive_hook(scenario: Scenario, plan: PlanData, budget_s: float | None = None):
     """The replanning hook of `rtplan.drive`: called with the measured state, the drive's time
-    and the obstacles that have appeared, it replans from that state (moving at the speed the
-    plan it follows has there) and returns the new plan's PlanData, or None when the replan is
-    not ok.  It follows its own answers: the plan it returned last starts at the time it was
+    and the obstacles that have appeared, it replans from that state, moving at `speed` (the
+    drive's commanded speed; else the speed the plan it follows has there), warm-started from
+    `plan_time` of that plan (where the tracker is; else the drive's time since the plan began),
+    and returns the new plan's PlanData, or None when the replan is not ok.  It follows its own answers: the plan it returned last starts at the time it was
     asked for.  A call at an earlier time than the last is a new run (the drive's next seed):
-    the hook starts again from `plan`."""
+    the hook starts again from `plan`.  `budget_s` (default: the scenario's own) is a clock: the
+    drive's outcome should not depend on the machine, so keep it far above a replan's time."""
     from .planfile import plan_data
     from .runner import plan_document
     first = {"plan": plan, "t0": 0.0, "scenario": scenario, "t": -math.inf}
     current = dict(first)
 
-    def hook(state: np.ndarray, t: float, extra: list):
+    def hook(state: np.ndarray, t: float, extra: list, speed: float | None = None, plan_time: float | None = None):
         if t < current["t"]:
             current.update(first)
         current["t"] = t
         pd, sc = current["plan"], current["scenario"]
-        at = float(np.clip(t - current["t0"], 0.0, float(pd.t[-1])))
-        speed = float(np.interp(at, pd.t, pd.speed))
+        at = t - current["t0"] if plan_time is None else plan_time
+        at = float(np.clip(at, 0.0, float(pd.t[-1])))
+        speed = float(np.interp(at, pd.t, pd.speed)) if speed is None else float(speed)
         try:
             res = replan(sc, pd, at, obstacles=[np.asarray(o).tolist() for o in extra], budget_s=budget_s,
                          state=state, speed=speed)

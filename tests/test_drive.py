@@ -1,6 +1,7 @@
 """The closed-loop drive (rtplan.drive): on a short reverse plan with two trailers the feedback
 law reaches the goal where the open loop does not, the safety stop before an obstacle that
 appears, the replan hook's record, contact against shapely, and the drive.json schema."""
+import dataclasses
 import json
 import math
 
@@ -91,7 +92,7 @@ def test_obstacle_appears_ahead_and_the_vehicle_stops_short(case):
     sc, plan = case
     seen = []
 
-    def no_plan(state, t, extra):
+    def no_plan(state, t, extra, **_):
         seen.append((t, len(extra)))
         return None
 
@@ -104,8 +105,10 @@ def test_obstacle_appears_ahead_and_the_vehicle_stops_short(case):
     tr = plan["trajectory"]
     X = np.column_stack([tr["x"], tr["y"], tr["steer"], tr["heading"]] + tr["articulation"])
     assert any(box.intersects(p) for p in body_polygons(sc, X).ravel())
-    assert seen == [(pytest.approx(5.0), 1)]
-    assert run["replans"] == [{"t": pytest.approx(5.0), "seconds": D.REPLAN_LATENCY, "status": "failed"}]
+    # asked at once, then again every replan_interval while the path stays blocked; never answered
+    assert seen[0] == (pytest.approx(5.0), 1) and len(seen) >= 2
+    np.testing.assert_allclose(np.diff([t for t, _ in seen]), D.Options().replan_interval, atol=1e-6)
+    assert [r["status"] for r in run["replans"]] == ["failed"] * len(seen)
     assert not run["reached_goal"] and not run["contact"]
     assert run["min_clearance_m"] > 0.0
     # it stopped short of the box (and waited, the hook having no plan), and stayed clear of it
@@ -168,7 +171,7 @@ def test_a_replan_is_followed_after_its_latency(case):
     sc, plan = case
     calls, answers = [], []
 
-    def hook(state, t, extra):
+    def hook(state, t, extra, **_):
         calls.append(t)
         if len(calls) > 1:
             return None
@@ -186,3 +189,15 @@ def test_a_replan_is_followed_after_its_latency(case):
     y_end = run["trajectory"]["y"][-1]
     assert abs(new_end - old_end) > 0.5
     assert abs(y_end - new_end) < 0.15 < abs(y_end - old_end)
+
+
+def test_an_obstacle_appears_no_nearer_than_the_vehicle_can_stop(case):
+    """sighting_distance: obstacle_ahead_m, or the stop within the vehicle's own max_accel after
+    the replan's latency plus the margin (v = 3 m/s, a = 0.5 m/s^2: 0.6 + 9 + 2 = 11.6 m)."""
+    sc, _ = case
+    opts = D.Options()
+    v = dataclasses.replace(sc.vehicle, max_accel=0.5)
+    assert D.sighting_distance(v, -3.0, opts) == pytest.approx(3.0 * D.REPLAN_LATENCY + 9.0 + opts.sight_margin_m)
+    assert D.sighting_distance(v, 0.5, opts) == opts.obstacle_ahead_m          # slow: the nearest it appears
+    none = dataclasses.replace(sc.vehicle, max_accel=None)                       # no limit: the safety stop's brake
+    assert D.sighting_distance(none, 3.0, opts) == pytest.approx(0.6 + 9.0 / (2 * opts.brake_decel) + 2.0)
