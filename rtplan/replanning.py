@@ -6,9 +6,10 @@ current speed, to the same goal, with any obstacles that have appeared since.
     warm start = the old plan's remainder (t >= T), shifted by the offset (fading to nothing at
                  its end), on nodes in proportion to its duration; cusps stay nodes
     plan       = Phase 6 (the whole vehicle, the barrier, the goal) from that warm start, then the
-                 dense check; a cold plan of scenario' (Phases 1-6) when the warm one is rejected;
-                 where scenario' allows one direction only and that fails too, a cold plan with
-                 motion "any" (scenario' then says so): pull forward, reverse again
+                 dense check; when the warm plan is rejected: a reversing vehicle's pull-forward
+                 along the way driven (`pull_forward_path`, Phases 2-6, motion "any"), a cold
+                 plan of scenario' (Phases 1-6), and for a one-way scenario' a cold plan with
+                 motion "any" (scenario' then says so), in that order
 
 The remainder already avoids the obstacles and reaches the goal, so the refinement alone is
 enough where the offset is small: that is what makes a replan a fraction of a full plan.  A
@@ -25,6 +26,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from . import phases as P
+from .path import Path
 from .planfile import PlanData, check_matches
 from .scenario import Scenario, parse_scenario
 from .transcription import Segments
@@ -106,6 +108,53 @@ def warm_start(plan: PlanData, at: float, state: np.ndarray, n: int) -> tuple[P.
     return P.Trajectory(Xn, U, float(times[-1]), seg), Xn[:, :2].copy()
 
 
+PULL_STEP_S = 0.05        # re-simulation step of the pull-forward path [s]
+
+
+def pull_forward_path(scenario: Scenario, plan: PlanData, at: float, state: np.ndarray, speed: float) -> Path | None:
+    """A driver's correction of a reversing vehicle that is off its plan: stop (the stopping
+    distance v^2 / (2 max_accel) further along the remainder), pull forward along the way it came
+    by the vehicle's straightened length (at most back to where the current reversing run began),
+    then reverse along the old plan from there to the goal.  Reversing trailers cannot take out a
+    lateral error of the last axle in the few metres left before a bay; driving forward, trailers
+    settle onto the truck's path, and the second reverse starts with room.  A Phase-1 path (R0
+    points, states of the old plan with the offset fading out over the stop and the pull, and
+    the sign of every piece) for `runner.plan_from_path`, or None when the vehicle is not
+    reversing at `at` or has not reversed far enough to pull forward along its way."""
+    T = float(plan.t[-1])
+    ts = np.unique(np.concatenate([np.arange(0.0, T, PULL_STEP_S), [at, T]]))
+    S = resimulate(scenario, plan.t, plan.speed, plan.steer_command, ts)
+    u = np.interp(ts, plan.t, plan.speed)
+    i_at = int(np.searchsorted(ts, at))
+    if speed > 0 or (speed == 0 and not np.any(u[i_at:] < 0)):
+        return None
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(S[:, :2], axis=0).T))])
+    a = scenario.vehicle.max_accel
+    d_stop = 0.0 if a is None else speed * speed / (2.0 * a)
+    i_stop = min(int(np.searchsorted(arc, arc[i_at] + d_stop)), len(ts) - 2)
+    i_run = i_at                                       # where the current reversing run began
+    while i_run > 0 and u[i_run - 1] <= 0.0:
+        i_run -= 1
+    rear, front = scenario.vehicle.straight_extent()
+    i_back = int(np.searchsorted(arc, arc[i_stop] - (rear + front)))
+    if i_back < i_run or i_stop - i_back < 2:
+        return None
+    idx = np.concatenate([np.arange(i_at, i_stop + 1), np.arange(i_stop - 1, i_back - 1, -1),
+                          np.arange(i_back + 1, len(ts))])
+    sign = np.concatenate([np.full(i_stop - i_at, -1.0), np.full(i_stop - i_back, 1.0),
+                           np.full(len(ts) - 1 - i_back, -1.0)])
+    X = S[idx].copy()
+    n_fade = (i_stop - i_at) + (i_stop - i_back) + 1
+    fade = np.zeros(len(idx))
+    fade[:n_fade] = np.linspace(1.0, 0.0, n_fade)
+    X += fade[:, None] * (np.asarray(state, float) - S[i_at])[None, :]
+    X[0] = state
+    keep = np.concatenate([[True], np.hypot(*np.diff(X[:, :2], axis=0).T) > 1e-9])
+    X, sign = X[keep], sign[keep[1:]]
+    length = float(np.sum(np.hypot(*np.diff(X[:, :2], axis=0).T)))
+    return Path(X[:, :2].copy(), length, X[-1, :2].copy(), 0, 0, X, sign, True)
+
+
 def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[float] = (0.0, 0.0, 0.0),
            obstacles: Sequence[Any] = (), budget_s: float | None = None,
            progress: Callable[[dict], None] | None = None, cancel=None,
@@ -124,24 +173,38 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
     share = (float(plan.t[-1]) - at) / max(float(plan.t[-1]), 1e-9)
     n = max(8, int(math.ceil(moved.settings.refine_nodes[0] * share)))
     guess, points = warm_start(plan, at, s, n)
-    res = runner.plan_warm(moved, guess, points, budget_s=budget_s, progress=progress, cancel=cancel)
-    if res.status == "ok" or res.stop is not None or moved.motion == "any":
+    res = runner.plan_warm(moved, guess, points, budget_s=budget_s, progress=progress, cancel=cancel, cold=False)
+    if res.status == "ok" or res.stop is not None:
         return res
-    # A one-way scenario (motion "forward" or "reverse") can leave a displaced vehicle no way in:
-    # reversing trailers cannot take out a lateral error of the last axle in the few metres left.
-    # A driver pulls forward and reverses again; so does the replan, once, in the budget left.
-    if progress is not None:
-        progress({"phase": 1, "name": f"cold plan with motion \"any\" (motion \"{moved.motion}\": {res.message})",
-                  "seconds": 0.0})
+    # The fallbacks, in order, each in the budget left.  A one-way scenario (motion "forward" or
+    # "reverse") can leave a displaced vehicle no way in: reversing trailers cannot take out a
+    # lateral error of the last axle in the few metres left.  A driver pulls forward along the
+    # way it came and reverses again (`pull_forward_path`); that comes first for a reversing
+    # vehicle, being a fraction of a cold plan's work.  Then the cold plan, and where the
+    # scenario is one-way, a cold plan with motion "any" (the moving scenario then says so).
+    both = moving_scenario(scenario, s, v, obstacles, motion="any") if moved.motion != "any" else moved
+    pull = pull_forward_path(scenario, plan, at, s, v) if not obstacles else None
+    tries = [("pull forward along the way driven", both, pull)] if pull is not None else []
+    tries.append(("cold plan", moved, None))
+    if both is not moved:
+        tries.append(("cold plan with motion \"any\"", both, None))
     budget = moved.settings.budget_s if budget_s is None else budget_s
-    both = moving_scenario(scenario, s, v, obstacles, motion="any")
-    res2 = runner.plan(both, budget_s=max(0.0, budget - res.seconds), progress=progress, cancel=cancel)
-    res2.phases = res.phases + res2.phases
-    res2.seconds += res.seconds
-    res2.warm_started = False
-    if res2.status != "ok":
-        res2.message = f"motion {moved.motion!r}: {res.message}; motion 'any': {res2.message}"
-    return res2
+    why = [res.message]
+    for name, sc, path in tries:
+        if progress is not None:
+            progress({"phase": 1, "name": f"{name} ({why[-1]})", "seconds": 0.0})
+        left = max(0.0, budget - res.seconds)
+        nxt = (runner.plan(sc, budget_s=left, progress=progress, cancel=cancel) if path is None else
+               runner.plan_from_path(sc, path, name, budget_s=left, progress=progress, cancel=cancel))
+        nxt.phases = res.phases + nxt.phases
+        nxt.seconds += res.seconds
+        nxt.warm_started = False
+        res = nxt
+        if res.status == "ok" or res.stop is not None:
+            return res
+        why.append(f"{name}: {res.message}")
+    res.message = "; ".join(why)
+    return res
 
 
 def drive_hook(scenario: Scenario, plan: PlanData, budget_s: float | None = None):

@@ -205,6 +205,31 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
     return res
 
 
+def plan_from_path(scenario: Scenario, path: Phase1Path, name: str, settings: Settings | None = None, *,
+                   budget_s: float | None = None, progress: Progress | None = None,
+                   cancel: threading.Event | None = None) -> PlanResult:
+    """Phases 2-6 and the dense check from a Phase-1 path made elsewhere (a replan's pull-forward,
+    `rtplan.replanning`), recorded as Phase 1 under `name`; no second path when it fails."""
+    emit = progress or (lambda rec: None)
+    compile_s = compile_kernels(emit)
+    settings, run, t_start = _new_run(scenario, settings, budget_s, emit, cancel)
+    res = run.res
+    res.compile_seconds = compile_s
+    try:
+        why = precheck(scenario)
+        if why:
+            raise _Stop("infeasible", why)
+        run.record(_path_record(name, 0.0, path, False))
+        _optimise_path(run, scenario, settings, path, ())
+        res.status, res.message = "ok", ""
+    except _Stop as s:
+        res.status, res.message, res.stop = s.status, s.message, s.stop
+    except Stopped as s:
+        res.status, res.message, res.stop = "failed", str(s), run.stop_kind()
+    res.seconds = time.monotonic() - t_start
+    return res
+
+
 def _new_run(scenario: Scenario, settings: Settings | None, budget_s: float | None, emit: Progress,
              cancel: threading.Event | None) -> tuple[Settings, _Run, float]:
     """A run's settings (the scenario's unless given), its record and clock, and its start time."""
@@ -216,11 +241,12 @@ def _new_run(scenario: Scenario, settings: Settings | None, budget_s: float | No
 
 def plan_warm(scenario: Scenario, guess: P.Trajectory, points: np.ndarray, settings: Settings | None = None, *,
               budget_s: float | None = None, progress: Progress | None = None,
-              cancel: threading.Event | None = None) -> PlanResult:
+              cancel: threading.Event | None = None, cold: bool = True) -> PlanResult:
     """Plan from a warm start (a replan's remainder, `rtplan.replanning`): Phase 6 from `guess`, whose
     R0 polyline `points` stands in for Phase 1's path, then the dense check; when that rejects
     the plan, or the solve cannot go on, a cold plan of the scenario (Phases 1-6) in the budget
-    left.  `PlanResult.warm_started` says which plan came back."""
+    left (`cold`; else status "failed" saying why the warm plan failed).  `PlanResult.warm_started`
+    says which plan came back."""
     emit = progress or (lambda rec: None)
     compile_s = compile_kernels(emit)
     settings, run, t_start = _new_run(scenario, settings, budget_s, emit, cancel)
@@ -252,7 +278,9 @@ def plan_warm(scenario: Scenario, guess: P.Trajectory, points: np.ndarray, setti
             warm_why = s.message
     except Stopped as s:
         res.status, res.message, res.stop = "failed", str(s), run.stop_kind()
-    if warm_why and res.stop is None:
+    if warm_why and res.stop is None and not cold:
+        res.status, res.message, res.warm_started = "failed", f"warm replan: {warm_why}", False
+    elif warm_why and res.stop is None:
         emit({"phase": 1, "name": f"cold plan ({warm_why})", "seconds": 0.0})
         left = max(0.0, run.deadline - time.monotonic())
         cold = _plan(scenario, settings, left, emit, (), cancel)

@@ -94,3 +94,47 @@ def test_a_rejected_warm_replan_falls_back_to_a_cold_plan(paper_plan, monkeypatc
     assert res.phases[0]["name"] == "refinement (warm, from the remainder)"
     assert [p["phase"] for p in res.phases[1:3]] == [1, 2]        # then Phases 1, 2, ... from scratch
     assert res.status == "ok", res.message
+
+
+@pytest.fixture(scope="module")
+def reverse_bay_plan():
+    sc = load_scenario(EXAMPLES / "paper_reverse_bay.toml")
+    res = runner.plan(sc)
+    assert res.status == "ok", res.message
+    return sc, plan_data(json.loads(json.dumps(runner.plan_document(res))))
+
+
+def test_the_pull_forward_path_stops_pulls_forward_along_the_way_driven_and_reverses_again(reverse_bay_plan):
+    """Halfway into the reverse bay, displaced: the path first reverses (the stop), then drives
+    forward over the old plan's R0 track by the straightened length, then reverses along the
+    old plan to its end."""
+    sc, plan = reverse_bay_plan
+    at = 0.5 * float(plan.t[-1])
+    state, speed = R.state_at(sc, plan, at)
+    assert speed < 0
+    path = R.pull_forward_path(sc, plan, at, R.displace(state, OFFSET), speed)
+    runs = path.segments(1.0)
+    assert [sg for _, _, sg in runs] == [-1.0, 1.0, -1.0]
+    (_, e0, _), (b1, e1, _), _ = runs
+    fwd = path.points[b1:e1 + 1]
+    rear, front = sc.vehicle.straight_extent()
+    assert np.sum(np.hypot(*np.diff(fwd, axis=0).T)) == pytest.approx(rear + front, abs=0.5)
+    np.testing.assert_allclose(path.states[0], R.displace(state, OFFSET))
+    np.testing.assert_allclose(path.points[-1], plan.X[-1, :2], atol=1e-6)
+    # at the start nothing has been driven yet: no way to pull forward along
+    assert R.pull_forward_path(sc, plan, 0.0, plan.X[0], 0.0) is None
+
+
+def test_a_displaced_reversing_trailer_replans_by_pulling_forward(reverse_bay_plan, tmp_path):
+    """The warm replan cannot take out the last trailer's lateral error before the bay (the
+    remainder is reverse only); the replan pulls forward and reverses again: ok, verified by
+    the shared verifier against the moving scenario (motion "any"), with cusps."""
+    sc, plan = reverse_bay_plan
+    res = R.replan(sc, plan, 0.5 * float(plan.t[-1]), offset=OFFSET)
+    assert res.status == "ok", res.message
+    assert res.warm_started is False and res.scenario.motion == "any"
+    assert any(p["name"] == "pull forward along the way driven" for p in res.phases)
+    doc = runner.plan_document(res)
+    assert doc["metrics"]["cusps"] >= 2
+    rep = shared_verdict(res.scenario.source, doc, tmp_path)
+    assert rep["executable"], rep["problems"]

@@ -154,8 +154,12 @@ def main_bench(argv: list[str]) -> int:
                 _say(f"rtplan.bench: error: cannot reach the Dask scheduler at {a.scheduler}: {e}")
                 return 1
         else:
+            from .cpuscore import cpu_score
+            before = cpu_score()["score"]
             rep = robustness(count=a.count, seed=a.seed, jobs=a.jobs, budget_s=budget_s, planner=planner,
                              family=a.family, objectives=objectives)
+            rep["cpu_score"] = {"before": before, "after": cpu_score()["score"]}
+            _say(f"robustness: CPU score {before:g} before the yards, {rep['cpu_score']['after']:g} after")
         out.write_text(json.dumps(rep, indent=1))
         s = {k: v for k, v in rep.items() if k != "runs"}
         if s["ok_share"] is None:
