@@ -20,8 +20,11 @@ Disturbances (`Disturbances`, defaults of issue 21), the seed drawing the signs 
 `--obstacle-at T`: at time T a box (0.8 m deep, as wide as the widest body) appears on the plan's
 remaining path ahead of the vehicle's leading point (the truck's front driving forward, the last
 body's rear in reverse) along the current motion segment, moved further (or nearer, at the
-segment's end) so that it appears at least 0.5 m clear of the vehicle; none appears when there is
-no such place (`place_obstacle`).  How far ahead (`sighting_distance`): `obstacle_ahead_m`, or
+segment's end) so that it appears at least 0.5 m clear of the vehicle, outside the goal
+rectangle, and leaving a lane free beside it on one side at least as wide as the widest body
+plus 2 LANE_MARGIN (1 m): an obstacle to drive round, not one that closes a bay's mouth or a
+corridor (that is the safety stop's case, `test_drive`); none appears when there is no such place
+(`place_obstacle`).  How far ahead (`sighting_distance`): `obstacle_ahead_m`, or
 farther where the vehicle moving at the plan's speed v needs more to stop within its own limits,
 v * REPLAN_LATENCY + v^2 / (2 a) + `sight_margin_m` with a = max_accel (brake_decel where the
 vehicle has none).  An obstacle nearer than that can only be met by the safety stop: no plan
@@ -73,13 +76,14 @@ from scipy.integrate import solve_ivp
 
 from . import kernels as K
 from .planfile import PlanData, plan_data
-from .scenario import Scenario, ScenarioError
+from .scenario import Scenario, ScenarioError, workspace_walls
 from .tracker import DT, Reference, Tracker, axle_points
 from .verify import body_polygons
 
 SCHEMA = "rtplan.drive/1"
 CHECK_DT = 0.01          # contact samples [s]
 REPLAN_LATENCY = 0.2     # simulated replanning time [s]
+LANE_MARGIN = 0.5        # an appearing box leaves the widest body + twice this free beside it [m]
 EXTRA_TIME = 10.0        # the run ends at the plan's duration + this
 STOP_SPEED = 0.01        # "stopped" [m/s]
 
@@ -182,6 +186,10 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
     body = shapely.union_all(list(body_polygons(scenario, state[None])[0]))
     wmax = float(np.max(v.width))
     clear_of = 0.5                        # the box appears at least this far from every body
+    lane = wmax + 2.0 * LANE_MARGIN       # the free width it leaves beside it, on one side at least
+    walls = shapely.union_all([shapely.Polygon(o) for o in scenario.obstacles]
+                              + [shapely.Polygon(o) for o in workspace_walls(scenario.workspace)])
+    goal = shapely.Polygon(scenario.goal.polygon())
     for dist in np.concatenate([np.arange(ahead, max(s[-1], ahead) + 0.5, 0.5), np.arange(ahead - 0.5, -0.01, -0.5)]):
         j = min(int(np.searchsorted(s, dist)), len(s) - 1)
         c = L[j]
@@ -193,9 +201,18 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
         n = np.array([-e[1], e[0]])
         box = np.array([c - 0.4 * e - wmax / 2 * n, c + 0.4 * e - wmax / 2 * n, c + 0.4 * e + wmax / 2 * n,
                         c - 0.4 * e + wmax / 2 * n])
-        if shapely.Polygon(box).distance(body) > clear_of:
+        poly = shapely.Polygon(box)
+        if (poly.distance(body) > clear_of and not poly.intersects(goal)
+                and max(_free_width(walls, c + s_ * wmax / 2 * n, s_ * n) for s_ in (-1.0, 1.0)) >= lane):
             return box
     return None
+
+
+def _free_width(walls, p: np.ndarray, n: np.ndarray, reach: float = 20.0) -> float:
+    """How far from p along the unit vector n the way is free of `walls` (at most `reach`)."""
+    ray = shapely.LineString([p, p + reach * n])
+    hit = ray.intersection(walls)
+    return reach if hit.is_empty else float(shapely.Point(p).distance(hit))
 
 
 def contacts(scenario: Scenario, ts: np.ndarray, states: np.ndarray, appeared: list[dict]) -> tuple[bool, float | None, list[str]]:

@@ -19,22 +19,22 @@ TRAILER = {"length": 2.6, "hitch_offset": 0.0, "front_overhang": 1.8, "rear_over
 LENGTH = 14.0      # metres reversed
 
 
-def scenario_doc(obstacles=()):
+def scenario_doc(obstacles=(), length=LENGTH):
     """The paper's vehicle reversing west along y = 10 in an open yard; the goal: a box 1 m
-    wider than the vehicle around where the straight reverse ends."""
+    wider than the vehicle around where the straight reverse of `length` metres ends."""
     return {"schema": "rtplan.scenario/1", "name": "straight reverse", "motion": "reverse",
             "vehicle": {"steer_time_constant": 0.5, "max_steer": 1.0, "max_speed": 3.0, "max_articulation": 1.0,
                         "truck": TRUCK, "trailers": [TRAILER, dict(TRAILER, front_overhang=1.6)]},
             "start": {"x": 40.0, "y": 10.0, "heading": 0.0, "articulation": [0.0, 0.0]},
-            "goal": {"x": 40.0 - LENGTH - 2.5, "y": 10.0, "heading": 0.0, "length": 12.0, "width": 2.6,
+            "goal": {"x": 40.0 - length - 2.5, "y": 10.0, "heading": 0.0, "length": 12.0, "width": 2.6,
                      "heading_tolerance": 0.2},
             "workspace": {"x": [0.0, 60.0], "y": [0.0, 20.0]},
             "obstacles": [{"vertices": o} for o in obstacles]}
 
 
-def reverse_plan(sc):
-    """A rest-to-rest straight reverse of LENGTH metres: speed ramps to -1 m/s and back."""
-    t = np.linspace(0.0, LENGTH + 2.0, 81)
+def reverse_plan(sc, length=LENGTH):
+    """A rest-to-rest straight reverse of `length` metres: speed ramps to -1 m/s and back."""
+    t = np.linspace(0.0, length + 2.0, 81)
     u1 = -np.clip(np.minimum(t, t[-1] - t), 0.0, 1.0)
     u2 = np.zeros_like(t)
     X = K.simulate_at(sc.start.astype(float), t, np.ascontiguousarray(np.column_stack([u1, u2])), t, 0.005,
@@ -88,8 +88,11 @@ def test_drive_document_schema(case):
     assert run["seed"] == 3 and isinstance(run["reached_goal"], bool) and isinstance(run["contact"], bool)
 
 
-def test_obstacle_appears_ahead_and_the_vehicle_stops_short(case):
-    sc, plan = case
+def test_obstacle_appears_ahead_and_the_vehicle_stops_short():
+    """A 30 m straight reverse: at 5 s a box appears on the path, short of the goal, and the
+    hook never has a plan: the vehicle stops short of the box and waits."""
+    sc = parse_scenario(scenario_doc(length=30.0))
+    plan = reverse_plan(sc, 30.0)
     seen = []
 
     def no_plan(state, t, extra, **_):
@@ -201,3 +204,28 @@ def test_an_obstacle_appears_no_nearer_than_the_vehicle_can_stop(case):
     assert D.sighting_distance(v, 0.5, opts) == opts.obstacle_ahead_m          # slow: the nearest it appears
     none = dataclasses.replace(sc.vehicle, max_accel=None)                       # no limit: the safety stop's brake
     assert D.sighting_distance(none, 3.0, opts) == pytest.approx(0.6 + 9.0 / (2 * opts.brake_decel) + 2.0)
+
+
+def test_an_obstacle_appears_where_it_can_be_driven_round():
+    """place_obstacle on a 30 m straight reverse: in the open yard the box lies on the path (it
+    blocks the plan), clear of the goal, with at least the widest body + 1 m free beside it
+    (shapely, across the path); between walls 3.4 m apart (0.9 m beside a box as wide as the
+    vehicle) no box appears: that would close the way, not be one to drive round."""
+    from rtplan.tracker import Reference
+    for walls, expect in (((), True), (([[0.0, 0.0], [60.0, 0.0], [60.0, 8.3], [0.0, 8.3]],
+                                        [[0.0, 11.7], [60.0, 11.7], [60.0, 20.0], [0.0, 20.0]]), False)):
+        sc = parse_scenario(scenario_doc(walls, length=30.0))
+        plan = reverse_plan(sc, 30.0)
+        tr = plan["trajectory"]
+        X = np.column_stack([tr["x"], tr["y"], tr["steer"], tr["heading"]] + tr["articulation"])
+        ref = Reference.from_plan(sc.vehicle, np.array(tr["t"]), X, np.array(tr["speed"]), np.array(tr["steer_command"]))
+        box = D.place_obstacle(sc, ref, 5.0, X[int(np.searchsorted(tr["t"], 5.0))], 6.0)
+        assert (box is not None) == expect
+        if box is None:
+            continue
+        poly = shapely.Polygon(box)
+        assert any(poly.intersects(p) for p in body_polygons(sc, X).ravel())
+        assert not poly.intersects(shapely.Polygon(sc.goal.polygon()))
+        cx, cy = poly.centroid.x, poly.centroid.y
+        free = [20.0 - (cy + 0.8), (cy - 0.8) - 0.0]                  # the open yard: y from 0 to 20
+        assert max(free) >= 1.6 + 2 * D.LANE_MARGIN
