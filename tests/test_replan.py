@@ -17,12 +17,17 @@ from rtplan.scenario import load_scenario
 OFFSET = (0.3, -0.2, 0.05)
 
 
-@pytest.fixture(scope="module")
-def paper_plan():
-    sc = load_scenario(EXAMPLES / "paper_like.toml")
+def _planned(example: str):
+    """(scenario, PlanData) of an example's plan, through its JSON document as a client has it."""
+    sc = load_scenario(EXAMPLES / example)
     res = runner.plan(sc)
     assert res.status == "ok", res.message
     return sc, plan_data(json.loads(json.dumps(runner.plan_document(res))))
+
+
+@pytest.fixture(scope="module")
+def paper_plan():
+    return _planned("paper_like.toml")
 
 
 def _evaluations(res) -> int:
@@ -98,10 +103,7 @@ def test_a_rejected_warm_replan_falls_back_to_a_cold_plan(paper_plan, monkeypatc
 
 @pytest.fixture(scope="module")
 def reverse_bay_plan():
-    sc = load_scenario(EXAMPLES / "paper_reverse_bay.toml")
-    res = runner.plan(sc)
-    assert res.status == "ok", res.message
-    return sc, plan_data(json.loads(json.dumps(runner.plan_document(res))))
+    return _planned("paper_reverse_bay.toml")
 
 
 def test_the_pull_forward_path_stops_pulls_forward_along_the_way_driven_and_reverses_again(reverse_bay_plan):
