@@ -17,7 +17,8 @@ Disturbances (`Disturbances`, defaults of issue 21), the seed drawing the signs 
     [-speed_error, speed_error], one f per run;
   - measurement noise: the controller sees the state plus Gaussian noise of `noise_position` m on
     x and y and `noise_angle` rad on every angle (1 sigma).
-`--obstacle-at T`: at time T a box (0.8 m deep, as wide as the widest body) appears on the plan's
+`--obstacle-at T`: at time T a box (0.8 m deep, `obstacle_width` across: 0.8 m, a person, the
+first of issue 21's examples; `--obstacle-width` up to a parked trailer's 2.55 m) appears on the plan's
 remaining path ahead of the vehicle's leading point (the truck's front driving forward, the last
 body's rear in reverse) along the current motion segment, moved further (or nearer, at the
 segment's end) so that it appears at least 0.5 m clear of the vehicle, outside the goal
@@ -133,6 +134,7 @@ class Options:
     closed_loop: bool = True
     obstacle_at: float | None = None
     obstacle_ahead_m: float = 6.0     # the nearest an obstacle appears ahead [m] (`sighting_distance`)
+    obstacle_width: float | None = 0.8   # [m] across the path: a person; None: the widest body (a parked trailer)
     sight_margin_m: float = 2.0
     brake_decel: float = 1.0          # [m/s^2]
     stop_margin_m: float = 0.5
@@ -166,11 +168,12 @@ def sighting_distance(vehicle, speed: float, opts: Options) -> float:
     return max(opts.obstacle_ahead_m, v * REPLAN_LATENCY + v * v / (2.0 * a) + opts.sight_margin_m)
 
 
-def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.ndarray, ahead: float) -> np.ndarray | None:
+def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.ndarray, ahead: float,
+                   width: float | None = None) -> np.ndarray | None:
     """Vertices (4, 2) of the box that appears on the plan's remaining path at plan time tau: on the
     path of the leading point of the current motion segment, `ahead` metres on (or as near to that
-    as it can be while 0.5 m clear of the vehicle), across the path, 0.8 m deep and as wide as the
-    widest body; None when the plan has no motion left or no such place."""
+    as it can be while 0.5 m clear of the vehicle), across the path, 0.8 m deep and `width` wide
+    (None: as wide as the widest body); None when the plan has no motion left or no such place."""
     v = scenario.vehicle
     k0 = int(round(ref.index_at(tau)))
     moving = np.flatnonzero(np.abs(ref.u1[k0:]) > 1e-3)
@@ -185,6 +188,7 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(L, axis=0).T))])
     body = shapely.union_all(list(body_polygons(scenario, state[None])[0]))
     wmax = float(np.max(v.width))
+    w = wmax if width is None else float(width)
     clear_of = 0.5                        # the box appears at least this far from every body
     lane = wmax + 2.0 * LANE_MARGIN       # the free width it leaves beside it, on one side at least
     walls = shapely.union_all([shapely.Polygon(o) for o in scenario.obstacles]
@@ -199,11 +203,11 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
             dvec = np.array([math.cos(ref.X[ks[j], 3]), math.sin(ref.X[ks[j], 3])])
         e = dvec / np.hypot(*dvec)
         n = np.array([-e[1], e[0]])
-        box = np.array([c - 0.4 * e - wmax / 2 * n, c + 0.4 * e - wmax / 2 * n, c + 0.4 * e + wmax / 2 * n,
-                        c - 0.4 * e + wmax / 2 * n])
+        box = np.array([c - 0.4 * e - w / 2 * n, c + 0.4 * e - w / 2 * n, c + 0.4 * e + w / 2 * n,
+                        c - 0.4 * e + w / 2 * n])
         poly = shapely.Polygon(box)
         if (poly.distance(body) > clear_of and not poly.intersects(goal)
-                and max(_free_width(walls, c + s_ * wmax / 2 * n, s_ * n) for s_ in (-1.0, 1.0)) >= lane):
+                and max(_free_width(walls, c + s_ * w / 2 * n, s_ * n) for s_ in (-1.0, 1.0)) >= lane):
             return box
     return None
 
@@ -331,7 +335,7 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
         # the obstacle
         if opts.obstacle_at is not None and not appeared and t >= opts.obstacle_at - 1e-9:
             ahead = sighting_distance(v, float(np.interp(tau, ref.t, ref.u1)), opts)
-            box = place_obstacle(scenario, ref, tau, x, ahead)
+            box = place_obstacle(scenario, ref, tau, x, ahead, opts.obstacle_width)
             if box is not None:
                 appeared.append({"t": round(t, 6), "vertices": box.tolist()})
                 blocked = _blocks(scenario, ref, tau, box)
@@ -520,6 +524,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--disturb", action="append", metavar="none|KEY=VALUE",
                    help="disturbances: 'none' or KEY=VALUE (" + ", ".join(f"{f.name}={f.default}" for f in fields(Disturbances)) + ")")
     p.add_argument("--obstacle-at", type=float, metavar="T", help="an obstacle appears on the path at time T [s]")
+    p.add_argument("--obstacle-width", type=float, metavar="W", default=Options.obstacle_width,
+                   help=f"its width across the path [m] (default {Options.obstacle_width}: a person)")
     p.add_argument("--open-loop", action="store_true", help="drive the plan's controls without feedback (comparison)")
     p.add_argument("-o", "--output", default="drive.json", help="output file (default drive.json)")
     p.add_argument("--animate", metavar="GIF", help="animate the first run (.gif, or .mp4 with ffmpeg)")
@@ -559,7 +565,9 @@ def _main(args, replan: Replan | None) -> int:
             print(f"rtplan: the scenario's plan is {res.status}: {res.message}", file=sys.stderr)
             return 1
         pd = plan_data(plan_document(res))
-    opts = Options(closed_loop=not args.open_loop, obstacle_at=args.obstacle_at)
+    if not (math.isfinite(args.obstacle_width) and args.obstacle_width > 0):
+        raise ScenarioError("--obstacle-width", f"must be a positive width, got {args.obstacle_width}")
+    opts = Options(closed_loop=not args.open_loop, obstacle_at=args.obstacle_at, obstacle_width=args.obstacle_width)
     doc = drive(sc, pd, args.seeds, dist, opts, None if args.open_loop else replan)
     Path(args.output).write_text(json.dumps(doc))
     print(table(doc))

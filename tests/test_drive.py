@@ -209,8 +209,8 @@ def test_an_obstacle_appears_no_nearer_than_the_vehicle_can_stop(case):
 def test_an_obstacle_appears_where_it_can_be_driven_round():
     """place_obstacle on a 30 m straight reverse: in the open yard the box lies on the path (it
     blocks the plan), clear of the goal, with at least the widest body + 1 m free beside it
-    (shapely, across the path); between walls 3.4 m apart (0.9 m beside a box as wide as the
-    vehicle) no box appears: that would close the way, not be one to drive round."""
+    (shapely, across the path); between walls 3.4 m apart (1.3 m beside a 0.8 m box) no box
+    appears: that would close the way, not be one to drive round."""
     from rtplan.tracker import Reference
     for walls, expect in (((), True), (([[0.0, 0.0], [60.0, 0.0], [60.0, 8.3], [0.0, 8.3]],
                                         [[0.0, 11.7], [60.0, 11.7], [60.0, 20.0], [0.0, 20.0]]), False)):
@@ -219,7 +219,7 @@ def test_an_obstacle_appears_where_it_can_be_driven_round():
         tr = plan["trajectory"]
         X = np.column_stack([tr["x"], tr["y"], tr["steer"], tr["heading"]] + tr["articulation"])
         ref = Reference.from_plan(sc.vehicle, np.array(tr["t"]), X, np.array(tr["speed"]), np.array(tr["steer_command"]))
-        box = D.place_obstacle(sc, ref, 5.0, X[int(np.searchsorted(tr["t"], 5.0))], 6.0)
+        box = D.place_obstacle(sc, ref, 5.0, X[int(np.searchsorted(tr["t"], 5.0))], 6.0, D.Options().obstacle_width)
         assert (box is not None) == expect
         if box is None:
             continue
@@ -227,5 +227,18 @@ def test_an_obstacle_appears_where_it_can_be_driven_round():
         assert any(poly.intersects(p) for p in body_polygons(sc, X).ravel())
         assert not poly.intersects(shapely.Polygon(sc.goal.polygon()))
         cx, cy = poly.centroid.x, poly.centroid.y
-        free = [20.0 - (cy + 0.8), (cy - 0.8) - 0.0]                  # the open yard: y from 0 to 20
+        half = 0.5 * D.Options().obstacle_width
+        assert np.ptp(np.array(box)[:, 1]) == pytest.approx(2 * half)        # across the path (along y here)
+        free = [20.0 - (cy + half), (cy - half) - 0.0]                # the open yard: y from 0 to 20
         assert max(free) >= 1.6 + 2 * D.LANE_MARGIN
+
+
+def test_bad_obstacle_options_are_one_line_errors(case, tmp_path, capsys):
+    sc, plan = case
+    scen, pf = tmp_path / "s.json", tmp_path / "p.json"
+    scen.write_text(json.dumps(scenario_doc()))
+    pf.write_text(json.dumps(plan))
+    for bad in (["--obstacle-width", "0"], ["--obstacle-width", "nan"], ["--obstacle-at", "-1"]):
+        assert D.main([str(scen), "--plan", str(pf), "--seeds", "1", *bad, "-o", str(tmp_path / "d.json")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1].startswith(f"rtplan: {bad[0]}") and "Traceback" not in "".join(err)
