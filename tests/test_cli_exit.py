@@ -13,6 +13,7 @@ import tempfile
 import threading
 import time
 import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -166,15 +167,9 @@ def test_help_lists_every_exit_code():
         assert f"{code} {EXIT_CODES[code]}" in epilog
 
 
-def test_ctrl_c_in_plan_writes_the_best_attempt_and_exits_130(tmp_path):
-    """A real `rtplan plan` (paper-like case on the slow pysolnp reference, ~40 s) interrupted
-    once Phase 3 is done: the run is cancelled, its best attempt written, exit 130."""
-    doc = tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
-    doc["planner"] = dict(doc.get("planner", {}), solver="pysolnp")
-    p = tmp_path / "s.json"
-    p.write_text(json.dumps(doc))
-    out = tmp_path / "p.json"
-    proc = subprocess.Popen([sys.executable, "-m", "rtplan", "plan", str(p), "-o", str(out)],
+def _interrupt_after_phase_3(scenario: Path, out: Path) -> tuple[int, list[str], str]:
+    """Start `rtplan plan`, send SIGINT once Phase 3's line is out; (exit code, lines, the rest)."""
+    proc = subprocess.Popen([sys.executable, "-m", "rtplan", "plan", str(scenario), "-o", str(out)],
                             stderr=subprocess.PIPE, text=True)
     lines = []
     try:
@@ -192,7 +187,26 @@ def test_ctrl_c_in_plan_writes_the_best_attempt_and_exits_130(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
-    assert proc.returncode == 130, lines + [rest]
+    return proc.returncode, lines, rest
+
+
+def test_ctrl_c_in_plan_writes_the_best_attempt_and_exits_130(tmp_path):
+    """A real `rtplan plan` (paper-like case on the slow pysolnp reference, ~40 s) interrupted
+    once Phase 3 is done: the run is cancelled, its best attempt written, exit 130.  A run that
+    finishes before it sees the cancel is a plan like any other (exit 0); on a loaded machine the
+    signal's handling can come that late (seen once in a fresh clone beside two drives), so the
+    test tries up to three times and needs one cancelled run."""
+    doc = tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
+    doc["planner"] = dict(doc.get("planner", {}), solver="pysolnp")
+    p = tmp_path / "s.json"
+    p.write_text(json.dumps(doc))
+    out = tmp_path / "p.json"
+    for _ in range(3):
+        code, lines, rest = _interrupt_after_phase_3(p, out)
+        if code != 0:
+            break
+        assert json.loads(out.read_text())["status"] == "ok"     # finished first: an ordinary plan
+    assert code == 130, lines + [rest]
     plan = json.loads(out.read_text())
     assert plan["status"] == "failed" and "cancelled" in plan["message"], plan["message"]
     assert "trajectory" in plan                                  # Phase 3's result at least
