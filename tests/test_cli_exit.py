@@ -13,7 +13,6 @@ import tempfile
 import threading
 import time
 import tomllib
-from pathlib import Path
 
 import pytest
 
@@ -167,10 +166,20 @@ def test_help_lists_every_exit_code():
         assert f"{code} {EXIT_CODES[code]}" in epilog
 
 
-def _interrupt_after_phase_3(scenario: Path, out: Path) -> tuple[int, list[str], str]:
-    """Start `rtplan plan`, send SIGINT once Phase 3's line is out; (exit code, lines, the rest)."""
-    proc = subprocess.Popen([sys.executable, "-m", "rtplan", "plan", str(scenario), "-o", str(out)],
-                            stderr=subprocess.PIPE, text=True)
+def test_ctrl_c_in_plan_writes_the_best_attempt_and_exits_130(tmp_path):
+    """A real `rtplan plan` (paper-like case on the slow pysolnp reference, ~40 s) interrupted
+    once Phase 3 is done: the run is cancelled, its best attempt written, exit 130."""
+    doc = tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
+    doc["planner"] = dict(doc.get("planner", {}), solver="pysolnp")
+    p = tmp_path / "s.json"
+    p.write_text(json.dumps(doc))
+    out = tmp_path / "p.json"
+    # SIGINT at its default in the child: a shell without job control starts a background job
+    # (`bash .ci/run &`) with SIGINT ignored, the child would inherit that, and Python then
+    # installs no KeyboardInterrupt handler (the plan simply finishes, exit 0)
+    proc = subprocess.Popen([sys.executable, "-m", "rtplan", "plan", str(p), "-o", str(out)],
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines = []
     try:
         for _ in range(200):                                     # bounded: progress lines until phase 3
@@ -187,26 +196,7 @@ def _interrupt_after_phase_3(scenario: Path, out: Path) -> tuple[int, list[str],
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
-    return proc.returncode, lines, rest
-
-
-def test_ctrl_c_in_plan_writes_the_best_attempt_and_exits_130(tmp_path):
-    """A real `rtplan plan` (paper-like case on the slow pysolnp reference, ~40 s) interrupted
-    once Phase 3 is done: the run is cancelled, its best attempt written, exit 130.  A run that
-    finishes before it sees the cancel is a plan like any other (exit 0); on a loaded machine the
-    signal's handling can come that late (seen once in a fresh clone beside two drives), so the
-    test tries up to three times and needs one cancelled run."""
-    doc = tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
-    doc["planner"] = dict(doc.get("planner", {}), solver="pysolnp")
-    p = tmp_path / "s.json"
-    p.write_text(json.dumps(doc))
-    out = tmp_path / "p.json"
-    for _ in range(3):
-        code, lines, rest = _interrupt_after_phase_3(p, out)
-        if code != 0:
-            break
-        assert json.loads(out.read_text())["status"] == "ok"     # finished first: an ordinary plan
-    assert code == 130, lines + [rest]
+    assert proc.returncode == 130, lines + [rest]
     plan = json.loads(out.read_text())
     assert plan["status"] == "failed" and "cancelled" in plan["message"], plan["message"]
     assert "trajectory" in plan                                  # Phase 3's result at least
