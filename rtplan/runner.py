@@ -177,15 +177,21 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
 
 
 def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None, emit: Progress,
-          skip_phases: tuple[int, ...], cancel: threading.Event | None) -> PlanResult:
-    """`plan` without the first compile."""
+          skip_phases: tuple[int, ...], cancel: threading.Event | None,
+          given: tuple[str, Phase1Path] | None = None) -> PlanResult:
+    """`plan` without the first compile; from a Phase-1 path made elsewhere when `given` (its
+    name and path), which has states and no way out of a goal, so `_second_path` offers none."""
     settings, run, t_start = _new_run(scenario, settings, budget_s, emit, cancel)
     res = run.res
     try:
         why = precheck(scenario)
         if why:
             raise _Stop("infeasible", why)
-        path = _phase1(run, scenario, settings)
+        if given is None:
+            path = _phase1(run, scenario, settings)
+        else:
+            path = given[1]
+            run.record(_path_record(given[0], 0.0, path, False))
         try:
             _optimise_path(run, scenario, settings, path, skip_phases)
         except _Stop as first:
@@ -212,21 +218,8 @@ def plan_from_path(scenario: Scenario, path: Phase1Path, name: str, settings: Se
     `rtplan.replanning`), recorded as Phase 1 under `name`; no second path when it fails."""
     emit = progress or (lambda rec: None)
     compile_s = compile_kernels(emit)
-    settings, run, t_start = _new_run(scenario, settings, budget_s, emit, cancel)
-    res = run.res
+    res = _plan(scenario, settings, budget_s, emit, (), cancel, given=(name, path))
     res.compile_seconds = compile_s
-    try:
-        why = precheck(scenario)
-        if why:
-            raise _Stop("infeasible", why)
-        run.record(_path_record(name, 0.0, path, False))
-        _optimise_path(run, scenario, settings, path, ())
-        res.status, res.message = "ok", ""
-    except _Stop as s:
-        res.status, res.message, res.stop = s.status, s.message, s.stop
-    except Stopped as s:
-        res.status, res.message, res.stop = "failed", str(s), run.stop_kind()
-    res.seconds = time.monotonic() - t_start
     return res
 
 
@@ -241,12 +234,11 @@ def _new_run(scenario: Scenario, settings: Settings | None, budget_s: float | No
 
 def plan_warm(scenario: Scenario, guess: P.Trajectory, points: np.ndarray, settings: Settings | None = None, *,
               budget_s: float | None = None, progress: Progress | None = None,
-              cancel: threading.Event | None = None, cold: bool = True) -> PlanResult:
+              cancel: threading.Event | None = None) -> PlanResult:
     """Plan from a warm start (a replan's remainder, `rtplan.replanning`): Phase 6 from `guess`, whose
     R0 polyline `points` stands in for Phase 1's path, then the dense check; when that rejects
-    the plan, or the solve cannot go on, a cold plan of the scenario (Phases 1-6) in the budget
-    left (`cold`; else status "failed" saying why the warm plan failed).  `PlanResult.warm_started`
-    says which plan came back."""
+    the plan, or the solve cannot go on, status "failed" saying why ("warm replan: ...") and
+    `warm_started` False: the replan's fallbacks (a cold plan among them) are its caller's."""
     emit = progress or (lambda rec: None)
     compile_s = compile_kernels(emit)
     settings, run, t_start = _new_run(scenario, settings, budget_s, emit, cancel)
@@ -278,17 +270,8 @@ def plan_warm(scenario: Scenario, guess: P.Trajectory, points: np.ndarray, setti
             warm_why = s.message
     except Stopped as s:
         res.status, res.message, res.stop = "failed", str(s), run.stop_kind()
-    if warm_why and res.stop is None and not cold:
+    if warm_why and res.stop is None:
         res.status, res.message, res.warm_started = "failed", f"warm replan: {warm_why}", False
-    elif warm_why and res.stop is None:
-        emit({"phase": 1, "name": f"cold plan ({warm_why})", "seconds": 0.0})
-        left = max(0.0, run.deadline - time.monotonic())
-        cold = _plan(scenario, settings, left, emit, (), cancel)
-        cold.phases = res.phases + cold.phases
-        cold.compile_seconds, cold.warm_started = compile_s, False
-        if cold.status != "ok":
-            cold.message = f"warm replan: {warm_why}; cold plan: {cold.message}"
-        res = cold
     res.seconds = time.monotonic() - t_start
     return res
 
