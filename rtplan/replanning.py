@@ -173,7 +173,7 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
     share = (float(plan.t[-1]) - at) / max(float(plan.t[-1]), 1e-9)
     n = max(8, int(math.ceil(moved.settings.refine_nodes[0] * share)))
     guess, points = warm_start(plan, at, s, n)
-    res = runner.plan_warm(moved, guess, points, budget_s=budget_s, progress=progress, cancel=cancel, cold=False)
+    res = runner.plan_warm(moved, guess, points, budget_s=budget_s, progress=progress, cancel=cancel)
     if res.status == "ok" or res.stop is not None:
         return res
     # The fallbacks, in order, each in the budget left.  A one-way scenario (motion "forward" or
@@ -210,28 +210,26 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
 def drive_hook(scenario: Scenario, plan: PlanData, budget_s: float | None = None):
     """The replanning hook of `rtplan.drive`: called with the measured state, the drive's time
     and the obstacles that have appeared, it replans from that state, moving at `speed` (the
-    drive's commanded speed; else the speed the plan it follows has there), warm-started from
-    `plan_time` of that plan (where the tracker is; else the drive's time since the plan began),
-    and returns the new plan's PlanData, or None when the replan is not ok.  It follows its own answers: the plan it returned last starts at the time it was
-    asked for.  A call at an earlier time than the last is a new run (the drive's next seed):
+    drive's commanded speed), warm-started from `plan_time` of the plan it follows (where the
+    tracker is), and returns the new plan's PlanData, or None when the replan is not ok.  It
+    follows its own answers: the plan it returned last is the one the drive tracks from then
+    on.  A call at an earlier time than the last is a new run (the drive's next seed):
     the hook starts again from `plan`.  `budget_s` (default: the scenario's own) is a clock: the
     drive's outcome should not depend on the machine, so keep it far above a replan's time."""
     from .planfile import plan_data
     from .runner import plan_document
-    first = {"plan": plan, "t0": 0.0, "scenario": scenario, "t": -math.inf}
+    first = {"plan": plan, "scenario": scenario, "t": -math.inf}
     current = dict(first)
 
-    def hook(state: np.ndarray, t: float, extra: list, speed: float | None = None, plan_time: float | None = None):
+    def hook(state: np.ndarray, t: float, extra: list, *, speed: float, plan_time: float):
         if t < current["t"]:
             current.update(first)
         current["t"] = t
         pd, sc = current["plan"], current["scenario"]
-        at = t - current["t0"] if plan_time is None else plan_time
-        at = float(np.clip(at, 0.0, float(pd.t[-1])))
-        speed = float(np.interp(at, pd.t, pd.speed)) if speed is None else float(speed)
+        at = float(np.clip(plan_time, 0.0, float(pd.t[-1])))
         try:
             res = replan(sc, pd, at, obstacles=[np.asarray(o).tolist() for o in extra], budget_s=budget_s,
-                         state=state, speed=speed)
+                         state=state, speed=float(speed))
         except ValueError:                    # a state the scenario refuses (e.g. beyond a bound)
             return None
         if res.status != "ok":
@@ -239,6 +237,6 @@ def drive_hook(scenario: Scenario, plan: PlanData, budget_s: float | None = None
         new = plan_data(plan_document(res))
         base = copy.deepcopy(scenario.source)
         base["start"] = res.scenario.source["start"]
-        current.update(plan=new, t0=t, scenario=parse_scenario(base))
+        current.update(plan=new, scenario=parse_scenario(base))
         return new
     return hook
