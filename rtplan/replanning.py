@@ -7,9 +7,11 @@ current speed, to the same goal, with any obstacles that have appeared since.
                  its end), on nodes in proportion to its duration; cusps stay nodes
     plan       = Phase 6 (the whole vehicle, the barrier, the goal) from that warm start, then the
                  dense check; when the warm plan is rejected: a reversing vehicle's pull-forward
-                 along the way driven (`pull_forward_path`, Phases 2-6, motion "any"), a cold
-                 plan of scenario' (Phases 1-6), and for a one-way scenario' a cold plan with
-                 motion "any" (scenario' then says so), in that order
+                 along the way driven, then reversing along the old plan (`pull_forward_path`)
+                 or, with new obstacles or where that pull does not fit, on a way searched anew
+                 from where the pull ends (`pull_forward_and_search`; Phases 2-6 from either,
+                 motion "any"), a cold plan of scenario' (Phases 1-6), and for a one-way
+                 scenario' a cold plan with motion "any" (scenario' then says so), in that order
 
 The remainder already avoids the obstacles and reaches the goal, so the refinement alone is
 enough where the offset is small: that is what makes a replan a fraction of a full plan.  A
@@ -21,14 +23,17 @@ from __future__ import annotations
 
 import copy
 import math
+import time
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from . import phases as P
-from .path import Path
+from .hybrid_astar import search
+from .path import NoPath, Path
 from .planfile import PlanData, check_matches
 from .scenario import Scenario, parse_scenario
+from .stopping import ShouldStop, Stopped
 from .transcription import Segments
 from .verify import resimulate
 
@@ -109,18 +114,17 @@ def warm_start(plan: PlanData, at: float, state: np.ndarray, n: int) -> tuple[P.
 
 
 PULL_STEP_S = 0.05        # re-simulation step of the pull-forward path [s]
+PULL_MIN_M = 2.0          # the shortest pull forward worth searching from [m]
 
 
-def pull_forward_path(scenario: Scenario, plan: PlanData, at: float, state: np.ndarray, speed: float) -> Path | None:
-    """A driver's correction of a reversing vehicle that is off its plan: stop (the stopping
-    distance v^2 / (2 max_accel) further along the remainder), pull forward along the way it came
-    by the vehicle's straightened length (at most back to where the current reversing run began),
-    then reverse along the old plan from there to the goal.  Reversing trailers cannot take out a
-    lateral error of the last axle in the few metres left before a bay; driving forward, trailers
-    settle onto the truck's path, and the second reverse starts with room.  A Phase-1 path (R0
-    points, states of the old plan with the offset fading out over the stop and the pull, and
-    the sign of every piece) for `runner.plan_from_path`, or None when the vehicle is not
-    reversing at `at` or has not reversed far enough to pull forward along its way."""
+def _pull_forward(scenario: Scenario, plan: PlanData, at: float, state: np.ndarray, speed: float,
+                  to_run_start: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
+    """The stop and the pull forward of a reversing vehicle (`pull_forward_path`): its states
+    (the old plan re-simulated, with the offset fading out over the stop and the pull, `state` at
+    node 0), the sign of every piece, the re-simulated old plan `S` and the index in S where the
+    pull ends.  The pull is the vehicle's straightened length, at most back to where the current
+    reversing run began; when the run is shorter than that: None, or with `to_run_start` the pull
+    back to the run's start (at least PULL_MIN_M).  None also when the vehicle is not reversing."""
     T = float(plan.t[-1])
     ts = np.unique(np.concatenate([np.arange(0.0, T, PULL_STEP_S), [at, T]]))
     S = resimulate(scenario, plan.t, plan.speed, plan.steer_command, ts)
@@ -137,22 +141,72 @@ def pull_forward_path(scenario: Scenario, plan: PlanData, at: float, state: np.n
         i_run -= 1
     rear, front = scenario.vehicle.straight_extent()
     i_back = int(np.searchsorted(arc, arc[i_stop] - (rear + front)))
-    if i_back < i_run or i_stop - i_back < 2:
+    if i_back < i_run:
+        if not to_run_start or arc[i_stop] - arc[i_run] < PULL_MIN_M:
+            return None
+        i_back = i_run
+    if i_stop - i_back < 2:
         return None
-    idx = np.concatenate([np.arange(i_at, i_stop + 1), np.arange(i_stop - 1, i_back - 1, -1),
-                          np.arange(i_back + 1, len(ts))])
-    sign = np.concatenate([np.full(i_stop - i_at, -1.0), np.full(i_stop - i_back, 1.0),
-                           np.full(len(ts) - 1 - i_back, -1.0)])
+    idx = np.concatenate([np.arange(i_at, i_stop + 1), np.arange(i_stop - 1, i_back - 1, -1)])
+    sign = np.concatenate([np.full(i_stop - i_at, -1.0), np.full(i_stop - i_back, 1.0)])
     X = S[idx].copy()
-    n_fade = (i_stop - i_at) + (i_stop - i_back) + 1
-    fade = np.zeros(len(idx))
-    fade[:n_fade] = np.linspace(1.0, 0.0, n_fade)
-    X += fade[:, None] * (np.asarray(state, float) - S[i_at])[None, :]
+    X += np.linspace(1.0, 0.0, len(idx))[:, None] * (np.asarray(state, float) - S[i_at])[None, :]
     X[0] = state
+    return X, sign, S, idx, i_back
+
+
+def _as_path(X: np.ndarray, sign: np.ndarray) -> Path:
+    """A Phase-1 path through the states X (pieces of sign `sign`), repeated points dropped."""
     keep = np.concatenate([[True], np.hypot(*np.diff(X[:, :2], axis=0).T) > 1e-9])
     X, sign = X[keep], sign[keep[1:]]
     length = float(np.sum(np.hypot(*np.diff(X[:, :2], axis=0).T)))
     return Path(X[:, :2].copy(), length, X[-1, :2].copy(), 0, 0, X, sign, True)
+
+
+def pull_forward_path(scenario: Scenario, plan: PlanData, at: float, state: np.ndarray, speed: float) -> Path | None:
+    """A driver's correction of a reversing vehicle that is off its plan: stop (the stopping
+    distance v^2 / (2 max_accel) further along the remainder), pull forward along the way it came
+    by the vehicle's straightened length (at most back to where the current reversing run began),
+    then reverse along the old plan from there to the goal.  Reversing trailers cannot take out a
+    lateral error of the last axle in the few metres left before a bay; driving forward, trailers
+    settle onto the truck's path, and the second reverse starts with room.  A Phase-1 path (R0
+    points, states of the old plan with the offset fading out over the stop and the pull, and
+    the sign of every piece) for `runner.plan_from_path`, or None when the vehicle is not
+    reversing at `at` or has not reversed far enough to pull forward along its way."""
+    pulled = _pull_forward(scenario, plan, at, state, speed, to_run_start=False)
+    if pulled is None:
+        return None
+    X, sign, S, _, i_back = pulled
+    X = np.vstack([X, S[i_back + 1:]])
+    sign = np.concatenate([sign, np.full(len(S) - 1 - i_back, -1.0)])
+    return _as_path(X, sign)
+
+
+def pull_forward_and_search(scenario: Scenario, plan: PlanData, at: float, state: np.ndarray, speed: float,
+                            moved: Scenario, should_stop=None) -> tuple[Path | None, str]:
+    """The driver's correction when the way ahead is blocked (an obstacle on the reverse) or the
+    old plan cannot be rejoined: stop, pull forward along the way driven (`_pull_forward`, back
+    to the current reversing run's start at most), and from there, at rest, search anew
+    (`hybrid_astar.search` on `moved`, the moving scenario with its obstacles, from that state).
+    Turning a reversing articulated vehicle onto another line mid-run is what its search cannot
+    do (the trailers are already set for the old line); from a straighter, standing start it is.
+    Returns the joined Phase-1 path (None when there is no pull or the search finds no way) and
+    what happened, for the progress line and the message."""
+    pulled = _pull_forward(scenario, plan, at, state, speed, to_run_start=True)
+    if pulled is None:
+        return None, "no pull forward along the way driven"
+    X, sign, _, _, _ = pulled
+    rest = moving_scenario(moved, X[-1], 0.0)
+    try:
+        found, _ = search(rest, budget_s=moved.settings.search_budget_s, should_stop=should_stop,
+                                       max_expansions=moved.settings.search_expansions)
+    except NoPath as e:
+        return None, f"from the pulled-forward state: {e}"
+    if not found.reached:
+        return None, "from the pulled-forward state: the search did not reach the goal area"
+    X = np.vstack([X, found.states[1:]])
+    sign = np.concatenate([sign, found.directions(-1.0)])
+    return _as_path(X, sign), ""
 
 
 def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[float] = (0.0, 0.0, 0.0),
@@ -179,12 +233,18 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
     # The fallbacks, in order, each in the budget left.  A one-way scenario (motion "forward" or
     # "reverse") can leave a displaced vehicle no way in: reversing trailers cannot take out a
     # lateral error of the last axle in the few metres left.  A driver pulls forward along the
-    # way it came and reverses again (`pull_forward_path`); that comes first for a reversing
-    # vehicle, being a fraction of a cold plan's work.  Then the cold plan, and where the
-    # scenario is one-way, a cold plan with motion "any" (the moving scenario then says so).
+    # way it came and reverses again, along the old plan where nothing new blocks it
+    # (`pull_forward_path`), else on a way searched from where the pull ends
+    # (`pull_forward_and_search`); those come first for a reversing vehicle, being a fraction of
+    # a cold plan's work.  Then the cold plan, and where the scenario is one-way, a cold plan
+    # with motion "any" (the moving scenario then says so).
     both = moving_scenario(scenario, s, v, obstacles, motion="any") if moved.motion != "any" else moved
+    tries: list[tuple[str, Scenario, Any]] = []
     pull = pull_forward_path(scenario, plan, at, s, v) if not obstacles else None
-    tries = [("pull forward along the way driven", both, pull)] if pull is not None else []
+    if pull is not None:
+        tries.append(("pull forward along the way driven", both, pull))
+    else:
+        tries.append(("pull forward and search again", both, "search"))
     tries.append(("cold plan", moved, None))
     if both is not moved:
         tries.append(("cold plan with motion \"any\"", both, None))
@@ -193,11 +253,26 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
     for name, sc, path in tries:
         if progress is not None:
             progress({"phase": 1, "name": f"{name} ({why[-1]})", "seconds": 0.0})
+        t0 = time.monotonic()
         left = max(0.0, budget - res.seconds)
+        if isinstance(path, str):
+            try:
+                path, no = pull_forward_and_search(scenario, plan, at, s, v, sc, _deadline(budget, left, cancel))
+            except Stopped as e:
+                res.status, res.message = "failed", f"{'; '.join(why)}; {name}: {e}"
+                res.stop = "cancelled" if cancel is not None and cancel.is_set() else "budget"
+                res.seconds += time.monotonic() - t0
+                return res
+            if path is None:
+                why.append(f"{name}: {no}")
+                res.seconds += time.monotonic() - t0
+                continue
+        spent = time.monotonic() - t0
         nxt = (runner.plan(sc, budget_s=left, progress=progress, cancel=cancel) if path is None else
-               runner.plan_from_path(sc, path, name, budget_s=left, progress=progress, cancel=cancel))
+               runner.plan_from_path(sc, path, name, budget_s=max(0.0, left - spent), progress=progress,
+                                     cancel=cancel, path_seconds=spent))
         nxt.phases = res.phases + nxt.phases
-        nxt.seconds += res.seconds
+        nxt.seconds = res.seconds + (time.monotonic() - t0)
         nxt.warm_started = False
         res = nxt
         if res.status == "ok" or res.stop is not None:
@@ -205,6 +280,17 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
         why.append(f"{name}: {res.message}")
     res.message = "; ".join(why)
     return res
+
+
+def _deadline(budget: float, left: float, cancel) -> ShouldStop:
+    """A search's stop check (`stopping`): the replan's budget left, or a cancel."""
+    end = time.monotonic() + left
+
+    def stop() -> str | None:
+        if cancel is not None and cancel.is_set():
+            return "cancelled"
+        return f"time budget of {budget:g} s exhausted" if time.monotonic() > end else None
+    return stop
 
 
 def drive_hook(scenario: Scenario, plan: PlanData, budget_s: float | None = None):

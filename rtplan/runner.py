@@ -178,9 +178,10 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
 
 def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None, emit: Progress,
           skip_phases: tuple[int, ...], cancel: threading.Event | None,
-          given: tuple[str, Phase1Path] | None = None) -> PlanResult:
+          given: tuple[str, Phase1Path, float] | None = None) -> PlanResult:
     """`plan` without the first compile; from a Phase-1 path made elsewhere when `given` (its
-    name and path), which has states and no way out of a goal, so `_second_path` offers none."""
+    name, path and the seconds it took), which has states and no way out of a goal, so
+    `_second_path` offers none."""
     settings, run, t_start = _new_run(scenario, settings, budget_s, emit, cancel)
     res = run.res
     try:
@@ -191,7 +192,7 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
             path = _phase1(run, scenario, settings)
         else:
             path = given[1]
-            run.record(_path_record(given[0], 0.0, path, False))
+            run.record(_path_record(given[0], given[2], path, False))
         try:
             _optimise_path(run, scenario, settings, path, skip_phases)
         except _Stop as first:
@@ -213,12 +214,13 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
 
 def plan_from_path(scenario: Scenario, path: Phase1Path, name: str, settings: Settings | None = None, *,
                    budget_s: float | None = None, progress: Progress | None = None,
-                   cancel: threading.Event | None = None) -> PlanResult:
+                   cancel: threading.Event | None = None, path_seconds: float = 0.0) -> PlanResult:
     """Phases 2-6 and the dense check from a Phase-1 path made elsewhere (a replan's pull-forward,
-    `rtplan.replanning`), recorded as Phase 1 under `name`; no second path when it fails."""
+    `rtplan.replanning`), recorded as Phase 1 under `name` with the `path_seconds` it took there
+    (not in this result's `seconds`); no second path when it fails."""
     emit = progress or (lambda rec: None)
     compile_s = compile_kernels(emit)
-    res = _plan(scenario, settings, budget_s, emit, (), cancel, given=(name, path))
+    res = _plan(scenario, settings, budget_s, emit, (), cancel, given=(name, path, path_seconds))
     res.compile_seconds = compile_s
     return res
 

@@ -140,3 +140,50 @@ def test_a_displaced_reversing_trailer_replans_by_pulling_forward(reverse_bay_pl
     assert doc["metrics"]["cusps"] >= 2
     rep = shared_verdict(res.scenario.source, doc, tmp_path)
     assert rep["executable"], rep["problems"]
+
+
+def test_a_reversing_trailer_blocked_by_a_new_obstacle_pulls_forward_and_searches_again(reverse_bay_plan, tmp_path):
+    """30 % into the reverse bay a box appears on the remaining path (where the drive puts one:
+    `drive.place_obstacle`).  The remainder runs through it and the old plan cannot be rejoined
+    past it; the replan stops, pulls forward along the way driven and searches anew from there:
+    the joined path reverses (the stop), drives forward at least PULL_MIN_M and at most the
+    straightened length, then goes on to the goal with every body clear of the box (shapely);
+    the plan from it is ok and the shared verifier accepts it against the moving scenario,
+    box included."""
+    import shapely
+    from rtplan import drive as D
+    from rtplan.tracker import Reference
+    from rtplan.verify import body_polygons
+    sc, plan = reverse_bay_plan
+    at = 0.3 * float(plan.t[-1])
+    state, speed = R.state_at(sc, plan, at)
+    ref = Reference.from_plan(sc.vehicle, plan.t, plan.X, plan.speed, plan.steer_command)
+    opts = D.Options()
+    box = D.place_obstacle(sc, ref, at, state, D.sighting_distance(sc.vehicle, speed, opts), opts.obstacle_width,
+                           D.stopping_distance(sc.vehicle, speed, opts))
+    assert box is not None and speed < 0
+    poly = shapely.Polygon(box)
+    assert any(poly.intersects(p) for p in body_polygons(sc, plan.X[plan.t >= at]).ravel())   # it blocks the plan
+    assert R.pull_forward_path(sc, plan, at, state, speed) is not None      # (a pull that rejoins the old plan exists)
+    moved = R.moving_scenario(sc, state, speed, [box.tolist()], motion="any")
+    path, why = R.pull_forward_and_search(sc, plan, at, state, speed, moved)
+    assert path is not None, why
+    runs = path.segments(1.0)
+    assert [sg for _, _, sg in runs[:2]] == [-1.0, 1.0]
+    b1, e1, _ = runs[1]
+    pulled = float(np.sum(np.hypot(*np.diff(path.points[b1:e1 + 1], axis=0).T)))
+    rear, front = sc.vehicle.straight_extent()
+    assert R.PULL_MIN_M <= pulled <= rear + front + 0.5
+    np.testing.assert_allclose(path.states[0], state)
+    assert not any(poly.intersects(p) for p in body_polygons(sc, path.states).ravel())
+    assert D.in_goal(sc, path.states[-1])
+
+    res = R.replan(sc, plan, at, obstacles=[box.tolist()])
+    assert res.status == "ok", res.message
+    assert res.warm_started is False and res.scenario.motion == "any"
+    assert any(p["name"] == "pull forward and search again" for p in res.phases)
+    doc = runner.plan_document(res)
+    u = np.array(doc["trajectory"]["speed"])
+    assert u[0] == pytest.approx(speed) and u.max() > 0.1            # it does drive forward
+    rep = shared_verdict(res.scenario.source, doc, tmp_path)
+    assert rep["executable"], rep["problems"]
