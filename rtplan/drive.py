@@ -20,21 +20,25 @@ Disturbances (`Disturbances`, defaults of issue 21), the seed drawing the signs 
 `--obstacle-at T`: at time T a box (0.8 m deep, `obstacle_width` across: 0.8 m, a person, the
 first of issue 21's examples; `--obstacle-width` up to a parked trailer's 2.55 m) appears on the plan's
 remaining path ahead of the vehicle's leading point (the truck's front driving forward, the last
-body's rear in reverse) along the current motion segment, moved further (or nearer, at the
-segment's end) so that it appears at least 0.5 m clear of the vehicle, outside the goal
-rectangle, and leaving a lane free beside it on one side at least as wide as the widest body
-plus 2 LANE_MARGIN (1 m): an obstacle to drive round, not one that closes a bay's mouth or a
-corridor (that is the safety stop's case, `test_drive`); none appears when there is no such place
-(`place_obstacle`).  How far ahead (`sighting_distance`): `obstacle_ahead_m`, or
-farther where the vehicle moving at the plan's speed v needs more to stop within its own limits,
-v * REPLAN_LATENCY + v^2 / (2 a) + `sight_margin_m` with a = max_accel (brake_decel where the
-vehicle has none).  An obstacle nearer than that can only be met by the safety stop: no plan
-within the vehicle's limits avoids it, so a test of replanning would test nothing.
+body's rear in reverse) along the current motion segment: `sighting_distance` ahead, else farther,
+else nearer but not nearer than `stopping_distance`, and at least 0.5 m clear of the vehicle,
+outside the goal rectangle, and leaving a lane free beside it on one side at least as wide as
+the widest body plus 2 LANE_MARGIN (1 m), all along the stretch where the vehicle passes it
+(half the straightened vehicle's length before and after the box): an obstacle to drive round,
+not one that narrows a bay's mouth or closes a corridor (that is the safety stop's case,
+`test_drive`); none appears when there is no such place (`place_obstacle`).  How far ahead
+(`sighting_distance`): `obstacle_ahead_m`, or farther where the vehicle moving at the plan's
+speed v needs more to stop within its own limits (`stopping_distance`), v * REPLAN_LATENCY +
+v^2 / (2 a) + `sight_margin_m` with a = max_accel (brake_decel where the vehicle has none).  An
+obstacle nearer than that can only be met by the safety stop: no plan within the vehicle's
+limits avoids it, so a test of replanning would test nothing.
 If it blocks the plan (a planned footprint from T on touches it), the closed loop calls the replan
 hook; without one (or while waiting for it) a safety stop brakes at `brake_decel` once the
 obstacle is within the braking distance v^2 / (2 brake_decel) + v dt + `stop_margin_m` of a body.
-While the path stays blocked after a failed replan, the hook is asked again every
-`replan_interval` (the vehicle braking or stopped: from rest there are more ways round).
+While the path stays blocked after a failed replan, the hook is asked again, `replan_interval`
+after the first failure and then twice as long after each further one (2, 4, 8 s: the vehicle
+braking or stopped, from rest there are more ways round, but asking the same question of the
+same standing state again and again only costs the planner's time).
 A run that stops so does not reach the goal (without a hook it ends there: nothing clears the path).
 
 Replanning hook: `replan(state, t, extra_obstacles, speed=..., plan_time=...) -> plan or None` (a
@@ -159,21 +163,32 @@ def lead_point(S: np.ndarray, v, forward: bool) -> np.ndarray:
     return P[:, -1] - v.back[-1] * np.column_stack([np.cos(th), np.sin(th)])
 
 
-def sighting_distance(vehicle, speed: float, opts: Options) -> float:
-    """How far ahead of the leading point an obstacle appears at `speed` (module docstring): at
-    least `obstacle_ahead_m`, and no nearer than the vehicle needs to stop within its own limits
-    after the replan's latency, plus `sight_margin_m`."""
+def stopping_distance(vehicle, speed: float, opts: Options) -> float:
+    """How far the vehicle moving at `speed` goes before it can have stopped within its own
+    limits, after the replan's latency, plus `sight_margin_m`: v * REPLAN_LATENCY + v^2 / (2 a)
+    + margin, a = max_accel (`brake_decel` where the vehicle has none)."""
     a = vehicle.max_accel if vehicle.max_accel is not None else opts.brake_decel
     v = abs(speed)
-    return max(opts.obstacle_ahead_m, v * REPLAN_LATENCY + v * v / (2.0 * a) + opts.sight_margin_m)
+    return v * REPLAN_LATENCY + v * v / (2.0 * a) + opts.sight_margin_m
+
+
+def sighting_distance(vehicle, speed: float, opts: Options) -> float:
+    """How far ahead of the leading point an obstacle appears at `speed` (module docstring): at
+    least `obstacle_ahead_m`, and no nearer than `stopping_distance`."""
+    return max(opts.obstacle_ahead_m, stopping_distance(vehicle, speed, opts))
 
 
 def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.ndarray, ahead: float,
-                   width: float | None = None) -> np.ndarray | None:
+                   width: float | None = None, nearest: float = 0.0) -> np.ndarray | None:
     """Vertices (4, 2) of the box that appears on the plan's remaining path at plan time tau: on the
-    path of the leading point of the current motion segment, `ahead` metres on (or as near to that
-    as it can be while 0.5 m clear of the vehicle), across the path, 0.8 m deep and `width` wide
-    (None: as wide as the widest body); None when the plan has no motion left or no such place."""
+    path of the leading point of the current motion segment, `ahead` metres on, else the nearest
+    place beyond that, else the farthest nearer place but not nearer than `nearest` (the
+    stopping distance) and 0.5 m clear of the vehicle; across the path, 0.8 m deep and `width`
+    wide (None: as wide as the widest body), outside the goal, with a lane beside it on one side
+    as wide as the widest body + 2 LANE_MARGIN all along the stretch where the vehicle passes it
+    (half the straightened vehicle's length before and after it, along the leading point's
+    path): a box to drive round, not one that narrows a bay's mouth.  None when the plan has no
+    motion left or no such place."""
     v = scenario.vehicle
     k0 = int(round(ref.index_at(tau)))
     moving = np.flatnonzero(np.abs(ref.u1[k0:]) > 1e-3)
@@ -194,22 +209,36 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
     walls = shapely.union_all([shapely.Polygon(o) for o in scenario.obstacles]
                               + [shapely.Polygon(o) for o in workspace_walls(scenario.workspace)])
     goal = shapely.Polygon(scenario.goal.polygon())
-    for dist in np.concatenate([np.arange(ahead, max(s[-1], ahead) + 0.5, 0.5), np.arange(ahead - 0.5, -0.01, -0.5)]):
+    rear, front = v.straight_extent()
+    reach = 0.5 * (rear + front)          # the lane must hold this far before and after the box
+    for dist in np.concatenate([np.arange(ahead, max(s[-1], ahead) + 0.5, 0.5), np.arange(ahead - 0.5, nearest - 1e-9, -0.5)]):
         j = min(int(np.searchsorted(s, dist)), len(s) - 1)
-        c = L[j]
-        jb, ja = max(j - 1, 0), min(j + 1, len(s) - 1)
-        dvec = L[ja] - L[jb]
-        if np.hypot(*dvec) < 1e-9:
-            dvec = np.array([math.cos(ref.X[ks[j], 3]), math.sin(ref.X[ks[j], 3])])
-        e = dvec / np.hypot(*dvec)
+        c, e = L[j], _tangent(L, ref.X[ks, 3], j)
         n = np.array([-e[1], e[0]])
         box = np.array([c - 0.4 * e - w / 2 * n, c + 0.4 * e - w / 2 * n, c + 0.4 * e + w / 2 * n,
                         c - 0.4 * e + w / 2 * n])
         poly = shapely.Polygon(box)
-        if (poly.distance(body) > clear_of and not poly.intersects(goal)
-                and max(_free_width(walls, c + s_ * w / 2 * n, s_ * n) for s_ in (-1.0, 1.0)) >= lane):
-            return box
+        if poly.distance(body) <= clear_of or poly.intersects(goal):
+            continue
+        # the lane beside the box, on one side, along the stretch where the vehicle passes it
+        near = np.unique(np.clip(np.searchsorted(s, np.arange(s[j] - reach, s[j] + reach + 0.25, 0.5)), 0, len(s) - 1))
+        for side in (-1.0, 1.0):
+            if all(_free_width(walls, L[q] + side * w / 2 * nq, side * nq) >= lane
+                   for q in near for nq in [_normal(_tangent(L, ref.X[ks, 3], q))]):
+                return box
     return None
+
+
+def _tangent(L: np.ndarray, heading: np.ndarray, j: int) -> np.ndarray:
+    """The unit tangent of the polyline L at point j (the body's heading where L stands still)."""
+    d = L[min(j + 1, len(L) - 1)] - L[max(j - 1, 0)]
+    if np.hypot(*d) < 1e-9:
+        d = np.array([math.cos(heading[j]), math.sin(heading[j])])
+    return d / np.hypot(*d)
+
+
+def _normal(e: np.ndarray) -> np.ndarray:
+    return np.array([-e[1], e[0]])
 
 
 def _free_width(walls, p: np.ndarray, n: np.ndarray, reach: float = 20.0) -> float:
@@ -334,8 +363,9 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
         tau = tracker.tau if opts.closed_loop else t - t_plan0      # the active plan's time
         # the obstacle
         if opts.obstacle_at is not None and not appeared and t >= opts.obstacle_at - 1e-9:
-            ahead = sighting_distance(v, float(np.interp(tau, ref.t, ref.u1)), opts)
-            box = place_obstacle(scenario, ref, tau, x, ahead, opts.obstacle_width)
+            u = float(np.interp(tau, ref.t, ref.u1))
+            box = place_obstacle(scenario, ref, tau, x, sighting_distance(v, u, opts), opts.obstacle_width,
+                                 stopping_distance(v, u, opts))
             if box is not None:
                 appeared.append({"t": round(t, 6), "vertices": box.tolist()})
                 blocked = _blocks(scenario, ref, tau, box)
@@ -366,10 +396,12 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
         pts = axle_points(x[None], v.a, v.d)[0]
         err = max(float(shapely.distance(shapely.Point(p), ln)) for p, ln in zip(pts, lines))
         max_err = max(max_err, err)
-        still_blocked = blocked and replans and replans[-1]["status"] == "failed"
+        fails = _failures_in_a_row(replans)
+        still_blocked = blocked and fails > 0
+        wait = opts.replan_interval * (2.0 ** (fails - 1) if still_blocked else 1.0)
         if (opts.closed_loop and replan is not None and pending is None
                 and (tracker.error > opts.replan_error_m or still_blocked)
-                and (not replans or t - replans[-1]["t"] >= opts.replan_interval - 1e-9)):
+                and (not replans or t - replans[-1]["t"] >= wait - 1e-9)):
             pending = _request(replan, meas, t, appeared, replans, u1_prev, tau)
         # the safety stop
         if blocked and appeared:
@@ -415,6 +447,16 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
                        "steer": X[:, 2].tolist(), "articulation": [X[:, 4 + i].tolist() for i in range(v.n_trailers)]},
         "appeared": appeared,
     }
+
+
+def _failures_in_a_row(replans: list[dict]) -> int:
+    """How many of the last replans failed, counted back from the last."""
+    n = 0
+    for r in reversed(replans):
+        if r["status"] != "failed":
+            break
+        n += 1
+    return n
 
 
 def _blocks(scenario: Scenario, ref: Reference, tau: float, box: np.ndarray) -> bool:

@@ -108,9 +108,11 @@ def test_obstacle_appears_ahead_and_the_vehicle_stops_short():
     tr = plan["trajectory"]
     X = np.column_stack([tr["x"], tr["y"], tr["steer"], tr["heading"]] + tr["articulation"])
     assert any(box.intersects(p) for p in body_polygons(sc, X).ravel())
-    # asked at once, then again every replan_interval while the path stays blocked; never answered
-    assert seen[0] == (pytest.approx(5.0), 1) and len(seen) >= 2
-    np.testing.assert_allclose(np.diff([t for t, _ in seen]), D.Options().replan_interval, atol=1e-6)
+    # asked at once, then again while the path stays blocked, waiting replan_interval, then twice
+    # as long after each failure; never answered
+    assert seen[0] == (pytest.approx(5.0), 1) and len(seen) >= 3
+    gaps = np.diff([t for t, _ in seen])
+    np.testing.assert_allclose(gaps, D.Options().replan_interval * 2.0 ** np.arange(len(gaps)), atol=0.051)
     assert [r["status"] for r in run["replans"]] == ["failed"] * len(seen)
     assert not run["reached_goal"] and not run["contact"]
     assert run["min_clearance_m"] > 0.0
@@ -231,6 +233,36 @@ def test_an_obstacle_appears_where_it_can_be_driven_round():
         assert np.ptp(np.array(box)[:, 1]) == pytest.approx(2 * half)        # across the path (along y here)
         free = [20.0 - (cy + half), (cy - half) - 0.0]                # the open yard: y from 0 to 20
         assert max(free) >= 1.6 + 2 * D.LANE_MARGIN
+
+
+def test_the_lane_beside_the_box_holds_along_the_pass():
+    """A 30 m straight reverse into a bay 3 m wide whose mouth is at x = 18 (1.1 m beside a 0.8 m
+    box inside it: too narrow to pass).  Across the box 6 m ahead (x of about 21.6) the yard is
+    open, but the vehicle would pass it with its rear already in the bay: the box goes nearer,
+    at least half the straightened vehicle's length before the mouth, and no nearer than the
+    vehicle's stopping distance; with the mouth at x = 26 there is no such place and none appears."""
+    from rtplan.tracker import Reference
+    for mouth in (18.0, 26.0):
+        walls = ([[0.0, 0.0], [mouth, 0.0], [mouth, 8.5], [0.0, 8.5]], [[0.0, 11.5], [mouth, 11.5], [mouth, 20.0], [0.0, 20.0]])
+        sc = parse_scenario(scenario_doc(walls, length=30.0))
+        plan = reverse_plan(sc, 30.0)
+        tr = plan["trajectory"]
+        X = np.column_stack([tr["x"], tr["y"], tr["steer"], tr["heading"]] + tr["articulation"])
+        ref = Reference.from_plan(sc.vehicle, np.array(tr["t"]), X, np.array(tr["speed"]), np.array(tr["steer_command"]))
+        state = X[int(np.searchsorted(tr["t"], 5.0))]
+        opts = D.Options()
+        nearest = D.stopping_distance(sc.vehicle, -1.0, opts)
+        box = D.place_obstacle(sc, ref, 5.0, state, 6.0, opts.obstacle_width, nearest)
+        if mouth == 26.0:
+            assert box is None
+            continue
+        assert box is not None
+        cx = float(np.mean(np.array(box)[:, 0]))
+        rear, front = sc.vehicle.straight_extent()
+        assert cx >= mouth + 0.5 * (rear + front) - 0.5                      # the lane holds along the pass
+        lead = float(D.lead_point(state[None], sc.vehicle, False)[0, 0])
+        assert lead - cx >= nearest - 0.5                                     # and the vehicle can stop short of it
+        assert lead - cx < 6.0                                                # nearer than 6 m: the farther places fail
 
 
 def test_bad_obstacle_options_are_one_line_errors(case, tmp_path, capsys):
