@@ -822,7 +822,7 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float | None = 
         stats.expansions += expansions
         stats.escape_expansions, stats.exits = esc.escape_expansions, len(exits)
         stats.seconds = time.perf_counter() - t_start
-        return path, stats
+        return replace(path, margin=m), stats
     msg = "; ".join(reasons) if reasons else "no margin left within the expansions"
     raise NoPath(f"hybrid A*: the goal area cannot be reached at any margin down to {usable[-1]:.2f} m ({msg})")
 

@@ -16,7 +16,7 @@ its `--max-memory-mb`.  The items, and where their sizes come from:
   of variables x (variables + rows) float64 for the largest phase (measured: 3.6 of them).
 * `phase1_grid` (motion "forward"): the grid path's points, clearances, 8-neighbour graph and
   Dijkstra over workspace area x kg^2 nodes (`rtplan.path.grid_shape`), GRID_BYTES_PER_NODE.
-* `search_maps` (motion "reverse" / "any", and a forward plan's second path, which the runner
+* `search_maps` (motion "reverse" / "any", and the further candidate paths, which the runner
   tries after a dense-check rejection): the hybrid A*'s 2-D distance maps at its
   `grid_resolution` (0.25 m) over `path.bounds_of` the scenario: one built at a time at
   GRID_BYTES_PER_NODE, the map kept at 8 bytes a node, two maps with trailers.
@@ -58,7 +58,7 @@ MB = 1 << 20
 
 
 # the stages of a run, one after another: Phase 1's grid (motion "forward"), the hybrid A* (Phase 1
-# of motion "reverse"/"any", and a forward plan's second path after a dense-check rejection), the NLPs
+# of motion "reverse"/"any", and the further candidate paths after a dense-check rejection), the NLPs
 STAGES = {"phase 1 grid": ("phase1_grid",), "search": ("search_maps", "search_nodes"),
           "phases 2-6": ("nlp_cache", "nlp_solver"), "dense check": ("dense_check",)}
 
@@ -151,7 +151,7 @@ def estimate(scenario, settings=None, duration_s: float | None = None, path_leng
     T2 = phase2_duration_bounds(L, v.max_speed)[1]     # Phase 2's sub-steps: sized for its longest T
     items: dict[str, int] = {}
 
-    # Phase 1: the grid (forward), the search (reverse / any; forward: its second path)
+    # Phase 1: the grid (forward), the search (reverse / any; every plan: its further candidate paths)
     if scenario.motion == "forward":
         items["phase1_grid"] = GRID_BYTES_PER_NODE * _grid_nodes(scenario, s.kg)
     t = Tuning()

@@ -181,7 +181,7 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
           given: tuple[str, Phase1Path, float] | None = None) -> PlanResult:
     """`plan` without the first compile; from a Phase-1 path made elsewhere when `given` (its
     name, path and the seconds it took), which has states and no way out of a goal, so
-    `_second_path` offers none."""
+    `_more_paths` is not asked."""
     settings, run, t_start = _new_run(scenario, settings, budget_s, emit, cancel)
     res = run.res
     try:
@@ -196,13 +196,9 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
         try:
             _optimise_path(run, scenario, settings, path, skip_phases)
         except _Stop as first:
-            path = _second_path(run, scenario, settings, path, first)
-            if path is None:
+            if given is not None:
                 raise
-            try:
-                _optimise_path(run, scenario, settings, path, skip_phases)
-            except _Stop as second:
-                raise _Stop(second.status, f"{first.message}; again from another hybrid A* path: {second.message}") from None
+            _other_candidates(run, scenario, settings, path, skip_phases, first)
         res.status, res.message = "ok", ""
     except _Stop as s:
         res.status, res.message, res.stop = s.status, s.message, s.stop
@@ -312,35 +308,69 @@ def _optimise(run: _Run, scenario: Scenario, settings: Settings, path, skip_phas
     res.trajectory, res.cost, res.verdict = _refine(run, ctx, traj, float(res.cost))
 
 
-def _second_path(run: _Run, scenario: Scenario, settings: Settings, path, failure: _Stop):
-    """Another Phase-1 path after a plan the dense check rejected, or None (no other path to try,
-    or too little budget left):
+ALT_MARGINS = (0.1, 0.3)   # the hybrid A*'s other margins for more candidate paths [m] (default 0.2)
+
+
+def _other_candidates(run: _Run, scenario: Scenario, settings: Settings, path, skip_phases: tuple[int, ...],
+                      first: _Stop) -> None:
+    """After the first path's plan failed: Phases 2-6 from each path of `_more_paths` in turn,
+    until one is ok (returns) or none is left, or a failure is not a rejection by the dense
+    check (a budget stop, a cancel, an infeasible phase): then `_Stop` with every attempt's
+    message, in order."""
+    why, last = [first.message], first
+    more = _more_paths(run, scenario, settings, path)
+    while last.rejected:
+        candidate = next(more, None)
+        if candidate is None:
+            break
+        try:
+            _optimise_path(run, scenario, settings, candidate, skip_phases)
+            return
+        except _Stop as again:
+            why.append(again.message)
+            last = again
+    raise _Stop(last.status, "; again from another hybrid A* path: ".join(why), last.rejected, last.stop)
+
+
+def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
+    """The other Phase-1 paths to try after a plan the dense check rejected, in a fixed order
+    (set by the scenario and the work counts, never by the clock, which only cuts the attempts
+    short); each search is recorded as a Phase 1:
 
     * after the grid path (motion "forward"): the hybrid A*'s path (forward primitives, the whole
       vehicle checked against every obstacle), which may take another way around the obstacles
       (another homotopy class) and comes with trailer angles that fit;
     * after a hybrid A* path that ended through a way out found from inside a tight goal
-      (`hybrid_astar._escape`): the search's own path without that way out.
+      (`hybrid_astar._escape`): the search's own path without that way out;
+    * the hybrid A* from each of ALT_MARGINS instead of its default 0.2 m: another path, often
+      another count of cusps or another side of an obstacle.  Only after a search that reached
+      the goal: one that spent its expansions without reaching would spend them again.
 
-    Whether a second path is tried depends on the first plan's outcome only, not on the budget
-    left (the budget only cuts the second attempt short).
-    """
-    if not failure.rejected:
-        return None
+    A path that does not reach the goal, or repeats one tried, is skipped."""
+    tried = [path.points]
+    reached = path.states is not None and path.reached
+    runs = []
     if path.states is None:
-        why, tuning = "after the grid path's plan failed", {}
+        runs.append(("after the grid path's plan failed", {}))
     elif run.via_exit:
-        why, tuning = "without the way out of the goal, after that plan failed", {"escape": False}
-    else:
-        return None
-    t0 = time.perf_counter()
-    try:
-        second, _ = search(scenario, budget_s=settings.search_budget_s, should_stop=run.should_stop,
-                           max_expansions=settings.search_expansions, **tuning)
-    except NoPath:
-        return None
-    run.record(_path_record(f"path (hybrid A*, {why})", time.perf_counter() - t0, second, False))
-    return second if second.reached else None
+        runs.append(("without the way out of the goal, after that plan failed", {"escape": False}))
+    runs += [(f"from a margin of {m:g} m, after that plan failed", {"margin": m}) for m in ALT_MARGINS]
+    for why, tuning in runs:
+        if "margin" in tuning and not reached:
+            continue
+        t0 = time.perf_counter()
+        try:
+            found, _ = search(scenario, budget_s=settings.search_budget_s, should_stop=run.should_stop,
+                              max_expansions=settings.search_expansions, **tuning)
+        except NoPath:
+            continue
+        run.record(_path_record(f"path (hybrid A*, {why})", time.perf_counter() - t0, found, False))
+        if not tuning:                        # the search after the grid path: does it reach at all?
+            reached = found.reached
+        if not found.reached or any(len(p) == len(found.points) and np.array_equal(p, found.points) for p in tried):
+            continue
+        tried.append(found.points)
+        yield found
 
 
 def _path_record(name: str, seconds: float, path, via_exit: bool) -> dict:

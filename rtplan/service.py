@@ -166,7 +166,7 @@ def request_limits(scenario, limits: Limits) -> None:
                       f"per metre), this service takes at most {limits.max_grid_nodes} (--max-grid-nodes); "
                       f"shrink the workspace or lower planner.kg")
     # the hybrid A*'s distance maps, at their own resolution: Phase 1 of motion "reverse"/"any", and
-    # a forward plan's second path after a dense-check rejection
+    # the further candidate paths after a dense-check rejection
     from .hybrid_astar import Tuning
     res = Tuning().grid_resolution
     nx, ny = grid_shape(scenario, 1.0 / res)
@@ -206,7 +206,7 @@ def phase1_limits(scenario, path_length_m: float, limits: Limits) -> None:
     T = phase2_duration_bounds(path_length_m, scenario.vehicle.max_speed)[1]
     how = f"up to {T:.1f} s (Phase 2's upper bound on the duration for the {path_length_m:.1f} m Phase 1 path)"
     dense_limits(scenario, T, limits, how)
-    later = ("phases 2-6", "dense check") + (("search",) if scenario.motion == "forward" else ())  # its second path
+    later = ("phases 2-6", "dense check", "search")     # after a rejection, more paths are searched (`runner._more_paths`)
     memory_limits(scenario, T, limits, how, stages=later, path_length_m=path_length_m)
 
 

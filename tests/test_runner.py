@@ -73,30 +73,63 @@ def test_nan_in_a_kernel_fails_that_phase(paper_like, monkeypatch, backend):
 
 
 def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
+    """Every plan rejected: the runner goes through every candidate path in its fixed order (the
+    grid path, the hybrid A*'s, the hybrid A*'s from the other margins), every refinement round
+    of each, and ends failed with every attempt's reason, keeping the best attempt."""
     from rtplan.verify import Verdict
     monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
     res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16), objective="paper"))
     assert res.status == "failed" and "rejected for the test" in res.message
-    # every refinement round was tried from the grid path, then again from the hybrid A*'s path
-    assert [p["phase"] for p in res.phases].count(6) == 4
-    assert [p["name"] for p in res.phases if p["phase"] == 1] == [
-        "path", "path (hybrid A*, after the grid path's plan failed)"]
-    first, _, second = res.message.partition("; again from another hybrid A* path: ")
-    assert first.endswith("dense verification rejected every attempt: rejected for the test"), res.message
-    assert second.endswith("dense verification rejected every attempt: rejected for the test"), res.message
+    names = [p["name"] for p in res.phases if p["phase"] == 1]
+    assert names == ["path", "path (hybrid A*, after the grid path's plan failed)"] + [
+        f"path (hybrid A*, from a margin of {m:g} m, after that plan failed)" for m in runner.ALT_MARGINS]
+    assert [p["phase"] for p in res.phases].count(6) == 2 * len(names)          # both rounds from each path
+    attempts = res.message.split("; again from another hybrid A* path: ")
+    assert len(attempts) == len(names)
+    assert all(a.endswith("dense verification rejected every attempt: rejected for the test") for a in attempts), res.message
+    margins = [p.get("margin_m") for p in res.phases if p["phase"] == 1][1:]
+    assert margins[1] < margins[0] < margins[2]                # 0.1 below the default 0.2, 0.3 above
     doc = runner.plan_document(res)
     assert doc["status"] == "failed" and "trajectory" in doc      # the best attempt is kept
 
 
+def test_a_later_candidate_path_can_succeed(paper_like, monkeypatch):
+    """The runner does not stop after one or two rejected paths: with every plan from the first
+    three paths rejected, the fourth (the hybrid A* from the larger margin) is planned and ok."""
+    real = runner.dense_check
+    seen = []
+
+    def reject_until_the_last_path(scenario, *a, **k):
+        n_paths = sum(1 for p in seen_run[0].phases if p["phase"] == 1)
+        seen.append(n_paths)
+        return real(scenario, *a, **k) if n_paths == 2 + len(runner.ALT_MARGINS) else \
+            __import__("rtplan.verify", fromlist=["Verdict"]).Verdict(False, ["rejected for the test"])
+    seen_run = []
+    real_new_run = runner._new_run
+
+    def remember(*a, **k):
+        out = real_new_run(*a, **k)
+        seen_run.append(out[1].res)
+        return out
+    monkeypatch.setattr(runner, "_new_run", remember)
+    monkeypatch.setattr(runner, "dense_check", reject_until_the_last_path)
+    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16), objective="paper"))
+    assert res.status == "ok", res.message
+    assert sorted(set(seen)) == [1, 2, 3, 4]                    # plans from every path were checked
+    assert [p["name"] for p in res.phases if p["phase"] == 1][-1].startswith("path (hybrid A*, from a margin of 0.3 m")
+
+
 def test_a_rejected_minimum_time_plan_is_planned_again_under_the_paper_objective(paper_like, monkeypatch):
     """Under objective "time" each path gets a second attempt under "paper" (the paper's slower
-    T) before the runner moves on: twice the refinement rounds of the test above."""
+    T) before the runner moves on to the next path: twice the refinement rounds of the test above."""
     from rtplan.verify import Verdict
     monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
     res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16)))
     assert res.status == "failed"
-    assert [p["phase"] for p in res.phases].count(6) == 8
-    assert res.message.count("objective time: ") == 2 and res.message.count("; again with objective paper: ") == 2
+    paths = sum(1 for p in res.phases if p["phase"] == 1)
+    assert paths == 2 + len(runner.ALT_MARGINS)
+    assert [p["phase"] for p in res.phases].count(6) == 4 * paths
+    assert res.message.count("objective time: ") == paths and res.message.count("; again with objective paper: ") == paths
 
 
 def test_unconverged_last_phase_is_named(paper_like, monkeypatch):
