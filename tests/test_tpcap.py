@@ -305,9 +305,10 @@ def test_default_output_and_stdout(tmp_path, capsys, monkeypatch):
 # ---------------------------------------------------------------------------------------------
 # planning: each scene ends with the status expected of it; an ok plan is accepted by the shared
 # verifier, any other has a reason.  Case1 and Case9 plan ok (the budget leaves room for a loaded
-# machine: Case9's search over the whole vehicle alone takes 5-25 s); no Phase 6 plan of Case13
-# passes the dense check (its attempts hit obstacle 1), so it fails whatever the budget.
-SMOKE = {"Case1": ("ok", 60), "Case9": ("ok", 60), "Case13": ("failed", 15)}
+# machine: Case9's search over the whole vehicle alone takes 5-25 s); Case13 plans ok from a later
+# candidate path (the hybrid A*'s from a margin of 0.1 m, 17-24 s loaded; its plan from the first
+# path hits obstacle 1); Case7 fails from every candidate path, so whatever the budget.
+SMOKE = {"Case1": ("ok", 60), "Case9": ("ok", 60), "Case13": ("ok", 120), "Case7": ("failed", 15)}
 
 
 @pytest.mark.parametrize("case", sorted(SMOKE))
