@@ -211,10 +211,11 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
     goal = shapely.Polygon(scenario.goal.polygon())
     rear, front = v.straight_extent()
     reach = 0.5 * (rear + front)          # the lane must hold this far before and after the box
+    E = _tangents(L, ref.X[ks, 3])
+    N = np.column_stack([-E[:, 1], E[:, 0]])
     for dist in np.concatenate([np.arange(ahead, max(s[-1], ahead) + 0.5, 0.5), np.arange(ahead - 0.5, nearest - 1e-9, -0.5)]):
         j = min(int(np.searchsorted(s, dist)), len(s) - 1)
-        c, e = L[j], _tangent(L, ref.X[ks, 3], j)
-        n = np.array([-e[1], e[0]])
+        c, e, n = L[j], E[j], N[j]
         box = np.array([c - 0.4 * e - w / 2 * n, c + 0.4 * e - w / 2 * n, c + 0.4 * e + w / 2 * n,
                         c - 0.4 * e + w / 2 * n])
         poly = shapely.Polygon(box)
@@ -223,22 +224,19 @@ def place_obstacle(scenario: Scenario, ref: Reference, tau: float, state: np.nda
         # the lane beside the box, on one side, along the stretch where the vehicle passes it
         near = np.unique(np.clip(np.searchsorted(s, np.arange(s[j] - reach, s[j] + reach + 0.25, 0.5)), 0, len(s) - 1))
         for side in (-1.0, 1.0):
-            if all(_free_width(walls, L[q] + side * w / 2 * nq, side * nq) >= lane
-                   for q in near for nq in [_normal(_tangent(L, ref.X[ks, 3], q))]):
+            if all(_free_width(walls, L[q] + side * w / 2 * N[q], side * N[q]) >= lane for q in near):
                 return box
     return None
 
 
-def _tangent(L: np.ndarray, heading: np.ndarray, j: int) -> np.ndarray:
-    """The unit tangent of the polyline L at point j (the body's heading where L stands still)."""
-    d = L[min(j + 1, len(L) - 1)] - L[max(j - 1, 0)]
-    if np.hypot(*d) < 1e-9:
-        d = np.array([math.cos(heading[j]), math.sin(heading[j])])
-    return d / np.hypot(*d)
-
-
-def _normal(e: np.ndarray) -> np.ndarray:
-    return np.array([-e[1], e[0]])
+def _tangents(L: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """(m, 2) unit tangents of the polyline L at its points, by central differences (the body's
+    heading where L stands still)."""
+    i = np.arange(len(L))
+    d = L[np.minimum(i + 1, len(L) - 1)] - L[np.maximum(i - 1, 0)]
+    still = np.hypot(d[:, 0], d[:, 1]) < 1e-9
+    d[still] = np.column_stack([np.cos(heading[still]), np.sin(heading[still])])
+    return d / np.hypot(d[:, 0], d[:, 1])[:, None]
 
 
 def _free_width(walls, p: np.ndarray, n: np.ndarray, reach: float = 20.0) -> float:

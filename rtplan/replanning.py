@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import copy
 import math
-import time
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -33,7 +32,7 @@ from .hybrid_astar import search
 from .path import NoPath, Path
 from .planfile import PlanData, check_matches
 from .scenario import Scenario, parse_scenario
-from .stopping import ShouldStop, Stopped
+from .stopping import ShouldStop
 from .transcription import Segments
 from .verify import resimulate
 
@@ -118,7 +117,7 @@ PULL_MIN_M = 2.0          # the shortest pull forward worth searching from [m]
 
 
 def _pull_forward(scenario: Scenario, plan: PlanData, at: float, state: np.ndarray, speed: float,
-                  to_run_start: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
+                  to_run_start: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
     """The stop and the pull forward of a reversing vehicle (`pull_forward_path`): its states
     (the old plan re-simulated, with the offset fading out over the stop and the pull, `state` at
     node 0), the sign of every piece, the re-simulated old plan `S` and the index in S where the
@@ -152,7 +151,7 @@ def _pull_forward(scenario: Scenario, plan: PlanData, at: float, state: np.ndarr
     X = S[idx].copy()
     X += np.linspace(1.0, 0.0, len(idx))[:, None] * (np.asarray(state, float) - S[i_at])[None, :]
     X[0] = state
-    return X, sign, S, idx, i_back
+    return X, sign, S, i_back
 
 
 def _as_path(X: np.ndarray, sign: np.ndarray) -> Path:
@@ -176,37 +175,39 @@ def pull_forward_path(scenario: Scenario, plan: PlanData, at: float, state: np.n
     pulled = _pull_forward(scenario, plan, at, state, speed, to_run_start=False)
     if pulled is None:
         return None
-    X, sign, S, _, i_back = pulled
+    X, sign, S, i_back = pulled
     X = np.vstack([X, S[i_back + 1:]])
     sign = np.concatenate([sign, np.full(len(S) - 1 - i_back, -1.0)])
     return _as_path(X, sign)
 
 
 def pull_forward_and_search(scenario: Scenario, plan: PlanData, at: float, state: np.ndarray, speed: float,
-                            moved: Scenario, should_stop=None) -> tuple[Path | None, str]:
+                            moved: Scenario) -> Callable[[ShouldStop | None], Path] | None:
     """The driver's correction when the way ahead is blocked (an obstacle on the reverse) or the
     old plan cannot be rejoined: stop, pull forward along the way driven (`_pull_forward`, back
     to the current reversing run's start at most), and from there, at rest, search anew
     (`hybrid_astar.search` on `moved`, the moving scenario with its obstacles, from that state).
     Turning a reversing articulated vehicle onto another line mid-run is what its search cannot
     do (the trailers are already set for the old line); from a straighter, standing start it is.
-    Returns the joined Phase-1 path (None when there is no pull or the search finds no way) and
-    what happened, for the progress line and the message."""
+    None when there is no pull (the vehicle is not reversing, or has reversed less than
+    PULL_MIN_M); else the search as a function of a stop check (`runner.plan_from_path` runs it
+    under its clock), returning the joined Phase-1 path, NoPath saying why when it finds none."""
     pulled = _pull_forward(scenario, plan, at, state, speed, to_run_start=True)
     if pulled is None:
-        return None, "no pull forward along the way driven"
-    X, sign, _, _, _ = pulled
-    rest = moving_scenario(moved, X[-1], 0.0)
-    try:
-        found, _ = search(rest, budget_s=moved.settings.search_budget_s, should_stop=should_stop,
-                                       max_expansions=moved.settings.search_expansions)
-    except NoPath as e:
-        return None, f"from the pulled-forward state: {e}"
-    if not found.reached:
-        return None, "from the pulled-forward state: the search did not reach the goal area"
-    X = np.vstack([X, found.states[1:]])
-    sign = np.concatenate([sign, found.directions(-1.0)])
-    return _as_path(X, sign), ""
+        return None
+    X, sign, _, _ = pulled
+
+    def find(should_stop: ShouldStop | None) -> Path:
+        rest = moving_scenario(moved, X[-1], 0.0)
+        try:
+            found, _ = search(rest, budget_s=moved.settings.search_budget_s, should_stop=should_stop,
+                              max_expansions=moved.settings.search_expansions)
+        except NoPath as e:
+            raise NoPath(f"from the pulled-forward state: {e}") from None
+        if not found.reached:
+            raise NoPath("from the pulled-forward state: the search did not reach the goal area")
+        return _as_path(np.vstack([X, found.states[1:]]), np.concatenate([sign, found.directions(-1.0)]))
+    return find
 
 
 def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[float] = (0.0, 0.0, 0.0),
@@ -243,8 +244,8 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
     pull = pull_forward_path(scenario, plan, at, s, v) if not obstacles else None
     if pull is not None:
         tries.append(("pull forward along the way driven", both, pull))
-    else:
-        tries.append(("pull forward and search again", both, "search"))
+    elif (pull_and_search := pull_forward_and_search(scenario, plan, at, s, v, both)) is not None:
+        tries.append(("pull forward and search again", both, pull_and_search))
     tries.append(("cold plan", moved, None))
     if both is not moved:
         tries.append(("cold plan with motion \"any\"", both, None))
@@ -253,26 +254,11 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
     for name, sc, path in tries:
         if progress is not None:
             progress({"phase": 1, "name": f"{name} ({why[-1]})", "seconds": 0.0})
-        t0 = time.monotonic()
         left = max(0.0, budget - res.seconds)
-        if isinstance(path, str):
-            try:
-                path, no = pull_forward_and_search(scenario, plan, at, s, v, sc, _deadline(budget, left, cancel))
-            except Stopped as e:
-                res.status, res.message = "failed", f"{'; '.join(why)}; {name}: {e}"
-                res.stop = "cancelled" if cancel is not None and cancel.is_set() else "budget"
-                res.seconds += time.monotonic() - t0
-                return res
-            if path is None:
-                why.append(f"{name}: {no}")
-                res.seconds += time.monotonic() - t0
-                continue
-        spent = time.monotonic() - t0
         nxt = (runner.plan(sc, budget_s=left, progress=progress, cancel=cancel) if path is None else
-               runner.plan_from_path(sc, path, name, budget_s=max(0.0, left - spent), progress=progress,
-                                     cancel=cancel, path_seconds=spent))
+               runner.plan_from_path(sc, path, name, budget_s=left, progress=progress, cancel=cancel))
         nxt.phases = res.phases + nxt.phases
-        nxt.seconds = res.seconds + (time.monotonic() - t0)
+        nxt.seconds += res.seconds
         nxt.warm_started = False
         res = nxt
         if res.status == "ok" or res.stop is not None:
@@ -280,17 +266,6 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
         why.append(f"{name}: {res.message}")
     res.message = "; ".join(why)
     return res
-
-
-def _deadline(budget: float, left: float, cancel) -> ShouldStop:
-    """A search's stop check (`stopping`): the replan's budget left, or a cancel."""
-    end = time.monotonic() + left
-
-    def stop() -> str | None:
-        if cancel is not None and cancel.is_set():
-            return "cancelled"
-        return f"time budget of {budget:g} s exhausted" if time.monotonic() > end else None
-    return stop
 
 
 def drive_hook(scenario: Scenario, plan: PlanData, budget_s: float | None = None):

@@ -34,8 +34,10 @@ from .path import NoPath, Path as Phase1Path, shortest_path
 from .scenario import Scenario
 from .settings import Settings
 from .solver import Solution
-from .stopping import Stopped
+from .stopping import ShouldStop, Stopped
 from .verify import Verdict, body_polygons, dense_check, resimulate
+
+PathMaker = Callable[[ShouldStop], Phase1Path]     # a Phase-1 path made under a run's stop check
 
 PHASE_NAMES = {1: "path", 2: "total time", 3: "velocity profile", 4: "truck footprint", 5: "whole vehicle",
                6: "refinement"}
@@ -178,9 +180,9 @@ def plan(scenario: Scenario, settings: Settings | None = None, *, budget_s: floa
 
 def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None, emit: Progress,
           skip_phases: tuple[int, ...], cancel: threading.Event | None,
-          given: tuple[str, Phase1Path, float] | None = None) -> PlanResult:
-    """`plan` without the first compile; from a Phase-1 path made elsewhere when `given` (its
-    name, path and the seconds it took), which has states and no way out of a goal, so
+          given: tuple[str, Phase1Path | PathMaker] | None = None) -> PlanResult:
+    """`plan` without the first compile; from a Phase-1 path made elsewhere when `given` (its name
+    and the path or its maker, `_given_path`), which has states and no way out of a goal, so
     `_more_paths` is not asked."""
     settings, run, t_start = _new_run(scenario, settings, budget_s, emit, cancel)
     res = run.res
@@ -188,11 +190,7 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
         why = precheck(scenario)
         if why:
             raise _Stop("infeasible", why)
-        if given is None:
-            path = _phase1(run, scenario, settings)
-        else:
-            path = given[1]
-            run.record(_path_record(given[0], given[2], path, False))
+        path = _phase1(run, scenario, settings) if given is None else _given_path(run, *given)
         try:
             _optimise_path(run, scenario, settings, path, skip_phases)
         except _Stop as first:
@@ -208,15 +206,16 @@ def _plan(scenario: Scenario, settings: Settings | None, budget_s: float | None,
     return res
 
 
-def plan_from_path(scenario: Scenario, path: Phase1Path, name: str, settings: Settings | None = None, *,
+def plan_from_path(scenario: Scenario, path: Phase1Path | PathMaker, name: str, settings: Settings | None = None, *,
                    budget_s: float | None = None, progress: Progress | None = None,
-                   cancel: threading.Event | None = None, path_seconds: float = 0.0) -> PlanResult:
+                   cancel: threading.Event | None = None) -> PlanResult:
     """Phases 2-6 and the dense check from a Phase-1 path made elsewhere (a replan's pull-forward,
-    `rtplan.replanning`), recorded as Phase 1 under `name` with the `path_seconds` it took there
-    (not in this result's `seconds`); no second path when it fails."""
+    `rtplan.replanning`): the path, or a function of the run's stop check that makes it (a
+    search, raising NoPath when it finds none), recorded as Phase 1 under `name`; no other
+    candidate path when the plan fails."""
     emit = progress or (lambda rec: None)
     compile_s = compile_kernels(emit)
-    res = _plan(scenario, settings, budget_s, emit, (), cancel, given=(name, path, path_seconds))
+    res = _plan(scenario, settings, budget_s, emit, (), cancel, given=(name, path))
     res.compile_seconds = compile_s
     return res
 
@@ -367,10 +366,24 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
         run.record(_path_record(f"path (hybrid A*, {why})", time.perf_counter() - t0, found, False))
         if not tuning:                        # the search after the grid path: does it reach at all?
             reached = found.reached
-        if not found.reached or any(len(p) == len(found.points) and np.array_equal(p, found.points) for p in tried):
+        if not found.reached or any(np.array_equal(p, found.points) for p in tried):
             continue
         tried.append(found.points)
         yield found
+
+
+def _given_path(run: _Run, name: str, make) -> Phase1Path:
+    """Phase 1 of `plan_from_path`: the path, or `make(run.should_stop)` (under the run's clock and
+    cancel: `Stopped` ends the run as `failed`), recorded under `name` with the seconds it took;
+    NoPath from `make` is an `infeasible` Phase 1."""
+    t0 = time.perf_counter()
+    try:
+        path = make(run.should_stop) if callable(make) else make
+    except NoPath as e:
+        run.record(_phase_record(1, name, time.perf_counter() - t0, 0, None))
+        raise _Stop("infeasible", f"phase 1 ({name}): {e}") from None
+    run.record(_path_record(name, time.perf_counter() - t0, path, False))
+    return path
 
 
 def _path_record(name: str, seconds: float, path, via_exit: bool) -> dict:

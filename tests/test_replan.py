@@ -166,8 +166,9 @@ def test_a_reversing_trailer_blocked_by_a_new_obstacle_pulls_forward_and_searche
     assert any(poly.intersects(p) for p in body_polygons(sc, plan.X[plan.t >= at]).ravel())   # it blocks the plan
     assert R.pull_forward_path(sc, plan, at, state, speed) is not None      # (a pull that rejoins the old plan exists)
     moved = R.moving_scenario(sc, state, speed, [box.tolist()], motion="any")
-    path, why = R.pull_forward_and_search(sc, plan, at, state, speed, moved)
-    assert path is not None, why
+    find = R.pull_forward_and_search(sc, plan, at, state, speed, moved)
+    assert find is not None                                                  # a pull along the way driven exists
+    path = find(None)                                                        # NoPath, saying why, if none
     runs = path.segments(1.0)
     assert [sg for _, _, sg in runs[:2]] == [-1.0, 1.0]
     b1, e1, _ = runs[1]
