@@ -41,10 +41,10 @@ braking or stopped, from rest there are more ways round, but asking the same que
 same standing state again and again only costs the planner's time).
 A run that stops so does not reach the goal (without a hook it ends there: nothing clears the path).
 
-Replanning hook: `replan(state, t, extra_obstacles, speed=..., plan_time=...) -> plan or None` (a
-`planfile.PlanData` or a plan document starting at `state`; `speed` the commanded speed, and
+Replanning hook: `replan(state, t, extra_obstacles, speed=..., plan_time=..., run=...) -> plan or None`
+(a `planfile.PlanData` or a plan document starting at `state`; `speed` the commanded speed,
 `plan_time` the time of the active plan the tracker is at, which stands still while the vehicle
-holds), called when the path becomes blocked or the tracking error passes `replan_error_m` (at
+holds, and `run` the run's seed: a hook that follows its own answers starts again at a new run), called when the path becomes blocked or the tracking error passes `replan_error_m` (at
 most once every `replan_interval`); its latency is a fixed
 `REPLAN_LATENCY` (0.2 s) of simulated time during which the old plan is followed, then the new
 plan (its time 0 at the call) is tracked.
@@ -92,7 +92,7 @@ LANE_MARGIN = 0.5        # an appearing box leaves the widest body + twice this 
 EXTRA_TIME = 10.0        # the run ends at the plan's duration + this
 STOP_SPEED = 0.01        # "stopped" [m/s]
 
-Replan = Callable[..., object]     # (state, t, extra_obstacles, *, speed, plan_time) -> plan or None
+Replan = Callable[..., object]     # (state, t, extra_obstacles, *, speed, plan_time, run) -> plan or None
 
 
 @dataclass(frozen=True)
@@ -368,7 +368,7 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
                 appeared.append({"t": round(t, 6), "vertices": box.tolist()})
                 blocked = _blocks(scenario, ref, tau, box)
                 if blocked and opts.closed_loop and replan is not None and pending is None:
-                    pending = _request(replan, x + rng.normal(0.0, noise_sd), t, appeared, replans, u1_prev, tau)
+                    pending = _request(replan, x + rng.normal(0.0, noise_sd), t, appeared, replans, u1_prev, tau, seed)
         # a replan that is ready
         if pending is not None and t >= pending[0] - 1e-9:
             t_req, new = pending[1], pending[2]
@@ -400,7 +400,7 @@ def drive_once(scenario: Scenario, plan, seed: int, dist: Disturbances | None = 
         if (opts.closed_loop and replan is not None and pending is None
                 and (tracker.error > opts.replan_error_m or still_blocked)
                 and (not replans or t - replans[-1]["t"] >= wait - 1e-9)):
-            pending = _request(replan, meas, t, appeared, replans, u1_prev, tau)
+            pending = _request(replan, meas, t, appeared, replans, u1_prev, tau, seed)
         # the safety stop
         if blocked and appeared:
             box = shapely.Polygon(appeared[-1]["vertices"])
@@ -465,10 +465,10 @@ def _blocks(scenario: Scenario, ref: Reference, tau: float, box: np.ndarray) -> 
 
 
 def _request(replan: Replan, state: np.ndarray, t: float, appeared: list[dict], replans: list[dict],
-             speed: float, plan_time: float):
-    """Call the hook; the answer is used REPLAN_LATENCY later (simulated time)."""
+             speed: float, plan_time: float, run: int):
+    """Call the hook for run `run` (its seed); the answer is used REPLAN_LATENCY later (simulated time)."""
     extra = [np.array(a["vertices"]) for a in appeared]
-    new = replan(state.copy(), t, extra, speed=float(speed), plan_time=float(plan_time))
+    new = replan(state.copy(), t, extra, speed=float(speed), plan_time=float(plan_time), run=int(run))
     replans.append({"t": round(t, 6), "seconds": REPLAN_LATENCY, "status": "ok" if new is not None else "failed"})
     return (t + REPLAN_LATENCY, t, new)
 

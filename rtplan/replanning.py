@@ -274,18 +274,18 @@ def drive_hook(scenario: Scenario, plan: PlanData, budget_s: float | None = None
     drive's commanded speed), warm-started from `plan_time` of the plan it follows (where the
     tracker is), and returns the new plan's PlanData, or None when the replan is not ok.  It
     follows its own answers: the plan it returned last is the one the drive tracks from then
-    on.  A call at an earlier time than the last is a new run (the drive's next seed):
-    the hook starts again from `plan`.  `budget_s` (default: the scenario's own) is a clock: the
+    on, within the run (`run`, the drive's seed); a call of another run starts again from
+    `plan`.  (The drive's time cannot tell the runs apart: the next run's first call can come at
+    the same time as the last run's last one, or later.)  `budget_s` (default: the scenario's own) is a clock: the
     drive's outcome should not depend on the machine, so keep it far above a replan's time."""
     from .planfile import plan_data
     from .runner import plan_document
-    first = {"plan": plan, "scenario": scenario, "t": -math.inf}
+    first = {"plan": plan, "scenario": scenario, "run": None}
     current = dict(first)
 
-    def hook(state: np.ndarray, t: float, extra: list, *, speed: float, plan_time: float):
-        if t < current["t"]:
-            current.update(first)
-        current["t"] = t
+    def hook(state: np.ndarray, t: float, extra: list, *, speed: float, plan_time: float, run: int):
+        if run != current["run"]:
+            current.update(first, run=run)
         pd, sc = current["plan"], current["scenario"]
         at = float(np.clip(plan_time, 0.0, float(pd.t[-1])))
         try:

@@ -188,3 +188,32 @@ def test_a_reversing_trailer_blocked_by_a_new_obstacle_pulls_forward_and_searche
     assert u[0] == pytest.approx(speed) and u.max() > 0.1            # it does drive forward
     rep = shared_verdict(res.scenario.source, doc, tmp_path)
     assert rep["executable"], rep["problems"]
+
+
+def test_the_drive_hook_follows_its_answers_within_a_run_and_starts_again_at_the_next(monkeypatch):
+    """Within a run the hook replans from the plan it returned last; a call of the next run, even
+    at the same drive time as the last call (an obstacle appearing at 10 s in both), replans from
+    the original plan again, not from the previous run's answer."""
+    from types import SimpleNamespace
+    from rtplan import planfile
+    sc = load_scenario(EXAMPLES / "paper_like.toml")
+    original = SimpleNamespace(t=np.array([0.0, 20.0]), name="original")
+    seen, answers = [], []
+
+    def fake_replan(scenario, plan, at, **_):
+        seen.append(plan)
+        return SimpleNamespace(status="ok", scenario=sc)
+
+    def fake_plan_data(doc, *_):
+        answers.append(SimpleNamespace(t=np.array([0.0, 15.0]), name=f"answer {len(answers)}"))
+        return answers[-1]
+    monkeypatch.setattr(R, "replan", fake_replan)
+    monkeypatch.setattr(runner, "plan_document", lambda res: {})
+    monkeypatch.setattr(planfile, "plan_data", fake_plan_data)
+    hook = R.drive_hook(sc, original)
+    state = sc.start.astype(float)
+    assert hook(state, 10.0, [], speed=-1.0, plan_time=8.0, run=0) is answers[0]
+    hook(state, 12.0, [], speed=0.0, plan_time=9.0, run=0)
+    hook(state, 10.0, [], speed=-1.0, plan_time=8.0, run=1)
+    hook(state, 12.0, [], speed=0.0, plan_time=9.0, run=2)
+    assert [p.name for p in seen] == ["original", "answer 0", "original", "original"]
