@@ -29,6 +29,7 @@ import numpy as np
 import shapely
 
 from . import phases as P
+from . import way_in
 from .hybrid_astar import search
 from .path import NoPath, Path as Phase1Path, shortest_path
 from .scenario import Scenario
@@ -113,6 +114,8 @@ class _Run:
     cancel: threading.Event | None
     emit: Progress
     via_exit: bool = False            # Phase 1's search ended through a way out of a tight goal
+    way_in_first: bool = False        # Phase 1's path came from `way_in` (a goal entered in reverse)
+    ways_in: object = None            # the iterator of `way_in.ways_in`, once asked
 
     def record(self, rec: dict) -> None:
         self.res.phases.append(rec)
@@ -328,7 +331,7 @@ def _other_candidates(run: _Run, scenario: Scenario, settings: Settings, path, s
         except _Stop as again:
             why.append(again.message)
             last = again
-    raise _Stop(last.status, "; again from another hybrid A* path: ".join(why), last.rejected, last.stop)
+    raise _Stop(last.status, "; again from another path: ".join(why), last.rejected, last.stop)
 
 
 def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
@@ -336,25 +339,37 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
     (set by the scenario and the work counts, never by the clock, which only cuts the attempts
     short); each search is recorded as a Phase 1:
 
-    * after the grid path (motion "forward"): the hybrid A*'s path (forward primitives, the whole
+    * after a way in (`rtplan.way_in`): the ways in from its other staging poses;
+    * after the grid path (motion "forward") or the ways in: the hybrid A*'s path (the whole
       vehicle checked against every obstacle), which may take another way around the obstacles
       (another homotopy class) and comes with trailer angles that fit;
     * after a hybrid A* path that ended through a way out found from inside a tight goal
       (`hybrid_astar._escape`): the search's own path without that way out;
+    * after a hybrid A* path, for a vehicle with trailers that may change direction: the ways in;
     * the hybrid A* from each of ALT_MARGINS instead of its default 0.2 m: another path, often
       another count of cusps or another side of an obstacle.  Only after a search that reached
       the goal: one that spent its expansions without reaching would spend them again.
 
     A path that does not reach the goal, or repeats one tried, is skipped."""
     tried = [path.points]
-    reached = path.states is not None and path.reached
-    runs = []
-    if path.states is None:
-        runs.append(("after the grid path's plan failed", {}))
+    searched = path.states is not None and not run.way_in_first     # the first path was the search's
+    reached = searched and path.reached
+    steps: list = ["ways in"] if run.way_in_first else []
+    if not searched:
+        steps.append(("after the way in's plans failed" if run.way_in_first else "after the grid path's plan failed",
+                      {}))
     elif run.via_exit:
-        runs.append(("without the way out of the goal, after that plan failed", {"escape": False}))
-    runs += [(f"from a margin of {m:g} m, after that plan failed", {"margin": m}) for m in ALT_MARGINS]
-    for why, tuning in runs:
+        steps.append(("without the way out of the goal, after that plan failed", {"escape": False}))
+    if searched and way_in.applies(scenario):
+        steps.append("ways in")
+    steps += [(f"from a margin of {m:g} m, after that plan failed", {"margin": m}) for m in ALT_MARGINS]
+    for step in steps:
+        if step == "ways in":
+            for found in _ways_in(run, scenario, settings):
+                tried.append(found.points)
+                yield found
+            continue
+        why, tuning = step
         if "margin" in tuning and not reached:
             continue
         t0 = time.perf_counter()
@@ -370,6 +385,25 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
             continue
         tried.append(found.points)
         yield found
+
+
+def _ways_in(run: _Run, scenario: Scenario, settings: Settings):
+    """The paths of `way_in.ways_in` not yet handed out, each staging pose recorded as a Phase 1
+    (with its reason when it leads nowhere); one iterator per run, so Phase 1 and `_more_paths`
+    share it.  The staging searches share the planner's search budget: a fifth each."""
+    if run.ways_in is None:
+        run.ways_in = way_in.ways_in(scenario, should_stop=run.should_stop,
+                                     tuning=way_in.WayInTuning(leg_expansions=max(100, settings.search_expansions // 5)))
+    t0 = time.perf_counter()
+    for found, rec in run.ways_in:
+        name = f"path (way in, staging pose {rec['staging']})"
+        seconds = time.perf_counter() - t0
+        if found is None:
+            run.record(_phase_record(1, name, seconds, 0, None, reached=False, **rec))
+        else:
+            run.record(_path_record(name, seconds, found, False) | {k: rec[k] for k in ("ways_out", "expansions")})
+            yield found
+        t0 = time.perf_counter()
 
 
 def _given_path(run: _Run, name: str, make) -> Phase1Path:
@@ -398,8 +432,16 @@ def _path_record(name: str, seconds: float, path, via_exit: bool) -> dict:
 
 def _phase1(run: _Run, scenario: Scenario, settings: Settings):
     """Phase 1, recorded: the grid path for forward motion, the hybrid A* over the whole vehicle
-    (forward and reverse primitives, cusps) for motion "reverse" or "any".  No path is an
-    `infeasible` scenario; a search that ran out of its budget hands on its best attempt."""
+    (forward and reverse primitives, cusps) for motion "reverse" or "any".  A vehicle with
+    trailers that may change direction, whose goal is entered in reverse (`way_in.reverse_entry`),
+    first asks for the way in (`rtplan.way_in`), and the search only when it finds none.  No path
+    is an `infeasible` scenario; a search that ran out of its budget hands on its best attempt."""
+    if way_in.applies(scenario) and way_in.reverse_entry(scenario):
+        path = next(_ways_in(run, scenario, settings), None)
+        if path is not None:
+            run.way_in_first = True
+            run.check_budget("phase 1")
+            return path
     t0 = time.perf_counter()
     try:
         if scenario.motion == "forward":

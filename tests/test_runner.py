@@ -84,7 +84,7 @@ def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
     assert names == ["path", "path (hybrid A*, after the grid path's plan failed)"] + [
         f"path (hybrid A*, from a margin of {m:g} m, after that plan failed)" for m in runner.ALT_MARGINS]
     assert [p["phase"] for p in res.phases].count(6) == 2 * len(names)          # both rounds from each path
-    attempts = res.message.split("; again from another hybrid A* path: ")
+    attempts = res.message.split("; again from another path: ")
     assert len(attempts) == len(names)
     assert all(a.endswith("dense verification rejected every attempt: rejected for the test") for a in attempts), res.message
     margins = [p.get("margin_m") for p in res.phases if p["phase"] == 1][1:]

@@ -1,0 +1,276 @@
+"""Phase 1 for a vehicle with trailers that reverses into its goal: the way in, found as a way out.
+
+A trailer backed into a dock is hard to find a way in for and easy to find a way out for.  The
+forward search (`rtplan.hybrid_astar`), pulled towards the dock's mouth by its heuristic, has to
+drive past the dock first, stop where a reverse can begin and then reverse along one narrow
+family of curves; measured on the reverse family's trailer yards it did not reach within 20 000
+expansions (docs/performance.md).  Driven forwards, a trailer follows its truck stably, and the
+kinematics are driftless (x' = v g(x, delta), formats.md), so a path driven forwards out of the
+goal, played backwards, is a reverse into it: the servo aside, time-reversible (issue 19's
+"search from the goal outwards").
+
+`way_in(scenario)`, top to bottom:
+
+1. Ways out (`ways_out`): from the straightened vehicle at the goal's aims (`hybrid_astar._aims`),
+   forward curves of R0: a straight of L1, an arc of curvature k through an angle A, and a
+   straight on until the trailers have straightened (every articulation below `art_tol`, at most
+   `max_straight`).  L1 in `lead_shares` of the straightened length, k in `steer_shares` of the
+   tightest steering, both sides, A in `turns`.  Every sample of every body is checked exactly
+   (`kernels.follow`: obstacles, workspace, the articulation bound, self-collision) at the
+   search's margin; the free ones, shortest first.
+2. Staging (`_staging`): the end of a way out is where the reverse begins.  A scenario of the same
+   yard whose goal is a rectangle around the straightened vehicle there (the search's goal test
+   then also asks for straight trailers) gives the leg before the cusp: the hybrid A*, with
+   `leg_expansions` expansions.  Ways out are tried in order of their length plus the straight-line
+   distance from the start, at most `max_staging` of them, one per (side, turn) at most.
+3. The reverse leg: from where that leg ends, the last trailer's axle follows the way out's trace
+   backwards under the search's closed-loop reversing law (`kernels.track_reverse`: a
+   path-following law for the last axle, the steady turn that holds its curvature, an LQR gain on
+   the articulations), so the leg's small offset at the staging pose dies out on the way in.
+   Kept when every state is free and the last one in the goal.
+4. The path: both legs joined, one cusp more (`rtplan.path.Path`, states and directions).
+
+Bounded by work: the ways out are a fixed family, the legs have their expansions; `should_stop`
+only cuts it short.  NoPath when no way out is free or no staging pose leads in.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Iterator
+
+import numpy as np
+
+from . import reeds_shepp
+from . import kernels as K
+from .hybrid_astar import Tuning, _aims, _point_speed, _resolve, _trailer_radius, _world, search
+from .path import NoPath, Path, margins_to_try, r0_target
+from .scenario import Goal, Scenario
+from .stopping import ShouldStop, check
+
+WHERE = "phase 1 (way in)"
+
+
+@dataclass(frozen=True)
+class WayInTuning:
+    lead_shares: tuple = (0.1, 0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.6)    # straight out of the goal, of the straightened length
+    steer_shares: tuple = (0.95, 0.8, 0.65, 0.5, 0.35)      # the arc's steering, of the search's tightest
+    turns: tuple = (math.pi / 3, math.pi / 2, 2 * math.pi / 3)   # the arc's angle [rad]
+    art_fraction: float = 0.75                    # of vehicle.max_articulation, along a way out
+    art_tol: float = 0.05                         # straightened: every articulation below [rad]
+    extend_shares: tuple = (0.5, 0.5)             # then on by these shares, each a staging pose
+    max_straight: float = 3.0                     # at most this many straightened lengths after the arc
+    spacing: float = 0.05                         # of the way out's samples (the tracker's reference) [m]
+    max_staging: int = 4                          # staging poses tried
+    distinct_m: float = 2.0                       # a staging pose this near one tried is skipped
+    distinct_rad: float = 0.3                     # (and turned less than this from it)
+    leg_expansions: int = 4000                    # of the hybrid A* to each
+    slack_length: float = 0.3                     # the staging goal: longer than the vehicle by [m]
+    slack_width: float = 0.3                      # and wider by [m]
+    heading_tolerance: float = 0.1                # [rad]
+
+
+@dataclass
+class WayOut:
+    """A way out of the goal, driven forwards: states (m, ns) from the goal pose to the staging
+    pose, every `spacing` metres of R0 arc; its R0 length; which side (+1 left) and turn."""
+
+    states: np.ndarray
+    length: float
+    side: float
+    turn: float
+
+
+def ways_out(scenario: Scenario, margin: float, t: Tuning, w: WayInTuning,
+             should_stop: ShouldStop | None = None) -> list[WayOut]:
+    """Step 1 of the module docstring: the free ways out, shortest first."""
+    v, g = scenario.vehicle, scenario.goal
+    # gentler than the search's own bound: the reverse along it is the hard part of the plan,
+    # and Phases 2-6 need room between their nodes
+    W = _world(scenario, margin, replace(t, art_fraction=w.art_fraction))
+    rear, front = v.straight_extent()
+    total = rear + front
+    dmax = t.steer_fraction * v.max_steer
+    speed = _point_speed(v, math.tan(dmax) / v.d0)
+    per = max(1, math.ceil(w.spacing / (min(t.check_spacing, margin + 0.02) / speed)))
+    found = []
+    starts = [aim for sg, aim in _aims(scenario, t, r0_target(scenario)) if sg is None]
+    e_goal = np.array([math.cos(g.heading), math.sin(g.heading)])
+    # the foremost aim first: the way out is shortest from there
+    starts.sort(key=lambda a: -float(a[:2] @ e_goal))
+
+    def drive(s, kappas, lens):
+        outs = np.maximum(1, np.round(np.abs(lens) / w.spacing)).astype(np.int64)
+        buf = np.empty((int(outs.sum()), len(s)))
+        ok = K.follow(s, np.asarray(kappas, float), np.asarray(lens, float), outs * per, outs, W.d0, W.a, W.d,
+                      *W.geometry(), buf)
+        return buf if ok else None
+
+    chunk = 0.25 * total
+    for aim in starts:
+        s0 = np.concatenate([[aim[0], aim[1], 0.0, aim[2]], np.zeros(v.n_trailers)])
+        if not W.free(s0):
+            continue
+        for lead in w.lead_shares:
+            check(should_stop, WHERE)
+            first = drive(s0, [0.0], [lead * total])
+            if first is None:
+                continue
+            for share in w.steer_shares:
+                kap = math.tan(share * dmax) / v.d0
+                for side in (1.0, -1.0):
+                    for turn in w.turns:
+                        arc = drive(first[-1], [side * kap], [turn / kap])
+                        if arc is None:
+                            continue
+                        S = [s0[None, :], first, arc]
+                        # straight on, a chunk at a time, until the trailers are straight
+                        driven = 0.0
+                        while np.any(np.abs(S[-1][-1, 4:]) >= w.art_tol) and driven < w.max_straight * total:
+                            more = drive(S[-1][-1], [0.0], [chunk])
+                            if more is None:
+                                break
+                            S.append(more)
+                            driven += chunk
+                        if np.any(np.abs(S[-1][-1, 4:]) >= w.art_tol):
+                            continue
+                        # and the same way out driven on along the straight: more staging poses
+                        for more_m in (0.0,) + tuple(x * total for x in w.extend_shares):
+                            if more_m > 0:
+                                more = drive(S[-1][-1], [0.0], [more_m])
+                                if more is None:
+                                    break
+                                S = S + [more]
+                            states = np.vstack(S)
+                            ds = np.hypot(*np.diff(states[:, :2], axis=0).T)
+                            found.append(WayOut(states, float(ds.sum()), side, turn))
+        if found:
+            break
+    found.sort(key=lambda e: e.length)
+    return found
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _staging_scenario(scenario: Scenario, s: np.ndarray, w: WayInTuning) -> Scenario:
+    """The same yard with its goal around the straightened vehicle at state s."""
+    v = scenario.vehicle
+    rear, front = v.straight_extent()
+    e = np.array([math.cos(s[3]), math.sin(s[3])])
+    c = s[:2] + 0.5 * (front - rear) * e
+    goal = Goal(float(c[0]), float(c[1]), float(s[3]), rear + front + w.slack_length,
+                float(np.max(v.width)) + w.slack_width, w.heading_tolerance)
+    return replace(scenario, goal=goal)
+
+
+def _reversed(S: np.ndarray) -> np.ndarray:
+    """States S driven the other way (a driftless model: the same states in reverse order), the
+    first one dropped; column 2, the steering of the step that led to a state, moves one row on."""
+    R = S[::-1].copy()
+    R[1:, 2] = S[::-1][:-1, 2]
+    return R[1:]
+
+
+def applies(scenario: Scenario) -> bool:
+    """A vehicle with trailers that may change direction."""
+    return bool(scenario.vehicle.n_trailers) and scenario.motion == "any"
+
+
+def reverse_entry(scenario: Scenario, t: Tuning | None = None) -> bool:
+    """Is the goal entered in reverse: can the straightened vehicle not drive forwards into it
+    (the goal's R0 target, moved back along the goal's axis by up to the runway, is not free: a
+    dock closed at its back end, a bay against a wall)?  `runner._phase1` then asks the way in
+    first."""
+    t = _resolve(scenario, {}) if t is None else t
+    W = _world(scenario, 0.0, t)
+    g = scenario.goal
+    e = np.array([math.cos(g.heading), math.sin(g.heading)])
+    target = r0_target(scenario)
+    for back in np.arange(0.0, t.runway + 1e-9, 0.25):
+        p = target - back * e
+        if not W.free(np.concatenate([[p[0], p[1], 0.0, g.heading], np.zeros(scenario.vehicle.n_trailers)])):
+            return True
+    return False
+
+
+def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop | None = None,
+            tuning: WayInTuning | None = None, **search_tuning) -> Iterator[tuple[Path | None, dict]]:
+    """The paths of the module docstring, one per staging pose tried, in order: (path, record), or
+    (None, record) when that staging pose leads nowhere; the record says what was done and why
+    ({staging, ways_out, margin, expansions, reason}).  `search_tuning` goes to the hybrid A*.
+    Yields nothing when the vehicle has no trailers or may not change direction, or no way out
+    is free."""
+    if not applies(scenario):
+        return
+    w = tuning or WayInTuning()
+    v, g = scenario.vehicle, scenario.goal
+    t = _resolve(scenario, search_tuning)
+    # the margin is a wish (as in the search): a goal too tight for it is left at a smaller one
+    exits: list[WayOut] = []
+    for m in margins_to_try(margin):
+        exits = ways_out(scenario, m, t, w, should_stop)
+        if exits:
+            margin = m
+            break
+    if not exits:
+        return
+    start = scenario.start
+    # the last trailer's own turning radius: the leg must bring the trailers in straight
+    radius = max(v.d0 / math.tan(t.steer_fraction * v.max_steer),
+                 _trailer_radius(v, t.eq_art_fraction * t.steer_fraction * v.max_steer))
+    pose0 = (float(start[0]), float(start[1]), float(start[3]))
+
+    def rough_cost(e: WayOut) -> float:
+        # the way out, reversed, and the cheapest Reeds-Shepp curve of R0 from the start to its
+        # staging pose (obstacles aside), both by the search's cost rule: reversing metres times
+        # its reverse factor, each change of direction its switch penalty
+        s = e.states[-1]
+        best = math.inf
+        for kinds, lens in reeds_shepp.curves(pose0, (float(s[0]), float(s[1]), float(s[3])), radius):
+            lens = np.asarray(lens, float)
+            switches = int(np.count_nonzero(np.diff(np.sign(lens[lens != 0]))))
+            best = min(best, float(np.sum(np.where(lens < 0, t.reverse_factor, 1.0) * np.abs(lens)))
+                       + t.switch_penalty * switches)
+        return t.reverse_factor * e.length + best
+
+    leg_tuning = {**search_tuning, "art_goal_tol": w.art_tol}
+    tried: list[np.ndarray] = []
+    for ex in sorted(exits, key=rough_cost):
+        end = ex.states[-1]
+        if any(math.hypot(*(end[:2] - q[:2])) < w.distinct_m and abs(_wrap(end[3] - q[3])) < w.distinct_rad
+               for q in tried):
+            continue
+        tried.append(end)
+        if len(tried) > w.max_staging:
+            return
+        rec = {"staging": len(tried), "ways_out": len(exits), "margin": margin, "expansions": 0,
+               "way_out_m": round(ex.length, 2)}
+        try:
+            leg, st = search(_staging_scenario(scenario, ex.states[-1], w), margin=margin, should_stop=should_stop,
+                             max_expansions=w.leg_expansions, **leg_tuning)
+        except NoPath as e:
+            yield None, {**rec, "reason": str(e)}
+            continue
+        rec["expansions"] = st.expansions
+        if not leg.reached:
+            yield None, {**rec, "reason": f"the search to the staging pose did not reach it in {st.expansions} "
+                                          f"expansions"}
+            continue
+        S = np.vstack([leg.states, _reversed(ex.states)])
+        direction = np.concatenate([leg.directions(1.0), np.full(len(ex.states) - 1, -1.0)])
+        P = np.ascontiguousarray(S[:, :2])
+        length = float(np.sum(np.hypot(*np.diff(P, axis=0).T)))
+        yield Path(P, length, r0_target(scenario), leg.grid_nodes, leg.free_nodes, S, direction, True, margin), rec
+
+
+def way_in(scenario: Scenario, **kw) -> tuple[Path, dict]:
+    """The first path of `ways_in` and its record; NoPath, with every staging pose's reason, when
+    there is none."""
+    reasons = []
+    for path, rec in ways_in(scenario, **kw):
+        if path is not None:
+            return path, rec
+        reasons.append(f"staging {rec['staging']}: {rec['reason']}")
+    raise NoPath("way in: " + ("; ".join(reasons) if reasons else "no way out of the goal is free"))

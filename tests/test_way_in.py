@@ -1,0 +1,126 @@
+"""The way in found as a way out (rtplan.way_in) on known-feasible reverse yards: every way out is
+free by shapely, the way in's reverse leg is the way out driven backwards by the model of
+formats.md (an independent NumPy integration), the path ends in the goal, and the runner asks
+for it first where the goal is entered in reverse."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+from rtplan import runner, way_in
+from rtplan.hybrid_astar import _resolve
+from rtplan.scenario import parse_scenario
+from rtplan.scenarios.reverse import reverse_yard
+from rtplan.verify import body_polygons
+
+from reference import rhs
+
+VERIFIER = Path(__file__).resolve().parents[2] / "shared" / "tools" / "verify_plan.py"
+
+
+@pytest.fixture(scope="module")
+def yard():
+    """A truck with a drawbar trailer and a dock closed at its back (reverse family, seed 3)."""
+    y = reverse_yard(3, 1)
+    assert y.feasible and y.kind == "dock"
+    return y
+
+
+def _goal_polygon(sc):
+    return shapely.Polygon(sc.goal.polygon())
+
+
+def test_the_goal_of_a_dock_is_entered_in_reverse_and_a_forward_goal_is_not(yard):
+    sc = parse_scenario(yard.doc)
+    assert way_in.applies(sc) and way_in.reverse_entry(sc)
+    # the same yard with the goal turned round: its back end now opens onto the aisle
+    doc = json.loads(json.dumps(yard.doc))
+    g = doc["goal"]
+    g["heading"] = g["heading"] + math.pi
+    turned = parse_scenario(doc)
+    assert not way_in.reverse_entry(turned)
+
+
+def test_every_way_out_is_free_of_every_obstacle_by_shapely(yard):
+    sc = parse_scenario(yard.doc)
+    t = _resolve(sc, {})
+    exits = way_in.ways_out(sc, 0.2, t, way_in.WayInTuning())
+    assert exits, "a dock the witness reversed into has a way out"
+    obstacles = shapely.union_all([shapely.Polygon(o) for o in sc.obstacles])
+    x0, x1, y0, y1 = sc.workspace
+    inside = shapely.box(x0, y0, x1, y1)
+    for ex in exits[:6]:
+        polys = body_polygons(sc, ex.states)
+        assert not np.any(shapely.intersects(polys, obstacles))
+        assert np.all(shapely.within(polys, inside))
+        assert np.max(np.abs(ex.states[:, 4:])) <= sc.vehicle.max_articulation
+        # it starts with every body in the goal and ends with the trailers straight
+        assert np.all(shapely.within(polys[0], _goal_polygon(sc)))
+        assert np.all(np.abs(ex.states[-1, 4:]) < way_in.WayInTuning().art_tol)
+
+
+def _drive_back(s, steer, arc, v, n=20):
+    """The model of formats.md (tests/reference.py) driven backwards `arc` metres of R0 at a held
+    steering angle, RK4 in n steps."""
+    s = np.array(s, float)
+    s[2] = steer
+    h = arc / n
+    for _ in range(n):
+        f = lambda q: rhs(q, -1.0, q[2], v.d0, v.tau, v.a, v.d)      # u2 = steering: it is held
+        k1 = f(s)
+        k2 = f(s + 0.5 * h * k1)
+        k3 = f(s + 0.5 * h * k2)
+        k4 = f(s + h * k3)
+        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return s
+
+
+def test_the_way_in_reverses_along_the_way_out_and_ends_in_the_goal(yard):
+    sc = parse_scenario(yard.doc)
+    v = sc.vehicle
+    path, rec = way_in.way_in(sc)
+    assert path.reached and rec["staging"] >= 1
+    dirs = path.directions(1.0)
+    segs = path.segments(1.0)
+    assert segs[-1][2] < 0 and len(segs) >= 2                # it ends reversing, after a cusp
+    # the reverse leg: each sample is the previous one driven backwards by the model
+    i0 = segs[-1][0]
+    S = path.states
+    worst = 0.0
+    for k in range(i0 + 1, len(S) - 1):
+        arc = math.hypot(*(S[k + 1, :2] - S[k, :2]))
+        nxt = _drive_back(S[k], S[k + 1, 2], arc, v)
+        worst = max(worst, float(np.max(np.abs(nxt[[0, 1, 3, 4]] - S[k + 1, [0, 1, 3, 4]]))))
+    assert worst < 1e-3
+    assert np.all(dirs[i0:] < 0)
+    # every body of the last state inside the goal, by shapely
+    assert np.all(shapely.within(body_polygons(sc, S[-1:])[0], _goal_polygon(sc)))
+
+
+def test_the_runner_asks_for_the_way_in_first_and_the_verifier_accepts_the_plan(yard, tmp_path):
+    sc = parse_scenario(yard.doc)
+    res = runner.plan(sc)
+    assert res.status == "ok", res.message
+    names = [p["name"] for p in res.phases if p["phase"] == 1]
+    assert names[0].startswith("path (way in, staging pose ")
+    if not VERIFIER.exists():
+        pytest.skip("../shared/tools/verify_plan.py is absent")
+    (tmp_path / "s.json").write_text(json.dumps(yard.doc))
+    (tmp_path / "p.json").write_text(json.dumps(runner.plan_document(res)))
+    out = subprocess.run([sys.executable, str(VERIFIER), str(tmp_path / "s.json"), str(tmp_path / "p.json")],
+                         capture_output=True, text=True)
+    assert out.returncode == 0 and json.loads(out.stdout.strip().splitlines()[-1])["status"] == "ok", out.stdout
+
+
+def test_a_vehicle_without_trailers_gets_no_way_in(yard):
+    doc = json.loads(json.dumps(reverse_yard(2, 0).doc))
+    sc = parse_scenario(doc)
+    assert not way_in.applies(sc)
+    assert list(way_in.ways_in(sc)) == []
