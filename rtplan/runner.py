@@ -430,13 +430,33 @@ def _path_record(name: str, seconds: float, path, via_exit: bool) -> dict:
     return _phase_record(1, name, seconds, len(path.points), None, **extra)
 
 
+FIRST_SHARE = 4       # a goal entered in reverse: the search's first try has 1/FIRST_SHARE of its expansions
+
+
 def _phase1(run: _Run, scenario: Scenario, settings: Settings):
     """Phase 1, recorded: the grid path for forward motion, the hybrid A* over the whole vehicle
-    (forward and reverse primitives, cusps) for motion "reverse" or "any".  A vehicle with
-    trailers that may change direction, whose goal is entered in reverse (`way_in.reverse_entry`),
-    first asks for the way in (`rtplan.way_in`), and the search only when it finds none.  No path
-    is an `infeasible` scenario; a search that ran out of its budget hands on its best attempt."""
+    (forward and reverse primitives, cusps) for motion "reverse" or "any".  No path is an
+    `infeasible` scenario; a search that ran out of its budget hands on its best attempt.
+
+    A vehicle with trailers that may change direction, whose goal cannot be driven into forwards
+    (`way_in.reverse_entry`, a dock): first the hybrid A* with a quarter of its expansions (a
+    vehicle that starts near its way in reaches the goal within them, without a cusp it does
+    not need), then the way in (`rtplan.way_in`), and the search with all its expansions only
+    when neither gave a path.  Fixed by the work counts, never by the clock."""
     if way_in.applies(scenario) and way_in.reverse_entry(scenario):
+        t0 = time.perf_counter()
+        try:
+            path, stats = search(scenario, budget_s=settings.search_budget_s, should_stop=run.should_stop,
+                                 max_expansions=max(100, settings.search_expansions // FIRST_SHARE))
+        except NoPath as e:
+            run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
+            raise _Stop("infeasible", f"phase 1 (path): {e}") from None
+        run.record(_path_record(f"path (hybrid A*, 1/{FIRST_SHARE} of its expansions)", time.perf_counter() - t0,
+                                path, stats.via_exit))
+        if path.reached:
+            run.via_exit = stats.via_exit
+            run.check_budget("phase 1")
+            return path
         path = next(_ways_in(run, scenario, settings), None)
         if path is not None:
             run.way_in_first = True

@@ -109,7 +109,8 @@ def test_the_runner_asks_for_the_way_in_first_and_the_verifier_accepts_the_plan(
     res = runner.plan(sc)
     assert res.status == "ok", res.message
     names = [p["name"] for p in res.phases if p["phase"] == 1]
-    assert names[0].startswith("path (way in, staging pose ")
+    assert names[0] == f"path (hybrid A*, 1/{runner.FIRST_SHARE} of its expansions)"   # did not reach
+    assert names[1].startswith("path (way in, staging pose ")
     if not VERIFIER.exists():
         pytest.skip("../shared/tools/verify_plan.py is absent")
     (tmp_path / "s.json").write_text(json.dumps(yard.doc))
