@@ -33,7 +33,7 @@ What this search does, top to bottom (`search`):
   the same rule (`_piece_cost`, `_score`), piece by piece, and competes in the open set as a
   goal node at that cost: a known trap of public trackers is to rank expansions by their length
   alone and return the first that is free, which lets one long reversing curve beat every penalty.
-* expansions: Reeds-Shepp or Dubins curves of R0 to several aims in the goal (`_aims`), driven
+* expansions: Reeds-Shepp or Dubins curves of R0 to several aims in the goal (`expansion_aims`), driven
   open loop by the truck; with trailers that may reverse, also a tracking expansion
   (`kernels.track_reverse`): a backward Dubins curve of the last trailer's axle to its place in
   the goal, followed by feedback on the trailer's path errors and articulations.
@@ -58,7 +58,7 @@ What this search does, top to bottom (`search`):
   starts again at a smaller margin (0.2, 0.1, 0.05, 0.02 m; `margins_to_try`, margins the start
   does not allow are skipped), within the expansions left; `NoPath` only when the goal cannot be
   reached at the smallest.
-* tight goals (motion "any", no trailers, no pose of `_aims` 0.5 m from everything): first a
+* tight goals (motion "any", no trailers, no pose of `expansion_aims` 0.5 m from everything): first a
   search from the goal outwards (`_escape`: 0.25 m primitives at 98 % of the steering limit,
   0.1 m / 2 degree cells, no minimum run, at the largest margin of the ladder that works, at most
   `escape_expansions` over the ladder) finds
@@ -92,7 +92,7 @@ STOP_EVERY = 64            # expansions between should_stop() calls (and clock r
 
 @dataclass(frozen=True)
 class Tuning:
-    """The search's settings; None means "scaled with the vehicle" (see `_resolve`)."""
+    """The search's settings; None means "scaled with the vehicle" (see `resolve_tuning`)."""
 
     xy_bin: float = 0.5                      # cell size in x and y [m]
     heading_bin: float = math.radians(5.0)   # cell size in heading [rad]
@@ -166,7 +166,7 @@ def hybrid_astar(scenario: Scenario, *, margin: float = 0.2, budget_s: float | N
 # ---------------------------------------------------------------------------------------------
 # set-up: settings scaled with the vehicle, the arrays of the kernels, the primitives
 
-def _resolve(scenario: Scenario, tuning: dict) -> Tuning:
+def resolve_tuning(scenario: Scenario, tuning: dict) -> Tuning:
     unknown = set(tuning) - {f.name for f in fields(Tuning)}
     if unknown:
         raise TypeError(f"hybrid_astar: unknown tuning {', '.join(sorted(unknown))}")
@@ -215,7 +215,7 @@ class _World:
         return bool(K.vehicle_free(np.asarray(s, float), self.a, self.d, *self.geometry(), fr))
 
 
-def _world(scenario: Scenario, margin: float, t: Tuning) -> _World:
+def world_of(scenario: Scenario, margin: float, t: Tuning) -> _World:
     v = scenario.vehicle
     o = pack_obstacles(scenario.obstacles)
     ws = np.array(scenario.workspace if scenario.workspace is not None else (-np.inf, np.inf, -np.inf, np.inf), float)
@@ -224,7 +224,7 @@ def _world(scenario: Scenario, margin: float, t: Tuning) -> _World:
                   ws, float(margin), t.art_fraction * v.max_articulation, t.self_margin)
 
 
-def _point_speed(v, kappa: float) -> float:
+def point_speed(v, kappa: float) -> float:
     """Bound on the speed of any point of any body per unit speed of R0 at truck curvature kappa:
     body i turns at most as fast as its hitch moves over its length, a point at lever l moves at
     most (hitch speed + turn rate * l)."""
@@ -301,7 +301,7 @@ class _ReverseTables:
         return 1.0 / float(min(-self.kappa[0], self.kappa[-1]))
 
 
-def _trailer_radius(v, delta: float) -> float:
+def trailer_radius(v, delta: float) -> float:
     """Turning radius of the last trailer's axle on the steady turn at truck steering delta
     (the tightest turn whose chain exists, if delta is tighter)."""
     for dl in np.linspace(abs(delta), 0.0, 101)[:-1]:
@@ -355,7 +355,7 @@ def _primitives(scenario: Scenario, t: Tuning, dmax: float) -> _Primitives:
             g = _reverse_gain(v, dl, eq, t.lqr_weight)
             sgns.append(sg), deltas.append(dl), closed.append(g is not None)
             gains.append(g if g is not None else np.zeros(n)), eqs.append(eq)
-    speed = _point_speed(v, math.tan(dmax) / v.d0)
+    speed = point_speed(v, math.tan(dmax) / v.d0)
     n_out = max(1, round(t.step_length / t.sample_spacing))
     per = max(1, math.ceil(t.step_length / n_out / (t.check_spacing / speed)))
     tables = _reverse_tables(v, dm, t.lqr_weight) if n and -1.0 in signs else None
@@ -610,7 +610,7 @@ def _sample_curve(pose, kinds, lens, radius: float, ds: float) -> np.ndarray:
     return np.array(rows)
 
 
-def _aims(scenario: Scenario, t: Tuning, target: np.ndarray) -> list[tuple[float | None, np.ndarray]]:
+def expansion_aims(scenario: Scenario, t: Tuning, target: np.ndarray) -> list[tuple[float | None, np.ndarray]]:
     """Where the analytic expansion aims: (runway direction or None, R0 pose).  The goal is an
     area, not a pose: R0 of the straightened vehicle centred in it, and as far back and forth
     along its axis as it fits (a parallel park ends in reverse at the back of the gap, where the
@@ -668,7 +668,7 @@ def _escape(scenario: Scenario, t: Tuning, margin: float, costs: _Costs, should_
     """The search from the goal outwards (for motion "any", a car): a tight slot is hard to find
     a way into from outside (the forward search's primitives, bins and run rules are made for the
     open yard), and easy to find a way out of from inside it.  A uniform-cost search (A* with an
-    admissible clearance heuristic) from the poses of `_aims` that are free at `margin`, with
+    admissible clearance heuristic) from the poses of `expansion_aims` that are free at `margin`, with
     short primitives (`escape_step`) steering nearly to the limit, fine cells and no minimum
     run, until a state is "out" (every body `escape_clearance` from everything).  The path of
     each of the first `escape_exits` such states, driven backwards in time (a car's kinematics
@@ -676,13 +676,13 @@ def _escape(scenario: Scenario, t: Tuning, margin: float, costs: _Costs, should_
     goal.  Costs are the search's rule (`_piece_cost`) in the reversed direction.  [] when none
     is found within `escape_expansions` (counted over every margin tried)."""
     v, g = scenario.vehicle, scenario.goal
-    W = _world(scenario, margin, t)
+    W = world_of(scenario, margin, t)
     fr = np.empty((len(W.back), 6))
     dmax = t.escape_steer_fraction * v.max_steer
     goal_args = (g.x, g.y, g.heading, 0.5 * g.length - t.goal_margin, 0.5 * g.width - t.goal_margin,
                  g.heading_tolerance, t.art_goal_tol)
     out_m = t.escape_clearance
-    speed = _point_speed(v, math.tan(dmax) / v.d0)
+    speed = point_speed(v, math.tan(dmax) / v.d0)
 
     def clear(s):
         return float(vehicle_clearance(s, W.a, W.d, W.back, W.front, W.width, W.V, W.offs, W.edges, W.centres,
@@ -705,9 +705,9 @@ def _escape(scenario: Scenario, t: Tuning, margin: float, costs: _Costs, should_
     e = np.array([math.cos(g.heading), math.sin(g.heading)])
     n = np.array([-e[1], e[0]])
     rear, front = v.straight_extent()
-    # the poses of the goal the way out starts from: along its axis (`_aims`) and across it
+    # the poses of the goal the way out starts from: along its axis (`expansion_aims`) and across it
     lat = max(0.0, 0.5 * (g.width - 2 * t.goal_margin - float(v.width[0])) - 0.01)
-    starts = [(aim, q) for sg, aim in _aims(scenario, t, target) if sg is None for q in (0.0, -lat, lat)]
+    starts = [(aim, q) for sg, aim in expansion_aims(scenario, t, target) if sg is None for q in (0.0, -lat, lat)]
     for aim, q in starts:
         s0 = np.array([aim[0] + q * n[0], aim[1] + q * n[1], 0.0, aim[2]])
         if not W.free(s0) or not K.in_goal(s0, W.a, W.d, W.back, W.front, W.width, *goal_args, fr):
@@ -792,10 +792,10 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float | None = 
     t_start = time.perf_counter()
     should_stop = _with_cap(should_stop, budget_s, t_start)
     check(should_stop, WHERE)
-    t = _resolve(scenario, tuning)
+    t = resolve_tuning(scenario, tuning)
     ladder = margins_to_try(margin)
     start = scenario.start.astype(float)
-    usable = [m for m in ladder if _world(scenario, m, t).free(start)]
+    usable = [m for m in ladder if world_of(scenario, m, t).free(start)]
     if not usable:
         raise NoPath(f"hybrid A*: the start is not free (it is closer than {ladder[-1]:.2f} m to an obstacle, "
                      f"the border or itself)")
@@ -842,12 +842,12 @@ def _with_cap(should_stop: ShouldStop | None, budget_s: float | None, t_start: f
 
 
 def goal_is_tight(scenario: Scenario, t: Tuning | None = None) -> bool:
-    """No pose of `_aims` (the straightened vehicle) has every body `escape_clearance` from
+    """No pose of `expansion_aims` (the straightened vehicle) has every body `escape_clearance` from
     everything."""
-    t = _resolve(scenario, {}) if t is None else t
-    W = _world(scenario, 0.0, t)
+    t = resolve_tuning(scenario, {}) if t is None else t
+    W = world_of(scenario, 0.0, t)
     fr = np.empty((len(W.back), 6))
-    for sg, aim in _aims(scenario, t, r0_target(scenario)):
+    for sg, aim in expansion_aims(scenario, t, r0_target(scenario)):
         if sg is None:
             s0 = np.concatenate([[aim[0], aim[1], 0.0, aim[2]], np.zeros(scenario.vehicle.n_trailers)])
             if vehicle_clearance(s0, W.a, W.d, W.back, W.front, W.width, W.V, W.offs, W.edges, W.centres, W.radii,
@@ -875,7 +875,7 @@ class _Search:
         self.radius = v.d0 / math.tan(dmax)
         self.costs = _Costs(t.reverse_factor if scenario.motion == "any" else 1.0, t.switch_penalty,
                             t.steer_penalty, t.steer_change_penalty, dmax)
-        self.W = _world(scenario, margin, t)
+        self.W = world_of(scenario, margin, t)
         self.prims = _primitives(scenario, t, dmax)
         self.target = target = r0_target(scenario)
         self.r_keep = min(0.5 * v.width[0], -v.back[0], v.front[0]) + margin      # R0's sure clearance
@@ -889,7 +889,7 @@ class _Search:
             trailer_speed = math.sqrt(1.0 + (float(np.max(np.abs(v.a))) * math.tan(dmax) / v.d0) ** 2)
         # the last trailer turns like a car of its own: about as tightly as its tightest steady turn
         # (transients turn it tighter for a while, so a fraction of that radius)
-        t_radius = 0.8 * _trailer_radius(v, dmax) if v.n_trailers else self.radius
+        t_radius = 0.8 * trailer_radius(v, dmax) if v.n_trailers else self.radius
         self.heur = _Heuristic(scenario, self.dmap, target, self.radius, tmap, trailer_speed, t_target, t_radius)
         self.goal_args = (g.x, g.y, g.heading, 0.5 * g.length - t.goal_margin, 0.5 * g.width - t.goal_margin,
                           g.heading_tolerance, t.art_goal_tol)
@@ -900,7 +900,7 @@ class _Search:
         self.goal_cost, self.goal_found_at = math.inf, -1
         self.goal_runs: dict[int, list] = {}             # goal node -> runs of its expansion ([]: none)
         self.goal_via_exit: dict[int, bool] = {}
-        aims = _aims(scenario, t, target)
+        aims = expansion_aims(scenario, t, target)
         self.shot_aims = [(sg, aim, None) for sg, aim in aims] + [(None, e.pose[[0, 1, 3]], e) for e in exits]
         self.width = 8                                   # pieces of a padded curve: 5 + runway, rounded up
         self.kbuf = np.empty((reeds_shepp.MAX_WORDS, self.width), np.int64)
@@ -966,7 +966,7 @@ class _Search:
             ex = self.shot_aims[a_i][2]
             self.stats.shots += 1
             n_o = np.array([max(1, round(abs(ln) / t.sample_spacing)) for ln in lens], np.int64)
-            per = np.array([max(1, math.ceil(abs(ln) / n / (t.check_spacing / _point_speed(v, k / radius))))
+            per = np.array([max(1, math.ceil(abs(ln) / n / (t.check_spacing / point_speed(v, k / radius))))
                             for ln, n, k in zip(lens, n_o, kinds)], np.int64)
             buf = np.empty((int(n_o.sum()), len(s)))
             if not K.follow(s, kinds.astype(float) / radius, lens, n_o * per, n_o, W.d0, W.a, W.d, *W.geometry(),

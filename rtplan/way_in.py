@@ -11,7 +11,7 @@ goal, played backwards, is a reverse into it: the servo aside, time-reversible (
 
 `way_in(scenario)`, top to bottom:
 
-1. Ways out (`ways_out`): from the straightened vehicle at the goal's aims (`hybrid_astar._aims`),
+1. Ways out (`ways_out`): from the straightened vehicle at the goal's aims (`hybrid_astar.expansion_aims`),
    forward curves of R0: a straight of L1, an arc of curvature k through an angle A, and a
    straight on until the trailers have straightened (every articulation below `art_tol`, at most
    `max_straight`).  L1 in `lead_shares` of the straightened length, k in `steer_shares` of the
@@ -43,7 +43,7 @@ import numpy as np
 
 from . import reeds_shepp
 from . import kernels as K
-from .hybrid_astar import Tuning, _aims, _point_speed, _resolve, _trailer_radius, _world, search
+from .hybrid_astar import Tuning, expansion_aims, point_speed, resolve_tuning, trailer_radius, world_of, search
 from .path import NoPath, Path, margins_to_try, r0_target
 from .scenario import Goal, Scenario
 from .stopping import ShouldStop, check
@@ -87,14 +87,14 @@ def ways_out(scenario: Scenario, margin: float, t: Tuning, w: WayInTuning,
     v, g = scenario.vehicle, scenario.goal
     # gentler than the search's own bound: the reverse along it is the hard part of the plan,
     # and Phases 2-6 need room between their nodes
-    W = _world(scenario, margin, replace(t, art_fraction=w.art_fraction))
+    W = world_of(scenario, margin, replace(t, art_fraction=w.art_fraction))
     rear, front = v.straight_extent()
     total = rear + front
     dmax = t.steer_fraction * v.max_steer
-    speed = _point_speed(v, math.tan(dmax) / v.d0)
+    speed = point_speed(v, math.tan(dmax) / v.d0)
     per = max(1, math.ceil(w.spacing / (min(t.check_spacing, margin + 0.02) / speed)))
     found = []
-    starts = [aim for sg, aim in _aims(scenario, t, r0_target(scenario)) if sg is None]
+    starts = [aim for sg, aim in expansion_aims(scenario, t, r0_target(scenario)) if sg is None]
     e_goal = np.array([math.cos(g.heading), math.sin(g.heading)])
     # the foremost aim first: the way out is shortest from there
     starts.sort(key=lambda a: -float(a[:2] @ e_goal))
@@ -183,8 +183,8 @@ def reverse_entry(scenario: Scenario, t: Tuning | None = None) -> bool:
     (the goal's R0 target, moved back along the goal's axis by up to the runway, is not free: a
     dock closed at its back end, a bay against a wall)?  `runner._phase1` then asks the way in
     first."""
-    t = _resolve(scenario, {}) if t is None else t
-    W = _world(scenario, 0.0, t)
+    t = resolve_tuning(scenario, {}) if t is None else t
+    W = world_of(scenario, 0.0, t)
     g = scenario.goal
     e = np.array([math.cos(g.heading), math.sin(g.heading)])
     target = r0_target(scenario)
@@ -206,7 +206,7 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
         return
     w = tuning or WayInTuning()
     v, g = scenario.vehicle, scenario.goal
-    t = _resolve(scenario, search_tuning)
+    t = resolve_tuning(scenario, search_tuning)
     # the margin is a wish (as in the search): a goal too tight for it is left at a smaller one
     exits: list[WayOut] = []
     for m in margins_to_try(margin):
@@ -219,7 +219,7 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
     start = scenario.start
     # the last trailer's own turning radius: the leg must bring the trailers in straight
     radius = max(v.d0 / math.tan(t.steer_fraction * v.max_steer),
-                 _trailer_radius(v, t.eq_art_fraction * t.steer_fraction * v.max_steer))
+                 trailer_radius(v, t.eq_art_fraction * t.steer_fraction * v.max_steer))
     pose0 = (float(start[0]), float(start[1]), float(start[3]))
 
     def rough_cost(e: WayOut) -> float:

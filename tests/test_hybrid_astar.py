@@ -28,9 +28,9 @@ def _doc(name):
     return tomllib.loads((EXAMPLES / name).read_text())
 
 
-def _world(sc, margin=MARGIN, **tuning):
-    t = H._resolve(sc, tuning)
-    return H._world(sc, margin, t), t
+def world_of(sc, margin=MARGIN, **tuning):
+    t = H.resolve_tuning(sc, tuning)
+    return H.world_of(sc, margin, t), t
 
 
 def _free_world(W):
@@ -60,7 +60,7 @@ def _wrap(a):
 def test_open_loop_primitive_matches_the_rk4_simulator(paper_like):
     """A held-steering primitive with two trailers ends where rtplan.kernels.simulate puts it
     (unit speed, the steering state already at its command, so the servo does nothing)."""
-    W, _ = _world(paper_like)
+    W, _ = world_of(paper_like)
     Wf = _free_world(W)
     v = paper_like.vehicle
     for sgn, delta in ((1.0, 0.4), (-1.0, -0.15)):
@@ -75,7 +75,7 @@ def test_open_loop_primitive_matches_the_rk4_simulator(paper_like):
 
 def test_truck_primitive_is_an_analytic_circle():
     sc = load_scenario(EXAMPLES / "car_parallel_park.toml")
-    W, _ = _world(sc)
+    W, _ = world_of(sc)
     Wf = _free_world(W)
     delta, L = 0.5, 2.0
     R = sc.vehicle.d0 / math.tan(delta)
@@ -89,7 +89,7 @@ def test_truck_primitive_is_an_analytic_circle():
 
 def test_closed_loop_reversing_holds_the_trailers_where_open_loop_jackknifes():
     sc = load_scenario(EXAMPLES / "paper_reverse_bay.toml")
-    W, t = _world(sc)
+    W, t = world_of(sc)
     Wf = _free_world(W)
     prims = H._primitives(sc, t, 0.9 * sc.vehicle.max_steer)
     straight_rev = int(np.flatnonzero((prims.sgns < 0) & (prims.deltas == 0))[0])
@@ -112,7 +112,7 @@ def test_closed_loop_reversing_holds_the_trailers_where_open_loop_jackknifes():
 def test_vehicle_free_agrees_with_shapely(paper_like):
     rng = np.random.default_rng(0)
     sc = paper_like
-    W, _ = _world(sc)
+    W, _ = world_of(sc)
     W = dataclasses.replace(W, art_lim=10.0)
     obst = shapely.union_all([shapely.Polygon(o) for o in sc.obstacles])
     x0, x1, y0, y1 = sc.workspace
@@ -136,7 +136,7 @@ def test_vehicle_free_agrees_with_shapely(paper_like):
 
 def test_fifth_wheel_pair_is_exempt_from_self_collision():
     sc = load_scenario(EXAMPLES / "semi_trailer_dock.toml")
-    W, _ = _world(sc)
+    W, _ = world_of(sc)
     fr = np.empty((2, 6))
     s = np.array([30.0, 20.0, 0.0, 0.0, 0.0])           # the straight rig overlaps by 2.6 m x 2.5 m
     assert K.vehicle_free(s, W.a, W.d, *W.geometry(), fr)
@@ -147,7 +147,7 @@ def test_fifth_wheel_pair_is_exempt_from_self_collision():
 def test_in_goal_agrees_with_shapely(paper_like):
     rng = np.random.default_rng(1)
     sc, g = paper_like, paper_like.goal
-    W, _ = _world(sc)
+    W, _ = world_of(sc)
     goal = shapely.Polygon(g.polygon(0.1))
     fr = np.empty((3, 6))
     n_in = 0
@@ -335,7 +335,7 @@ def test_reverse_penalty_steers_the_analytic_expansion():
 
 def test_expansions_never_reverse_further_than_the_cap():
     sc = _empty_lot((20.0, 0.0, 0.0), (-3.75, 0.0))
-    t = H._resolve(sc, {"max_reverse_shot": 6.0})
+    t = H.resolve_tuning(sc, {"max_reverse_shot": 6.0})
     assert not H.shot_allowed([0], [-7.0], 0.0, 0.0, 0, t, "any")
     assert H.shot_allowed([0], [-5.0], 0.0, 0.0, 0, t, "any")
     assert H.shot_allowed([0], [-7.0], 0.0, 0.0, 0, t, "reverse")     # motion "reverse": only max_shot
@@ -346,7 +346,7 @@ def test_expansions_never_reverse_further_than_the_cap():
 
 def test_no_tiny_runs_at_a_cusp():
     sc = load_scenario(EXAMPLES / "car_parallel_park.toml")
-    t = H._resolve(sc, {})
+    t = H.resolve_tuning(sc, {})
     assert t.min_segment >= 1.0
     # the shortest curve into the gap from the lane ends with a 0.35 m forward correction: refused
     assert not H.shot_allowed([-1, 1, 1], [-3.17, -2.81, 0.35], 1.0, 9.0, 0, t, "any")

@@ -15,7 +15,7 @@ import pytest
 import shapely
 
 from rtplan import runner, way_in
-from rtplan.hybrid_astar import _resolve
+from rtplan.hybrid_astar import resolve_tuning
 from rtplan.scenario import parse_scenario
 from rtplan.scenarios.reverse import reverse_yard
 from rtplan.verify import body_polygons
@@ -50,7 +50,7 @@ def test_the_goal_of_a_dock_is_entered_in_reverse_and_a_forward_goal_is_not(yard
 
 def test_every_way_out_is_free_of_every_obstacle_by_shapely(yard):
     sc = parse_scenario(yard.doc)
-    t = _resolve(sc, {})
+    t = resolve_tuning(sc, {})
     exits = way_in.ways_out(sc, 0.2, t, way_in.WayInTuning())
     assert exits, "a dock the witness reversed into has a way out"
     obstacles = shapely.union_all([shapely.Polygon(o) for o in sc.obstacles])
