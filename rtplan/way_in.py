@@ -47,6 +47,7 @@ from .hybrid_astar import Tuning, expansion_aims, point_speed, resolve_tuning, t
 from .path import NoPath, Path, margins_to_try, r0_target
 from .scenario import Goal, Scenario
 from .stopping import ShouldStop, check
+from .verify import body_rectangles
 
 WHERE = "phase 1 (way in)"
 
@@ -65,8 +66,7 @@ class WayInTuning:
     distinct_m: float = 2.0                       # a staging pose this near one tried is skipped
     distinct_rad: float = 0.3                     # (and turned less than this from it)
     leg_expansions: int = 4000                    # of the hybrid A* to each
-    slack_length: float = 0.3                     # the staging goal: longer than the vehicle by [m]
-    slack_width: float = 0.3                      # and wider by [m]
+    slack: float = 0.15                           # the staging goal: round the footprint, beyond the goal margin [m]
     heading_tolerance: float = 0.1                # [rad]
 
 
@@ -154,14 +154,18 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def _staging_scenario(scenario: Scenario, s: np.ndarray, w: WayInTuning) -> Scenario:
-    """The same yard with its goal around the straightened vehicle at state s."""
-    v = scenario.vehicle
-    rear, front = v.straight_extent()
+def _staging_scenario(scenario: Scenario, s: np.ndarray, w: WayInTuning, goal_margin: float) -> Scenario:
+    """The same yard with its goal the rectangle along the truck's heading at state s round every
+    body's footprint there, `slack` beyond the search's goal margin on every side."""
+    corners = body_rectangles(scenario, s[None, :])[0].reshape(-1, 2)
     e = np.array([math.cos(s[3]), math.sin(s[3])])
-    c = s[:2] + 0.5 * (front - rear) * e
-    goal = Goal(float(c[0]), float(c[1]), float(s[3]), rear + front + w.slack_length,
-                float(np.max(v.width)) + w.slack_width, w.heading_tolerance)
+    n = np.array([-e[1], e[0]])
+    pad = goal_margin + w.slack
+    along, across = corners @ e, corners @ n
+    lo_a, hi_a = float(along.min()) - pad, float(along.max()) + pad
+    lo_c, hi_c = float(across.min()) - pad, float(across.max()) + pad
+    c = 0.5 * (lo_a + hi_a) * e + 0.5 * (lo_c + hi_c) * n
+    goal = Goal(float(c[0]), float(c[1]), float(s[3]), hi_a - lo_a, hi_c - lo_c, w.heading_tolerance)
     return replace(scenario, goal=goal)
 
 
@@ -248,7 +252,7 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
         rec = {"staging": len(tried), "ways_out": len(exits), "margin": margin, "expansions": 0,
                "way_out_m": round(ex.length, 2)}
         try:
-            leg, st = search(_staging_scenario(scenario, ex.states[-1], w), margin=margin, should_stop=should_stop,
+            leg, st = search(_staging_scenario(scenario, ex.states[-1], w, t.goal_margin), margin=margin, should_stop=should_stop,
                              max_expansions=w.leg_expansions, **leg_tuning)
         except NoPath as e:
             yield None, {**rec, "reason": str(e)}
