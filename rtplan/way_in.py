@@ -9,29 +9,34 @@ kinematics are driftless (x' = v g(x, delta), formats.md), so a path driven forw
 goal, played backwards, is a reverse into it: the servo aside, time-reversible (issue 19's
 "search from the goal outwards").
 
-`way_in(scenario)`, top to bottom:
+`ways_in(scenario)`, top to bottom:
 
-1. Ways out (`ways_out`): from the straightened vehicle at the goal's aims (`hybrid_astar.expansion_aims`),
-   forward curves of R0: a straight of L1, an arc of curvature k through an angle A, and a
-   straight on until the trailers have straightened (every articulation below `art_tol`, at most
-   `max_straight`).  L1 in `lead_shares` of the straightened length, k in `steer_shares` of the
-   tightest steering, both sides, A in `turns`.  Every sample of every body is checked exactly
-   (`kernels.follow`: obstacles, workspace, the articulation bound, self-collision) at the
-   search's margin; the free ones, shortest first.
-2. Staging (`_staging`): the end of a way out is where the reverse begins.  A scenario of the same
-   yard whose goal is a rectangle around the straightened vehicle there (the search's goal test
-   then also asks for straight trailers) gives the leg before the cusp: the hybrid A*, with
-   `leg_expansions` expansions.  Ways out are tried in order of their length plus the straight-line
-   distance from the start, at most `max_staging` of them, one per (side, turn) at most.
-3. The reverse leg: from where that leg ends, the last trailer's axle follows the way out's trace
-   backwards under the search's closed-loop reversing law (`kernels.track_reverse`: a
-   path-following law for the last axle, the steady turn that holds its curvature, an LQR gain on
-   the articulations), so the leg's small offset at the staging pose dies out on the way in.
-   Kept when every state is free and the last one in the goal.
+1. Ways out (`ways_out`): from the straightened vehicle at the goal's aims
+   (`hybrid_astar.expansion_aims`, the foremost first), forward curves of R0: a straight of L1, an
+   arc of curvature k through an angle A, and a straight on until the trailers have straightened
+   (every articulation below `art_tol`, at most `max_straight` straightened lengths), then on by
+   `extend_shares` more (each end another staging pose).  L1 in `lead_shares` of the straightened
+   length, k in `steer_shares` of the search's tightest steering, both sides, A in `turns`.  Every
+   sample of every body is checked exactly (`kernels.follow`: obstacles, workspace,
+   self-collision, the articulation below `art_fraction` of its bound) at the margin, which walks
+   the ladder of `path.margins_to_try` as the search's does.
+2. Staging (`_staging_scenario`): the end of a way out is where the reverse begins.  The same
+   yard, its goal the rectangle round every body's footprint there (`slack` beyond the search's
+   goal margin), and the articulations within `art_tol`: the hybrid A* (`leg_expansions`) finds
+   the leg before the cusp.  Staging poses are tried in order of a rough cost (twice the way
+   out's length, the search's reverse factor, plus the cheapest Reeds-Shepp curve from the start
+   by the search's cost rule, obstacles aside), at most `max_staging`, each `distinct_m` or
+   `distinct_rad` from those tried.
+3. The reverse leg: the way out's states in reverse order (`_reversed`), exact for the driftless
+   model; the leg's end differs from the staging pose by at most the goal's slack and `art_tol`
+   per articulation, a gap Phases 2-6 close.  (Following the way out's last-axle trace with the
+   search's reversing law, `kernels.track_reverse`, instead left the trace by 0.7-0.9 m from the
+   staging pose itself: its feed-forward is the steady turn, and a way out is a transient.)
 4. The path: both legs joined, one cusp more (`rtplan.path.Path`, states and directions).
 
-Bounded by work: the ways out are a fixed family, the legs have their expansions; `should_stop`
-only cuts it short.  NoPath when no way out is free or no staging pose leads in.
+Bounded by work: the ways out are a fixed family, each leg has its expansions; `should_stop`
+only cuts it short.  `runner._phase1` asks for it where `reverse_entry` holds; the runner's
+candidate ladder (`runner._more_paths`) takes the later staging poses.
 """
 from __future__ import annotations
 
