@@ -390,10 +390,10 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
 def _ways_in(run: _Run, scenario: Scenario, settings: Settings):
     """The paths of `way_in.ways_in` not yet handed out, each staging pose recorded as a Phase 1
     (with its reason when it leads nowhere); one iterator per run, so Phase 1 and `_more_paths`
-    share it.  The staging searches share the planner's search budget: a fifth each."""
+    share it.  Each staging search has a tenth of the planner's search expansions."""
     if run.ways_in is None:
         run.ways_in = way_in.ways_in(scenario, should_stop=run.should_stop,
-                                     tuning=way_in.WayInTuning(leg_expansions=max(100, settings.search_expansions // 5)))
+                                     tuning=way_in.WayInTuning(leg_expansions=max(100, settings.search_expansions // 10)))
     t0 = time.perf_counter()
     for found, rec in run.ways_in:
         name = f"path (way in, staging pose {rec['staging']})"

@@ -46,7 +46,7 @@ from typing import Iterator
 
 import numpy as np
 
-from . import reeds_shepp
+from . import dubins, reeds_shepp
 from . import kernels as K
 from .hybrid_astar import Tuning, expansion_aims, point_speed, resolve_tuning, trailer_radius, world_of, search
 from .path import NoPath, Path, margins_to_try, r0_target
@@ -67,10 +67,11 @@ class WayInTuning:
     extend_shares: tuple = (0.5, 0.5)             # then on by these shares, each a staging pose
     max_straight: float = 3.0                     # at most this many straightened lengths after the arc
     spacing: float = 0.05                         # of the way out's samples (the tracker's reference) [m]
-    max_staging: int = 4                          # staging poses tried
+    max_staging: int = 12                         # staging poses tried
     distinct_m: float = 2.0                       # a staging pose this near one tried is skipped
     distinct_rad: float = 0.3                     # (and turned less than this from it)
-    leg_expansions: int = 4000                    # of the hybrid A* to each
+    leg_expansions: int = 2000                    # of the hybrid A* to each
+    leg_motion: str = "forward"                   # the leg's motion: forward primitives only, as the trailers follow
     slack: float = 0.15                           # the staging goal: round the footprint, beyond the goal margin [m]
     heading_tolerance: float = 0.1                # [rad]
 
@@ -232,12 +233,17 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
     pose0 = (float(start[0]), float(start[1]), float(start[3]))
 
     def rough_cost(e: WayOut) -> float:
-        # the way out, reversed, and the cheapest Reeds-Shepp curve of R0 from the start to its
-        # staging pose (obstacles aside), both by the search's cost rule: reversing metres times
-        # its reverse factor, each change of direction its switch penalty
+        # the way out, reversed, and the cheapest curve of R0 from the start to its staging pose
+        # the leg may drive (obstacles aside), both by the search's cost rule: reversing metres
+        # times its reverse factor, each change of direction its switch penalty
         s = e.states[-1]
+        goal = (float(s[0]), float(s[1]), float(s[3]))
+        if w.leg_motion == "forward":
+            curves = dubins.curves(pose0, goal, radius, 1.0)
+        else:
+            curves = reeds_shepp.curves(pose0, goal, radius)
         best = math.inf
-        for kinds, lens in reeds_shepp.curves(pose0, (float(s[0]), float(s[1]), float(s[3])), radius):
+        for kinds, lens in curves:
             lens = np.asarray(lens, float)
             switches = int(np.count_nonzero(np.diff(np.sign(lens[lens != 0]))))
             best = min(best, float(np.sum(np.where(lens < 0, t.reverse_factor, 1.0) * np.abs(lens)))
@@ -257,7 +263,8 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
         rec = {"staging": len(tried), "ways_out": len(exits), "margin": margin, "expansions": 0,
                "way_out_m": round(ex.length, 2)}
         try:
-            leg, st = search(_staging_scenario(scenario, ex.states[-1], w, t.goal_margin), margin=margin, should_stop=should_stop,
+            leg, st = search(replace(_staging_scenario(scenario, ex.states[-1], w, t.goal_margin), motion=w.leg_motion),
+                             margin=margin, should_stop=should_stop,
                              max_expansions=w.leg_expansions, **leg_tuning)
         except NoPath as e:
             yield None, {**rec, "reason": str(e)}
