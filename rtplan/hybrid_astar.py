@@ -802,7 +802,7 @@ def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float | None = 
     reasons, expansions = [], 0
     esc = Stats()
     exits = []
-    if t.escape and scenario.motion == "any" and not scenario.vehicle.n_trailers and goal_is_tight(scenario, t):
+    if t.escape and scenario.motion == "any" and not scenario.vehicle.n_trailers and _goal_is_tight(scenario, t):
         dmax = t.steer_fraction * scenario.vehicle.max_steer
         costs = _Costs(t.reverse_factor, t.switch_penalty, t.steer_penalty, t.steer_change_penalty, dmax)
         for m in ladder:
@@ -841,15 +841,13 @@ def _with_cap(should_stop: ShouldStop | None, budget_s: float | None, t_start: f
     return stop
 
 
-def goal_is_tight(scenario: Scenario, t: Tuning | None = None) -> bool:
-    """No pose of `expansion_aims` (the straightened vehicle) has every body `escape_clearance` from
-    everything."""
-    t = resolve_tuning(scenario, {}) if t is None else t
+def _goal_is_tight(scenario: Scenario, t: Tuning) -> bool:
+    """No pose of `expansion_aims` has every body `escape_clearance` from everything."""
     W = world_of(scenario, 0.0, t)
     fr = np.empty((len(W.back), 6))
     for sg, aim in expansion_aims(scenario, t, r0_target(scenario)):
         if sg is None:
-            s0 = np.concatenate([[aim[0], aim[1], 0.0, aim[2]], np.zeros(scenario.vehicle.n_trailers)])
+            s0 = np.array([aim[0], aim[1], 0.0, aim[2]])
             if vehicle_clearance(s0, W.a, W.d, W.back, W.front, W.width, W.V, W.offs, W.edges, W.centres, W.radii,
                                  W.ws, t.escape_clearance + 1.0, fr) >= t.escape_clearance:
                 return False

@@ -444,17 +444,10 @@ def _phase1(run: _Run, scenario: Scenario, settings: Settings):
     not need), then the way in (`rtplan.way_in`), and the search with all its expansions only
     when neither gave a path.  Fixed by the work counts, never by the clock."""
     if way_in.applies(scenario) and way_in.reverse_entry(scenario):
-        t0 = time.perf_counter()
-        try:
-            path, stats = search(scenario, budget_s=settings.search_budget_s, should_stop=run.should_stop,
-                                 max_expansions=max(100, settings.search_expansions // FIRST_SHARE))
-        except NoPath as e:
-            run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
-            raise _Stop("infeasible", f"phase 1 (path): {e}") from None
-        run.record(_path_record(f"path (hybrid A*, 1/{FIRST_SHARE} of its expansions)", time.perf_counter() - t0,
-                                path, stats.via_exit))
+        path, via_exit = _first_path(run, scenario, settings, settings.search_expansions // FIRST_SHARE,
+                                     f"path (hybrid A*, 1/{FIRST_SHARE} of its expansions)")
         if path.reached:
-            run.via_exit = stats.via_exit
+            run.via_exit = via_exit
             run.check_budget("phase 1")
             return path
         path = next(_ways_in(run, scenario, settings), None)
@@ -462,20 +455,29 @@ def _phase1(run: _Run, scenario: Scenario, settings: Settings):
             run.way_in_first = True
             run.check_budget("phase 1")
             return path
+    path, run.via_exit = _first_path(run, scenario, settings, settings.search_expansions, PHASE_NAMES[1])
+    run.check_budget("phase 1")
+    return path
+
+
+def _first_path(run: _Run, scenario: Scenario, settings: Settings, expansions: int, name: str):
+    """One Phase-1 path, recorded under `name`: the grid path for forward motion, else the hybrid
+    A* with `expansions`; (path, whether it ends through a way out of a tight goal).  No path is
+    an `infeasible` scenario (`_Stop`)."""
     t0 = time.perf_counter()
+    via_exit = False
     try:
         if scenario.motion == "forward":
             path = shortest_path(scenario, settings.kg, settings.path_margin, should_stop=run.should_stop)
         else:
             path, stats = search(scenario, budget_s=settings.search_budget_s, should_stop=run.should_stop,
-                                 max_expansions=settings.search_expansions)
-            run.via_exit = stats.via_exit
+                                 max_expansions=max(100, expansions))
+            via_exit = stats.via_exit
     except NoPath as e:
         run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
         raise _Stop("infeasible", f"phase 1 (path): {e}") from None
-    run.record(_path_record(PHASE_NAMES[1], time.perf_counter() - t0, path, run.via_exit))
-    run.check_budget("phase 1")
-    return path
+    run.record(_path_record(name, time.perf_counter() - t0, path, via_exit))
+    return path, via_exit
 
 
 def _refine(run: _Run, ctx: P.Context, traj5: P.Trajectory, cost5: float):

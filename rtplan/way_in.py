@@ -66,7 +66,7 @@ class WayInTuning:
     art_tol: float = 0.05                         # straightened: every articulation below [rad]
     extend_shares: tuple = (0.5, 0.5)             # then on by these shares, each a staging pose
     max_straight: float = 3.0                     # at most this many straightened lengths after the arc
-    spacing: float = 0.05                         # of the way out's samples (the tracker's reference) [m]
+    spacing: float = 0.05                         # of the way out's samples [m]
     max_staging: int = 12                         # staging poses tried
     distinct_m: float = 2.0                       # a staging pose this near one tried is skipped
     distinct_rad: float = 0.3                     # (and turned less than this from it)
@@ -79,12 +79,15 @@ class WayInTuning:
 @dataclass
 class WayOut:
     """A way out of the goal, driven forwards: states (m, ns) from the goal pose to the staging
-    pose, every `spacing` metres of R0 arc; its R0 length; which side (+1 left) and turn."""
+    pose, every `spacing` metres of R0 arc, and its R0 length."""
 
     states: np.ndarray
     length: float
-    side: float
-    turn: float
+
+
+def _straightened(scenario: Scenario, x: float, y: float, heading: float) -> np.ndarray:
+    """The state of the vehicle at R0 pose (x, y, heading), steering and articulations zero."""
+    return np.concatenate([[x, y, 0.0, heading], np.zeros(scenario.vehicle.n_trailers)])
 
 
 def ways_out(scenario: Scenario, margin: float, t: Tuning, w: WayInTuning,
@@ -114,7 +117,7 @@ def ways_out(scenario: Scenario, margin: float, t: Tuning, w: WayInTuning,
 
     chunk = 0.25 * total
     for aim in starts:
-        s0 = np.concatenate([[aim[0], aim[1], 0.0, aim[2]], np.zeros(v.n_trailers)])
+        s0 = _straightened(scenario, *aim)
         if not W.free(s0):
             continue
         for lead in w.lead_shares:
@@ -149,15 +152,11 @@ def ways_out(scenario: Scenario, margin: float, t: Tuning, w: WayInTuning,
                                 S = S + [more]
                             states = np.vstack(S)
                             ds = np.hypot(*np.diff(states[:, :2], axis=0).T)
-                            found.append(WayOut(states, float(ds.sum()), side, turn))
+                            found.append(WayOut(states, float(ds.sum())))
         if found:
             break
     found.sort(key=lambda e: e.length)
     return found
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def _staging_scenario(scenario: Scenario, s: np.ndarray, w: WayInTuning, goal_margin: float) -> Scenario:
@@ -188,19 +187,19 @@ def applies(scenario: Scenario) -> bool:
     return bool(scenario.vehicle.n_trailers) and scenario.motion == "any"
 
 
-def reverse_entry(scenario: Scenario, t: Tuning | None = None) -> bool:
+def reverse_entry(scenario: Scenario) -> bool:
     """Is the goal entered in reverse: can the straightened vehicle not drive forwards into it
     (the goal's R0 target, moved back along the goal's axis by up to the runway, is not free: a
     dock closed at its back end, a bay against a wall)?  `runner._phase1` then asks the way in
     first."""
-    t = resolve_tuning(scenario, {}) if t is None else t
+    t = resolve_tuning(scenario, {})
     W = world_of(scenario, 0.0, t)
     g = scenario.goal
     e = np.array([math.cos(g.heading), math.sin(g.heading)])
     target = r0_target(scenario)
     for back in np.arange(0.0, t.runway + 1e-9, 0.25):
         p = target - back * e
-        if not W.free(np.concatenate([[p[0], p[1], 0.0, g.heading], np.zeros(scenario.vehicle.n_trailers)])):
+        if not W.free(_straightened(scenario, p[0], p[1], g.heading)):
             return True
     return False
 
@@ -254,7 +253,7 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
     tried: list[np.ndarray] = []
     for ex in sorted(exits, key=rough_cost):
         end = ex.states[-1]
-        if any(math.hypot(*(end[:2] - q[:2])) < w.distinct_m and abs(_wrap(end[3] - q[3])) < w.distinct_rad
+        if any(math.hypot(*(end[:2] - q[:2])) < w.distinct_m and abs(math.remainder(end[3] - q[3], 2 * math.pi)) < w.distinct_rad
                for q in tried):
             continue
         tried.append(end)
