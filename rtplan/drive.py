@@ -155,12 +155,14 @@ def as_plan_data(plan) -> PlanData:
 # geometry
 
 def lead_point(S: np.ndarray, v, forward: bool) -> np.ndarray:
-    """(m, 2) the truck's front centre (forward) or the last body's rear centre (reverse)."""
+    """(m, 2) the truck's front centre (forward) or the last body's rear centre (reverse).
+    `Vehicle.back` is signed (the rear edge's coordinate along the body's axis, negative behind
+    its axle point), as `front` is."""
     P = axle_points(S, v.a, v.d)
     if forward:
         return P[:, 0] + v.front[0] * np.column_stack([np.cos(S[:, 3]), np.sin(S[:, 3])])
     th = S[:, 3] - np.sum(S[:, 4:], axis=1)
-    return P[:, -1] - v.back[-1] * np.column_stack([np.cos(th), np.sin(th)])
+    return P[:, -1] + v.back[-1] * np.column_stack([np.cos(th), np.sin(th)])
 
 
 def stopping_distance(vehicle, speed: float, opts: Options) -> float:

@@ -208,6 +208,38 @@ def test_an_obstacle_appears_no_nearer_than_the_vehicle_can_stop(case):
     assert D.sighting_distance(none, 3.0, opts) == pytest.approx(0.6 + 9.0 / (2 * opts.brake_decel) + 2.0)
 
 
+@pytest.mark.parametrize("example", ["semi_trailer_dock.toml", "paper_reverse_bay.toml"])
+def test_the_leading_point_is_the_middle_of_the_leading_edge(example):
+    """lead_point against the footprints (verify.body_polygons, shapely): driving forward, the
+    middle of the truck's front edge; reversing, the middle of the last body's rear edge, at
+    articulated states.  The semi-trailer's rear overhang is 4.4 m, so a sign slip in the
+    overhang puts the point 8.8 m off (it did: the box of `--obstacle-at` then appeared at the
+    trailer's corner instead of 6 m behind it)."""
+    from pathlib import Path
+    from rtplan.scenario import load_scenario
+    path = Path(__file__).resolve().parents[1] / "examples" / example
+    sc = load_scenario(path)
+    v = sc.vehicle
+    rng = np.random.default_rng(3)
+    S = np.tile(sc.start.astype(float), (5, 1))
+    S[:, 3] = rng.uniform(-np.pi, np.pi, 5)
+    S[:, 4:] = rng.uniform(-0.6, 0.6, (5, v.n_trailers))
+    polys = body_polygons(sc, S)
+    for forward, body, sign in ((True, 0, 1.0), (False, -1, -1.0)):
+        L = D.lead_point(S, v, forward)
+        for k in range(len(S)):
+            th = S[k, 3] - (np.sum(S[k, 4:]) if body == -1 else 0.0)
+            e = np.array([np.cos(th), np.sin(th)])
+            n = np.array([-e[1], e[0]])
+            corners = np.array(polys[k, body].exterior.coords)[:-1]
+            along = corners @ e * sign
+            edge = corners[np.isclose(along, along.max(), atol=1e-6)]     # the leading edge's corners
+            assert len(edge) == 2
+            np.testing.assert_allclose(L[k], edge.mean(axis=0), atol=1e-6)
+            assert polys[k, body].exterior.distance(shapely.Point(L[k])) < 1e-6
+            assert abs((L[k] - edge.mean(axis=0)) @ n) < 1e-6
+
+
 def test_an_obstacle_appears_where_it_can_be_driven_round():
     """place_obstacle on a 30 m straight reverse: in the open yard the box lies on the path (it
     blocks the plan), clear of the goal, with at least the widest body + 1 m free beside it
