@@ -233,7 +233,21 @@ class Reference:
         U = np.ascontiguousarray(np.column_stack([u1, u2]))
         v = vehicle
         Xr = K.simulate_at(np.ascontiguousarray(X[0]), t, U, grid, 0.005, v.d0, v.tau, v.a, v.d)
-        ur1, ur2 = np.interp(grid, t, u1), np.interp(grid, t, u2)
+        return cls._on_grid(v, grid, Xr, np.interp(grid, t, u1), np.interp(grid, t, u2), w)
+
+    @classmethod
+    def from_states(cls, vehicle, t, X, u1, u2, weights: Weights | None = None) -> "Reference":
+        """The reference of a motion given by its own states X at times t (the control grid, evenly
+        spaced), not re-simulated: for a reversing motion with trailers that was built some other
+        way (rtplan.scenarios.reverse plays a forward one backwards), where re-simulating its
+        controls from the first state would jackknife (the open-loop instability of the
+        articulations; R0's path alone does not drift)."""
+        t, X, u1, u2 = (np.asarray(z, float) for z in (t, X, u1, u2))
+        return cls._on_grid(vehicle, t, X, u1, u2, weights or Weights())
+
+    @classmethod
+    def _on_grid(cls, v, grid, Xr, ur1, ur2, w: Weights) -> "Reference":
+        """Gains along the reference states Xr with controls ur1, ur2 at the grid times."""
         h = np.diff(grid)
         A, B = linearise(Xr, ur1, ur2, h, v.d0, v.tau, v.a, v.d)
         Q = path_weights(Xr, v.a, v.d, w)

@@ -175,7 +175,7 @@ def test_the_study_spec_takes_the_family():
     assert [t.base for t in both] == ["random:0", "random:1", "hard:0", "hard:1", "reverse:0", "reverse:1"]
     with pytest.raises(SpecError) as e:
         parse_spec({"schema": "rtplan.study/1", "base": {"random": {"count": 2, "family": "wild"}}})
-    assert str(e.value) == "base.random.family: must be one of kind, hard, reverse, all, got 'wild'"
+    assert str(e.value) == "base.random.family: must be one of kind, hard, reverse, trailer-docks, all, got 'wild'"
 
 
 # what the first three hard yards give with the --quick settings (seed 0: angled slot, no

@@ -24,6 +24,7 @@ from rtplan.bench import robustness as rob
 from rtplan.runner import PlanResult
 from rtplan.scenario import load_scenario
 from rtplan.scenarios import reverse
+from rtplan.scenarios.families import ALL
 from rtplan.scenarios.reverse import KINDS, reverse_scenario, reverse_scenarios, reverse_yard, witness_plan
 
 # (seed, trailers, kind): every kind, trailer count and vehicle (asserted below), one with two cusps
@@ -129,8 +130,9 @@ def test_yards_are_reproducible_by_seed():
 
 
 def test_bad_arguments_are_refused_in_one_line():
-    for kw, msg in (({"n_trailers": 2}, "n_trailers must be 0 or 1 for the reverse family, got 2"),
-                    ({"n_trailers": True}, "n_trailers must be 0 or 1 for the reverse family, got True"),
+    for kw, msg in (({"n_trailers": 4}, "n_trailers must be 0, 1, 2 or 3 for a reverse yard, got 4"),
+                    ({"n_trailers": True}, "n_trailers must be 0, 1, 2 or 3 for a reverse yard, got True"),
+                    ({"n_trailers": 2, "vehicle": "semi"}, "vehicle may be drawbar or semi, with one trailer; got 'semi' with 2"),
                     ({"kind": "angled"}, "kind must be one of dock, parallel, got 'angled'"),
                     ({"n_trailers": 1, "kind": "parallel"}, "kind parallel takes no trailer (n_trailers = 0)")):
         with pytest.raises(ValueError) as e:
@@ -320,10 +322,10 @@ def test_all_families_include_the_reverse_one(tmp_path, monkeypatch):
     out = tmp_path / "rob.json"
     assert bench(["--robustness", "--family", "all", "--count", "1", "--out", str(out)]) == 0
     rep = json.loads(out.read_text())
-    assert [r["family"] for r in rep["runs"]] == ["kind", "hard", "reverse"] and set(rep["by_family"]) == set(rob.FAMILIES)
+    assert [r["family"] for r in rep["runs"]] == ["kind", "hard", "reverse"] and set(rep["by_family"]) == set(ALL)
     with pytest.raises(ValueError) as e:
         rob.families_of("wild")
-    assert str(e.value) == "family must be one of kind, hard, reverse, all, got 'wild'"
+    assert str(e.value) == "family must be one of kind, hard, reverse, trailer-docks, all, got 'wild'"
 
 
 def test_a_yard_whose_witness_fails_is_marked_and_counted_apart(monkeypatch):
@@ -446,7 +448,7 @@ def test_the_study_spec_takes_the_reverse_family():
         assert str(e.value) == "base.random.trailers: the reverse family takes 0 or 1 trailers, got [0, 2]"
     with pytest.raises(SpecError) as e:
         spec(family="wild")
-    assert str(e.value) == "base.random.family: must be one of kind, hard, reverse, all, got 'wild'"
+    assert str(e.value) == "base.random.family: must be one of kind, hard, reverse, trailer-docks, all, got 'wild'"
     t = build_tasks(parse_spec({"schema": "rtplan.study/1", "base": {"random": {"count": 1, "family": "reverse"}},
                                 "grid": {"trailers": [2]}}))[0]
     assert t.scenario is None and t.problem == ("variation does not apply: n_trailers must be 0 or 1 for the reverse "

@@ -87,8 +87,9 @@ def main_bench(argv: list[str]) -> int:
     ap.add_argument("--budget-s", type=float, default=None,
                     help="planner budget per run [s] (default: each scenario's own; --robustness: 180 per yard)")
     ap.add_argument("--family", choices=FAMILIES + ("all",), default="kind",
-                    help="--robustness: which random yards (rtplan.scenarios.random, .hard, .reverse, or all "
-                         "three: --count each)")
+                    help="--robustness: which random yards (rtplan.scenarios.random, .hard, .reverse, "
+                         "trailer-docks: .reverse's docks with 1-3 drawbar trailers and semi-trailers in turn, "
+                         "or all: kind, hard and reverse, --count each)")
     ap.add_argument("--objective", nargs="+", metavar="NAME",
                     help="[planner] objective(s), e.g. `time paper`: every case (or yard) under each, side by side "
                          "(default: each scenario's own)")

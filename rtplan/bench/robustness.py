@@ -186,7 +186,7 @@ def summarise(rows: list[dict], count: int, seed: int, verifier: bool, **extra) 
             by_family[fam] = dict(_figures(sub), by_trailers=_by(sub, "trailers", range(4)))
             if fam == "hard":
                 by_family[fam]["by_slot"] = _by(sub, "slot", SLOTS)
-            if fam == "reverse":
+            if fam in ("reverse", "trailer-docks"):
                 by_family[fam]["by_kind"] = _by(sub, "kind", KINDS)
                 by_family[fam]["by_vehicle"] = _by(sub, "vehicle", VEHICLES)
     return {

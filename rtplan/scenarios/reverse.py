@@ -6,7 +6,8 @@ returns its scenario document (rtplan.scenario/1, the keys of ../shared/spec/for
 motion = "any").  Like the hard family (rtplan.scenarios.hard, whose helpers this module uses) it
 *drives* the manoeuvre first and builds the yard around it:
 
-1. Kind and vehicle.  `n_trailers` is 0 or 1 (drawn when None; 0 for kind = "parallel").  With no trailer the vehicle is a car (wheelbase
+1. Kind and vehicle.  `n_trailers` is 0 or 1 (drawn when None; 0 for kind = "parallel"), or 2-3
+   (drawbar trailers, step 4's second paragraph); `vehicle` may fix drawbar or semi for one.  With no trailer the vehicle is a car (wheelbase
    2.5-3.0 m) or a van (3.0-3.8 m), steering up to 35-40 deg, and the kind is "dock" or "parallel";
    with one trailer the kind is "dock" and the vehicle a small truck with a drawbar trailer (the
    hard family's vehicle, rtplan.scenarios.hard.drawbar_vehicle) or a tractor with a fifth-wheel
@@ -34,6 +35,20 @@ motion = "any").  Like the hard family (rtplan.scenarios.hard, whose helpers thi
    (the steering command at a node is the law's answer to the state one node earlier); the motion
    is integrated with RK4 at 0.02 s (rtplan.scenarios.hard.rk4_interval), the general N-trailer
    model of formats.md.  `witness_plan` makes it a plan that ../shared/tools/verify_plan.py checks.
+   With 2 or 3 trailers (drawbar, `n_trailers` 2-3, docks only; `_draw_by_way_out`), the
+   articulation law above does not stabilise the chain.  The reverse leg is then the LQ tracker
+   of rtplan.tracker (`Reference.from_states`, `Tracker`) following a reference that is itself a
+   motion of the model: a way out of the dock driven forwards (`_way_out`: a straight of 0.3-0.7
+   straightened lengths, a quarter circle onto the aisle at 1.0-1.3 times the least radius with
+   steady articulations below 0.6 rad, a straight until every articulation is below 0.12 rad),
+   played backwards (`_played_backwards`; the kinematics are driftless, the servo is inverted)
+   and placed so that it ends where the forward leg, here without its swing and with an aisle
+   straight long enough to pass the dock, has stopped.  The reverse is integrated with 100 RK4
+   steps per node, and a witness whose reverse amplifies a 1e-6 rad articulation error more
+   than 1e5 times is redrawn (`_replay_problems`): every verifier re-simulates a plan from its
+   start, and such a reverse jackknifes in any re-simulation (measured: the shortest dock
+   reverses with 3 drawbar trailers of 2.2-4.5 m amplify it 5e6 times, and the shared verifier
+   rejects them).
 5. Checks on the witness: steering, commands and speed within their bounds, articulation 0.05 rad
    inside its bound, no two bodies closer than 0.05 m at any node (a fifth-wheel trailer and its
    tractor excepted), speed 0 at the start, at every cusp and at the end, at least one cusp, the
@@ -79,6 +94,7 @@ import numpy as np
 import shapely
 import shapely.affinity
 
+from .. import kernels as K
 from ..scenario import Vehicle
 from .hard import (ART_SPARE, ATTEMPTS, DT_NODE, GOAL_SPARE, SELF_GAP, body_polygons, drawbar_vehicle, rect,
                    rk4_interval, scatter_clutter, self_clear, shift_to_origin, vehicle_model, witness_corridor,
@@ -88,7 +104,7 @@ __all__ = ["KINDS", "VEHICLES", "ReverseYard", "reverse_yard", "reverse_scenario
 
 KINDS = ("dock", "parallel")
 VEHICLES = ("car", "van", "drawbar", "semi")
-TRAILERS = (0, 1)               # trailer counts of the family
+TRAILERS = (0, 1, 2, 3)         # trailer counts a yard may have (the "reverse" family draws 0 or 1)
 HEADING_SPARE = 0.15            # the witness's final heading may differ this much from the goal's axis [rad]
 FINAL_ART = 0.15                # and its final articulation is below this [rad]
 
@@ -312,9 +328,12 @@ def _tracker_for(p: Vehicle, ref: _Reference, v: float) -> _ReverseTracker:
                            phi_max=p.max_articulation - 0.3)
 
 
-def _forward_leg(rng: np.random.Generator, p: Vehicle, kind: str, length: float, side: float) -> tuple[_Leg, float]:
+def _forward_leg(rng: np.random.Generator, p: Vehicle, kind: str, length: float, side: float,
+                 aisle_m: float | None = None) -> tuple[_Leg, float]:
     """The open-loop forward leg (departure, optional free turn, the aisle past the dock or slot,
-    for a dock an optional swing away from its side, to rest); and the time the aisle begins."""
+    for a dock an optional swing away from its side, to rest); and the time the aisle begins.
+    With `aisle_m` (the witness with 2-3 trailers, `_draw_by_way_out`) the aisle's straight is
+    that long and there is no swing: the leg ends on the aisle's line, where the way out does."""
     v = float(rng.uniform(1.0, 2.0))
     ramp = float(rng.uniform(1.5, 2.5))
     r_lo = 5.0 if not p.n_trailers else (9.0 if p.d[0] < 6 else 14.0)
@@ -341,8 +360,11 @@ def _forward_leg(rng: np.random.Generator, p: Vehicle, kind: str, length: float,
         straight(float(rng.uniform(2.0, 5.0)))
     t_aisle = t
     # along the aisle past the dock; along the road past the slot and the cars parked behind it
-    straight((1.0 if kind == "dock" else 2.0) * length + float(rng.uniform(2.0, 6.0)))
-    if kind == "dock" and rng.random() < 0.6:
+    if aisle_m is None:
+        straight((1.0 if kind == "dock" else 2.0) * length + float(rng.uniform(2.0, 6.0)))
+    else:
+        straight(aisle_m)
+    if kind == "dock" and aisle_m is None and rng.random() < 0.6:
         turn(-side * float(rng.uniform(0.15, 0.5)), float(rng.uniform(r_lo, r_lo + 4.0)))
     straight(float(rng.uniform(0.5, 2.0)) + v * 1.0)           # the speed ramps to rest in it
     speed = [(0.0, 0.0), (2.0, v), (t - 2.0, v), (t, 0.0)]
@@ -377,6 +399,203 @@ def _reverse_reference(rng: np.random.Generator, p: Vehicle, kind: str, s: np.nd
         pieces = [(l0, 0.0), (beta * radius, k), (mid, 0.0), (beta * radius, -k), (tail + 40.0, 0.0)]
         drive = l0 + 2 * beta * radius + mid + tail
     return _Reference(pt, psi0, pieces), drive
+
+
+# ---------------------------------------------------------------------------------------------
+# 3-4 with 2-3 trailers: the way out of the dock, played backwards, followed by the LQ tracker
+
+EXIT_ART = 0.12         # the way out drives on until every articulation is below this [rad]
+REPLAY_KICK = 1e-6      # articulation error at the cusp ... [rad]
+REPLAY_TOL = 0.1        # ... may grow to at most this over the reverse [rad] (`_replay_problems`)
+EXIT_MAX_ART = 0.6      # the steady articulations of the way out's turn stay below this [rad]
+
+
+def _steady_articulations(p: Vehicle, radius: float) -> np.ndarray | None:
+    """Articulations of the steady turn with R0 on a circle of `radius`, or None where a trailer's
+    axle would have no circle left.  Body i's hitch, a_i behind its axle, turns on
+    sqrt(r_i^2 + a_i^2); trailer i + 1's axle on r_{i+1} = sqrt(r_i^2 + a_i^2 - d_{i+1}^2); the
+    articulation is atan(a_i / r_i) + atan(d_{i+1} / r_{i+1})."""
+    r, out = radius, []
+    for a, d in zip(p.a, p.d):
+        r2 = r * r + a * a - d * d
+        if r2 <= 1.0:
+            return None
+        r_next = math.sqrt(r2)
+        out.append(math.atan2(a, r) + math.atan2(d, r_next))
+        r = r_next
+    return np.array(out)
+
+
+def _exit_radius(p: Vehicle, rng: np.random.Generator) -> float:
+    """R0's radius in the way out's turn: 1.0-1.3 times the least radius that the steering allows
+    (0.12 rad inside its bound) and at which every steady articulation stays below EXIT_MAX_ART."""
+    r = p.d0 / math.tan(p.max_steer - 0.12)
+    while True:
+        phi = _steady_articulations(p, r)
+        if phi is not None and np.max(np.abs(phi)) <= EXIT_MAX_ART:
+            break
+        r += 0.25
+    return float(r * rng.uniform(1.0, 1.3))
+
+
+def _way_out(rng: np.random.Generator, p: Vehicle, side: float, v: float, length: float) -> dict:
+    """A way out of the dock, driven forwards (stable: the trailers follow), in the frame where
+    the aisle runs along +x and the dock lies on `side` of it: from the straightened vehicle at
+    the origin facing out of the dock (heading -side pi/2), a straight until the whole vehicle is
+    out (0.3-0.7 of its straightened length), a turn of a quarter circle onto the aisle
+    (`_exit_radius`), and a straight until every articulation is below EXIT_ART (found by a
+    first drive; at most 1.5 straightened lengths), then to rest.  The witness dict of `_drive`.
+    Short, because a reverse with 2-3 trailers is only as long as its re-simulation from the
+    start stays faithful (`_replay_problems`)."""
+    s0 = np.array([0.0, 0.0, 0.0, -side * math.pi / 2] + [0.0] * len(p.d))
+    settle = length * float(rng.uniform(0.3, 0.7))
+    radius = _exit_radius(p, rng)
+    ramp, s_ramp = float(rng.uniform(1.2, 2.0)), float(rng.uniform(1.0, 2.0))
+    delta = math.copysign(math.atan(p.d0 / radius), side)
+    hold = max(0.0, (math.pi / 2) * p.d0 / (v * abs(math.tan(delta))) - s_ramp)
+    t_turn = ramp / 2 + settle / v
+    t_out = t_turn + 2 * s_ramp + hold                       # the turn ends
+    steer = [(0.0, 0.0), (t_turn, 0.0), (t_turn + s_ramp, delta), (t_turn + s_ramp + hold, delta),
+             (t_out, 0.0), (t_out + 1.0, 0.0)]
+
+    def drive(tail: float) -> dict:
+        t_stop = t_out + tail / v + ramp / 2
+        w = _start_witness(s0)
+        _drive(p, w, _Leg(_trapezoid(v * (t_stop - ramp), v, ramp), steer))
+        return {k: np.array(w[k]) for k in ("t", "X", "U")}
+
+    first = drive(1.5 * length)
+    after = first["t"] >= t_out
+    straight = after & (np.max(np.abs(first["X"][:, 4:]), axis=1) < EXIT_ART)
+    k = int(np.argmax(straight)) if straight.any() else len(first["t"]) - 1
+    return drive(max(v * (first["t"][k] - t_out), 0.25 * length) + float(rng.uniform(0.3, 1.0)))
+
+
+def _placed(way: dict, at: np.ndarray) -> dict:
+    """The way out turned and moved so that its last pose (R0 and heading) is the pose of `at`."""
+    X = way["X"].copy()
+    rot = float(at[3] - X[-1, 3])
+    c, s_ = math.cos(rot), math.sin(rot)
+    rel = X[:, :2] - X[-1, :2]
+    X[:, 0] = at[0] + c * rel[:, 0] - s_ * rel[:, 1]
+    X[:, 1] = at[1] + s_ * rel[:, 0] + c * rel[:, 1]
+    X[:, 3] += rot
+    return {"t": way["t"], "X": X, "U": way["U"]}
+
+
+def _played_backwards(p: Vehicle, way: dict, stand: float) -> tuple[np.ndarray, ...]:
+    """The way out in reverse time, as a plan (t, X, u1, u2) that starts after `stand` s at rest:
+    the kinematics are driftless (x' = u1 g(x, steer)), so the same states driven at -u1 in
+    reverse order are a motion of the model; the servo (steer' = (u2 - steer) / tau) is not
+    time-reversible, and the command that retraces the steering backwards is
+    u2 = 2 steer - u2_out (clipped to the bound)."""
+    t, X, U = way["t"], way["X"][::-1], way["U"][::-1]
+    T = float(t[-1])
+    m = max(1, round(stand / DT_NODE))                       # whole nodes at rest: t stays an even grid
+    tr = np.concatenate([np.arange(m) * DT_NODE, T - t[::-1] + m * DT_NODE])
+    u1 = np.concatenate([np.zeros(m), -U[:, 0]])
+    u2 = np.concatenate([np.full(m, X[0, 2]), np.clip(2.0 * X[:, 2] - U[:, 1], -p.max_steer, p.max_steer)])
+    return tr, np.vstack([np.repeat(X[:1], m, axis=0), X]), u1, u2
+
+
+FINE_SUBSTEPS = 100     # RK4 steps per node of a reverse leg with 2-3 trailers
+
+
+def _fine_interval(p: Vehicle, s: np.ndarray, u_a: np.ndarray, u_b: np.ndarray, dt: float) -> np.ndarray:
+    """`rk4_interval` with FINE_SUBSTEPS steps.  Reversing, the articulations are open-loop
+    unstable: a verifier that re-simulates the witness's controls from its start
+    (../shared/tools/verify_plan.py, DOP853 at 1e-9) meets the integration error of every node
+    grown by the instability over the rest of the reverse, so the witness is integrated to
+    near machine precision (the step's error falls as its fourth power)."""
+    out, subs = np.empty(s.shape[0]), np.empty((FINE_SUBSTEPS, s.shape[0]))
+    K.rk4_interval(np.asarray(s, float), np.asarray(u_a, float), np.asarray(u_b, float), float(dt), FINE_SUBSTEPS,
+                   p.d0, p.tau, p.a, p.d, out, subs)
+    return out
+
+
+def _follow(p: Vehicle, w: dict, tracker, limit_s: float) -> None:
+    """Append the reverse leg to the witness `w`: the LQ tracker (rtplan.tracker) following its
+    reference, one command per node (first-order hold, as `_drive`), until it has stopped at
+    the reference's end or `limit_s` has passed; the leg ends at rest."""
+    if w["sign"] and w["sign"] != -1.0:
+        w["cusps"].append(len(w["t"]) - 1)
+    w["sign"] = -1.0
+    k0 = len(w["t"]) - 1
+    n = int(math.ceil(limit_s / DT_NODE))
+    for k in range(1, n + 1):
+        u1, u2 = tracker.control(w["X"][-1])
+        last = tracker.done or k == n
+        u = np.array([0.0 if last else float(u1), float(np.clip(u2, -p.max_steer, p.max_steer))])
+        w["X"].append(_fine_interval(p, w["X"][-1], w["U"][-1], u, DT_NODE))
+        w["U"].append(u)
+        w["t"].append((k0 + k) * DT_NODE)
+        if last:
+            break
+
+
+def _draw_by_way_out(rng: np.random.Generator, n: int, kind: str):
+    """One attempt with 2-3 drawbar trailers (`_draw`'s result).  Reversing 2-3 trailers needs a
+    law that stabilises every articulation; the reverse leg is the LQ tracker of rtplan.tracker
+    following a reference that is itself a motion of the model: a way out of the dock, driven
+    forwards (`_way_out`) and played backwards (`_played_backwards`).  The forward leg is drawn
+    as with one trailer, but its aisle straight is long enough to pass the dock and it ends on
+    the aisle's line without a swing; the way out is placed so that it ends where the forward
+    leg does (`_placed`): the dock is where it begins."""
+    from ..tracker import Reference, Tracker
+    v = drawbar_vehicle(rng, n)
+    p = vehicle_model(v)
+    rear, front = p.straight_extent()
+    length = rear + front
+    s0 = np.array([0.0, 0.0, float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-math.pi, math.pi))]
+                  + [float(rng.uniform(-0.2, 0.2)) for _ in range(n)])
+    if not self_clear(body_polygons(p, s0), SELF_GAP, p.fifth_wheel):
+        s0[4:] = 0.0
+    side = float(rng.choice([-1, 1]))
+    v_r = float(rng.uniform(0.5, 1.0))
+    way = _way_out(rng, p, side, v_r, length)
+    along = float(way["X"][-1, 0])                           # the way out's reach along the aisle
+    fwd, t_aisle = _forward_leg(rng, p, kind, length, side, aisle_m=along + length + float(rng.uniform(2.0, 6.0)))
+    w = _start_witness(s0)
+    _drive(p, w, fwd)
+    aisle_node = int(round(t_aisle / DT_NODE))
+    cusp = w["X"][-1]
+    aisle = float(cusp[3])
+    placed = _placed(way, cusp)
+    ref = Reference.from_states(p, *_played_backwards(p, placed, float(rng.uniform(0.6, 1.5))))
+    _follow(p, w, Tracker.for_vehicle(ref, p, blend=1.0), ref.duration + 20.0)
+    wit = {"t": np.array(w["t"]), "X": np.array(w["X"]), "U": np.array(w["U"]), "cusps": list(w["cusps"]),
+           "aisle_node": aisle_node}
+    axis = float(placed["X"][0, 3])                          # the goal's heading: the way out's start
+    goal, gpoly = _goal_around(rng, p, wit["X"][-1], axis)
+    problems = _witness_problems(p, v["max_speed"], wit, kind, axis, gpoly) + _replay_problems(p, wit)
+    if not all(gpoly.buffer(-GOAL_SPARE).contains(b) for b in body_polygons(p, wit["X"][-1])):
+        problems.append("the witness's final footprint is not inside the goal")
+    return v, p, "drawbar", wit, goal, gpoly, side, aisle, problems
+
+
+def _replay_problems(p: Vehicle, wit: dict) -> list[str]:
+    """Whether a verifier can re-simulate the witness.  ../shared/tools/verify_plan.py and
+    rtplan.verify re-simulate a plan's controls from its start; reversing, 2-3 trailers are
+    open-loop unstable, so an integrator's error at any node grows over the rest of the reverse,
+    and past some length every re-simulation jackknifes, however exactly the witness itself was
+    integrated.  Measured here as the growth of a REPLAY_KICK (rad) in each articulation at the
+    last cusp, through the witness's own controls (`kernels.simulate_at`): the largest
+    articulation change it causes must stay below REPLAY_TOL, a growth of at most
+    REPLAY_TOL / REPLAY_KICK.  Such a witness (none other) is a plan anyone can check."""
+    t, X, U = wit["t"], wit["X"], wit["U"]
+    c = wit["cusps"][-1]
+    tc, Uc = np.ascontiguousarray(t[c:] - t[c]), np.ascontiguousarray(U[c:])
+    base = K.simulate_at(np.ascontiguousarray(X[c]), tc, Uc, tc, 0.005, p.d0, p.tau, p.a, p.d)
+    dev = 0.0
+    for j in range(4, X.shape[1]):
+        s0 = X[c].copy()
+        s0[j] += REPLAY_KICK
+        S = K.simulate_at(s0, tc, Uc, tc, 0.005, p.d0, p.tau, p.a, p.d)
+        dev = max(dev, float(np.max(np.abs(S[:, 4:] - base[:, 4:]))))
+    if dev <= REPLAY_TOL:
+        return []
+    return [f"the reverse amplifies a {REPLAY_KICK:g} rad articulation error {dev / REPLAY_KICK:.3g} times: "
+            f"no verifier can re-simulate it"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -529,9 +748,14 @@ def _goal_around(rng: np.random.Generator, p: Vehicle, fin: np.ndarray, heading:
     return goal, rect(c, e, goal["length"], goal["width"])
 
 
-def _draw(rng: np.random.Generator, n: int, kind: str):
-    """One attempt: vehicle, start, witness and goal, and the witness's problems."""
+def _draw(rng: np.random.Generator, n: int, kind: str, vehicle: str | None = None):
+    """One attempt: vehicle, start, witness and goal, and the witness's problems.  `vehicle`
+    ("drawbar" or "semi" with one trailer) replaces the drawn kind of vehicle, the draw itself
+    kept, so that the rest of the yard is drawn as without it."""
+    if n >= 2:
+        return _draw_by_way_out(rng, n, kind)
     which = ("semi" if rng.random() < 0.5 else "drawbar") if n else ("van" if rng.random() < 0.35 else "car")
+    which = vehicle or which
     v = _vehicle(rng, which)
     p = vehicle_model(v)
     rear, front = p.straight_extent()
@@ -563,18 +787,22 @@ def _draw(rng: np.random.Generator, n: int, kind: str):
     return v, p, which, wit, goal, gpoly, side, aisle, problems
 
 
-def _check_args(n_trailers, kind) -> None:
+def _check_args(n_trailers, kind, vehicle=None) -> None:
     if n_trailers is not None and (isinstance(n_trailers, bool) or n_trailers not in TRAILERS):
-        raise ValueError(f"n_trailers must be 0 or 1 for the reverse family, got {n_trailers!r}")
+        raise ValueError(f"n_trailers must be 0, 1, 2 or 3 for a reverse yard, got {n_trailers!r}")
     if kind is not None and kind not in KINDS:
         raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
-    if kind == "parallel" and n_trailers == 1:
+    if kind == "parallel" and n_trailers:
         raise ValueError("kind parallel takes no trailer (n_trailers = 0)")
+    if vehicle is not None and (vehicle not in ("drawbar", "semi") or n_trailers != 1):
+        raise ValueError(f"vehicle may be drawbar or semi, with one trailer; got {vehicle!r} with {n_trailers!r}")
 
 
-def reverse_yard(seed: int, n_trailers: int | None = None, kind: str | None = None) -> ReverseYard:
-    """One yard of the reverse family (the module docstring says how it is built)."""
-    _check_args(n_trailers, kind)
+def reverse_yard(seed: int, n_trailers: int | None = None, kind: str | None = None,
+                 vehicle: str | None = None) -> ReverseYard:
+    """One yard of the reverse family (the module docstring says how it is built); `vehicle`
+    chooses drawbar or semi with one trailer."""
+    _check_args(n_trailers, kind, vehicle)
     rng = np.random.default_rng([int(seed), 0x5E7E])
     n = int(rng.integers(0, 2)) if n_trailers is None else int(n_trailers)
     if kind == "parallel":
@@ -583,7 +811,7 @@ def reverse_yard(seed: int, n_trailers: int | None = None, kind: str | None = No
         kind = "dock" if n else str(rng.choice(KINDS))
     _check_args(n, kind)
     for attempt in range(1, ATTEMPTS + 1):
-        v, p, which, w, goal, gpoly, side, aisle, problems = _draw(rng, n, kind)
+        v, p, which, w, goal, gpoly, side, aisle, problems = _draw(rng, n, kind, vehicle)
         if not problems:
             break
     X = w["X"]
