@@ -29,7 +29,7 @@ from rtplan.scenarios.reverse import KINDS, reverse_scenario, reverse_scenarios,
 
 # (seed, trailers, kind): every kind, trailer count and vehicle (asserted below), one with two cusps
 CASES = [(0, 0, "dock"), (4, 0, "dock"), (0, 0, "parallel"), (4, 0, "parallel"),
-         (0, 1, "dock"), (1, 1, "dock"), (4, 1, "dock"), (5, 1, "dock")]
+         (0, 1, "dock"), (1, 1, "dock"), (4, 1, "dock"), (5, 1, "dock"), (0, 2, "dock"), (4, 2, "dock")]
 KEYS = {"": {"schema", "name", "motion", "vehicle", "start", "goal", "workspace", "obstacles"},
         "vehicle": {"steer_time_constant", "max_steer", "max_speed", "max_articulation", "truck", "trailers"},
         "truck": {"wheelbase", "hitch_offset", "front_overhang", "rear_overhang", "width"},
@@ -114,7 +114,8 @@ def test_the_cases_cover_every_vehicle_and_the_couplings_are_right():
     assert any(len(y.cusps) >= 2 for y in ys if y.kind == "parallel")          # a forward correction
     for y in ys:
         trs = y.doc["vehicle"]["trailers"]
-        assert len(trs) == (1 if y.vehicle in ("drawbar", "semi") else 0)
+        assert len(trs) == (len(y.witness["X"][0]) - 4 if y.vehicle == "drawbar" else 1 if y.vehicle == "semi" else 0)
+        assert all(tr["coupling"] == "drawbar" for tr in trs[1:])
         if trs:
             assert trs[0]["coupling"] == ("fifth_wheel" if y.vehicle == "semi" else "drawbar")
         if y.vehicle == "semi":     # kingpin ahead of the tractor's rear axle, the body 1.2-1.6 m ahead of it
@@ -195,7 +196,7 @@ def test_the_verifier_command_line_accepts_a_semi_trailer_witness(tmp_path):
 def test_the_witness_follows_the_model_of_formats_md():
     """Re-integrate one node interval with reference.rhs (RK4, first-order hold): the witness's
     next node, for a car and a drawbar trailer."""
-    for case in ((0, 0, "parallel"), (0, 1, "dock")):
+    for case in ((0, 0, "parallel"), (0, 1, "dock"), (0, 2, "dock")):
         y = _yard(*case)
         a, d, *_ = _geometry(y.doc)
         v = y.doc["vehicle"]
@@ -211,6 +212,28 @@ def test_the_witness_follows_the_model_of_formats_md():
                 k4 = f(s + h * k3, ub)
                 s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
             assert np.allclose(s, X[k + 1], atol=1e-7)
+
+
+def test_a_reverse_no_verifier_can_replay_is_redrawn():
+    """With 3 drawbar trailers the dock reverses of the first seeds amplify an articulation error
+    far beyond what a re-simulation survives, so their yards are marked infeasible with that
+    reason; and the reason is real: the shared verifier re-simulates the last draw's witness
+    into a jackknife (or a collision) and rejects it.  A 2-trailer witness that passes the check
+    is accepted (the parametrised verifier test above)."""
+    require_verifier()
+    spec = importlib.util.spec_from_file_location("shared_verify_plan", VERIFIER)
+    vp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(vp)
+    for seed in range(12):
+        y = _yard(seed, 3, "dock")
+        if any("amplifies" in p for p in y.problems):
+            break
+    else:
+        pytest.fail("no 3-trailer yard of seeds 0-11 was redrawn for its reverse's amplification")
+    assert not y.feasible and y.attempts == 20
+    rep = vp.verify(json.loads(json.dumps(y.doc)), json.loads(json.dumps(witness_plan(y))), dt=0.05)
+    assert not rep["executable"] and rep["max_node_drift_m"] < 0.3     # R0 replays, the trailers do not
+    assert any("articulation" in p or "hits" in p or "overlap" in p or "goal" in p for p in rep["problems"])
 
 
 @pytest.mark.parametrize("which", ["drawbar", "semi"])

@@ -525,12 +525,16 @@ def _follow(p: Vehicle, w: dict, tracker, limit_s: float) -> None:
     for k in range(1, n + 1):
         u1, u2 = tracker.control(w["X"][-1])
         last = tracker.done or k == n
-        u = np.array([0.0 if last else float(u1), float(np.clip(u2, -p.max_steer, p.max_steer))])
+        # a reverse leg never creeps forwards (the law's along-track term at rest): one cusp
+        u = np.array([0.0 if last else min(float(u1), 0.0), float(np.clip(u2, -p.max_steer, p.max_steer))])
         w["X"].append(_fine_interval(p, w["X"][-1], w["U"][-1], u, DT_NODE))
         w["U"].append(u)
         w["t"].append((k0 + k) * DT_NODE)
         if last:
             break
+    while len(w["t"]) - k0 > 2 and w["U"][-1][0] == 0.0 and w["U"][-2][0] == 0.0:
+        for key in ("t", "X", "U"):          # the leg ends where it stops (no standing nodes after)
+            w[key].pop()
 
 
 def _draw_by_way_out(rng: np.random.Generator, n: int, kind: str):
