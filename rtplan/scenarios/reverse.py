@@ -547,14 +547,7 @@ def _draw_by_way_out(rng: np.random.Generator, n: int, kind: str):
     leg does (`_placed`): the dock is where it begins."""
     from ..tracker import Reference, Tracker
     v = drawbar_vehicle(rng, n)
-    p = vehicle_model(v)
-    rear, front = p.straight_extent()
-    length = rear + front
-    s0 = np.array([0.0, 0.0, float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-math.pi, math.pi))]
-                  + [float(rng.uniform(-0.2, 0.2)) for _ in range(n)])
-    if not self_clear(body_polygons(p, s0), SELF_GAP, p.fifth_wheel):
-        s0[4:] = 0.0
-    side = float(rng.choice([-1, 1]))
+    p, length, s0, side = _rig_and_start(rng, v, n)
     v_r = float(rng.uniform(0.5, 1.0))
     way = _way_out(rng, p, side, v_r, length)
     along = float(way["X"][-1, 0])                           # the way out's reach along the aisle
@@ -752,6 +745,19 @@ def _goal_around(rng: np.random.Generator, p: Vehicle, fin: np.ndarray, heading:
     return goal, rect(c, e, goal["length"], goal["width"])
 
 
+def _rig_and_start(rng: np.random.Generator, v: dict, n: int) -> tuple[Vehicle, float, np.ndarray, float]:
+    """Steps 1-2 after the [vehicle] table `v`: its model, straightened length, the start (R0 at
+    the origin, any heading, a small steering angle, articulations within 0.2 rad unless that
+    makes two bodies touch) and the dock's (kerb's) side of the aisle (+1 left)."""
+    p = vehicle_model(v)
+    rear, front = p.straight_extent()
+    s0 = np.array([0.0, 0.0, float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-math.pi, math.pi))]
+                  + [float(rng.uniform(-0.2, 0.2)) for _ in range(n)])
+    if not self_clear(body_polygons(p, s0), SELF_GAP, p.fifth_wheel):
+        s0[4:] = 0.0
+    return p, rear + front, s0, float(rng.choice([-1, 1]))
+
+
 def _draw(rng: np.random.Generator, n: int, kind: str, vehicle: str | None = None):
     """One attempt: vehicle, start, witness and goal, and the witness's problems.  `vehicle`
     ("drawbar" or "semi" with one trailer) replaces the drawn kind of vehicle, the draw itself
@@ -761,14 +767,7 @@ def _draw(rng: np.random.Generator, n: int, kind: str, vehicle: str | None = Non
     which = ("semi" if rng.random() < 0.5 else "drawbar") if n else ("van" if rng.random() < 0.35 else "car")
     which = vehicle or which
     v = _vehicle(rng, which)
-    p = vehicle_model(v)
-    rear, front = p.straight_extent()
-    length = rear + front
-    s0 = np.array([0.0, 0.0, float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-math.pi, math.pi))]
-                  + [float(rng.uniform(-0.2, 0.2)) for _ in range(n)])
-    if not self_clear(body_polygons(p, s0), SELF_GAP, p.fifth_wheel):
-        s0[4:] = 0.0
-    side = float(rng.choice([-1, 1]))               # the dock's (kerb's) side of the aisle: +1 left
+    p, length, s0, side = _rig_and_start(rng, v, n)
     fwd, t_aisle = _forward_leg(rng, p, kind, length, side)
     w = _start_witness(s0)
     _drive(p, w, fwd)
