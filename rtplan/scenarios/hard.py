@@ -217,12 +217,13 @@ def _integrate(p: Vehicle, s0: np.ndarray, steer_knots: list, speed_knots: list)
     return {"t": t, "X": X, "U": U}
 
 
-def rk4_interval(p: Vehicle, s: np.ndarray, u_a: np.ndarray, u_b: np.ndarray, dt: float) -> np.ndarray:
+def rk4_interval(p: Vehicle, s: np.ndarray, u_a: np.ndarray, u_b: np.ndarray, dt: float,
+                 substeps: int = SUBSTEPS) -> np.ndarray:
     """The state `dt` after s under controls that move linearly from u_a to u_b (first-order
-    hold between two nodes): SUBSTEPS classical RK4 steps of rtplan.kernels.rk4_interval."""
+    hold between two nodes): `substeps` classical RK4 steps of rtplan.kernels.rk4_interval."""
     s = np.asarray(s, float)
-    out, subs = np.empty(s.shape[0]), np.empty((SUBSTEPS, s.shape[0]))
-    K.rk4_interval(s, np.asarray(u_a, float), np.asarray(u_b, float), float(dt), SUBSTEPS, p.d0, p.tau, p.a, p.d,
+    out, subs = np.empty(s.shape[0]), np.empty((substeps, s.shape[0]))
+    K.rk4_interval(s, np.asarray(u_a, float), np.asarray(u_b, float), float(dt), substeps, p.d0, p.tau, p.a, p.d,
                    out, subs)
     return out
 

@@ -96,6 +96,7 @@ import shapely.affinity
 
 from .. import kernels as K
 from ..scenario import Vehicle
+from ..tracker import Reference, Tracker
 from .hard import (ART_SPARE, ATTEMPTS, DT_NODE, GOAL_SPARE, SELF_GAP, body_polygons, drawbar_vehicle, rect,
                    rk4_interval, scatter_clutter, self_clear, shift_to_origin, vehicle_model, witness_corridor,
                    witness_plan, workspace_around, yard_document)
@@ -289,13 +290,19 @@ def _start_witness(s0: np.ndarray) -> dict:
     return {"t": [0.0], "X": [np.array(s0, float)], "U": [np.array([0.0, float(s0[2])])], "cusps": [], "sign": 0.0}
 
 
+def _begin_leg(w: dict, sign: float) -> None:
+    """Start a leg of direction `sign` in the witness `w`: where the direction changes, the last
+    node is a cusp."""
+    if w["sign"] and sign != w["sign"]:
+        w["cusps"].append(len(w["t"]) - 1)
+    w["sign"] = sign
+
+
 def _drive(p: Vehicle, w: dict, leg: _Leg) -> None:
     """Append one leg to the witness `w` (first-order hold at DT_NODE nodes, RK4 in between); the
     node where the direction changes is recorded as a cusp.  The leg lasts a whole number of
     nodes (its duration rounded up: the speed knots have brought it to rest by then)."""
-    if w["sign"] and leg.sign != w["sign"]:
-        w["cusps"].append(len(w["t"]) - 1)
-    w["sign"] = leg.sign
+    _begin_leg(w, leg.sign)
     sv = np.array(leg.speed)
     st = np.array(leg.steer) if leg.steer is not None else None
     n = max(1, math.ceil(leg.duration / DT_NODE - 1e-9))
@@ -498,28 +505,19 @@ def _played_backwards(p: Vehicle, way: dict, stand: float) -> tuple[np.ndarray, 
     return tr, np.vstack([np.repeat(X[:1], m, axis=0), X]), u1, u2
 
 
-FINE_SUBSTEPS = 100     # RK4 steps per node of a reverse leg with 2-3 trailers
-
-
-def _fine_interval(p: Vehicle, s: np.ndarray, u_a: np.ndarray, u_b: np.ndarray, dt: float) -> np.ndarray:
-    """`rk4_interval` with FINE_SUBSTEPS steps.  Reversing, the articulations are open-loop
-    unstable: a verifier that re-simulates the witness's controls from its start
-    (../shared/tools/verify_plan.py, DOP853 at 1e-9) meets the integration error of every node
-    grown by the instability over the rest of the reverse, so the witness is integrated to
-    near machine precision (the step's error falls as its fourth power)."""
-    out, subs = np.empty(s.shape[0]), np.empty((FINE_SUBSTEPS, s.shape[0]))
-    K.rk4_interval(np.asarray(s, float), np.asarray(u_a, float), np.asarray(u_b, float), float(dt), FINE_SUBSTEPS,
-                   p.d0, p.tau, p.a, p.d, out, subs)
-    return out
+# RK4 steps per node of a reverse leg with 2-3 trailers.  Reversing, the articulations are
+# open-loop unstable: a verifier that re-simulates the witness's controls from its start
+# (../shared/tools/verify_plan.py, DOP853 at 1e-9) meets the integration error of every node grown
+# by the instability over the rest of the reverse, so the witness is integrated to near machine
+# precision (the step's error falls as its fourth power).
+FINE_SUBSTEPS = 100
 
 
 def _follow(p: Vehicle, w: dict, tracker, limit_s: float) -> None:
     """Append the reverse leg to the witness `w`: the LQ tracker (rtplan.tracker) following its
     reference, one command per node (first-order hold, as `_drive`), until it has stopped at
     the reference's end or `limit_s` has passed; the leg ends at rest."""
-    if w["sign"] and w["sign"] != -1.0:
-        w["cusps"].append(len(w["t"]) - 1)
-    w["sign"] = -1.0
+    _begin_leg(w, -1.0)
     k0 = len(w["t"]) - 1
     n = int(math.ceil(limit_s / DT_NODE))
     for k in range(1, n + 1):
@@ -527,7 +525,7 @@ def _follow(p: Vehicle, w: dict, tracker, limit_s: float) -> None:
         last = tracker.done or k == n
         # a reverse leg never creeps forwards (the law's along-track term at rest): one cusp
         u = np.array([0.0 if last else min(float(u1), 0.0), float(np.clip(u2, -p.max_steer, p.max_steer))])
-        w["X"].append(_fine_interval(p, w["X"][-1], w["U"][-1], u, DT_NODE))
+        w["X"].append(rk4_interval(p, w["X"][-1], w["U"][-1], u, DT_NODE, FINE_SUBSTEPS))
         w["U"].append(u)
         w["t"].append((k0 + k) * DT_NODE)
         if last:
@@ -545,7 +543,6 @@ def _draw_by_way_out(rng: np.random.Generator, n: int, kind: str):
     as with one trailer, but its aisle straight is long enough to pass the dock and it ends on
     the aisle's line without a swing; the way out is placed so that it ends where the forward
     leg does (`_placed`): the dock is where it begins."""
-    from ..tracker import Reference, Tracker
     v = drawbar_vehicle(rng, n)
     p, length, s0, side = _rig_and_start(rng, v, n)
     v_r = float(rng.uniform(0.5, 1.0))
@@ -560,13 +557,8 @@ def _draw_by_way_out(rng: np.random.Generator, n: int, kind: str):
     placed = _placed(way, cusp)
     ref = Reference.from_states(p, *_played_backwards(p, placed, float(rng.uniform(0.6, 1.5))))
     _follow(p, w, Tracker.for_vehicle(ref, p, blend=1.0), ref.duration + 20.0)
-    wit = {"t": np.array(w["t"]), "X": np.array(w["X"]), "U": np.array(w["U"]), "cusps": list(w["cusps"]),
-           "aisle_node": aisle_node}
     axis = float(placed["X"][0, 3])                          # the goal's heading: the way out's start
-    goal, gpoly = _goal_around(rng, p, wit["X"][-1], axis)
-    problems = _witness_problems(p, v["max_speed"], wit, kind, axis, gpoly) + _replay_problems(p, wit)
-    if not all(gpoly.buffer(-GOAL_SPARE).contains(b) for b in body_polygons(p, wit["X"][-1])):
-        problems.append("the witness's final footprint is not inside the goal")
+    wit, goal, gpoly, problems = _witness_and_goal(rng, p, v, w, aisle_node, kind, axis, _replay_problems)
     return v, p, "drawbar", wit, goal, gpoly, side, aisle, problems
 
 
@@ -780,14 +772,25 @@ def _draw(rng: np.random.Generator, n: int, kind: str, vehicle: str | None = Non
     if kind == "parallel" and rng.random() < 0.4:    # a short forward correction: a second cusp
         fdist, fv = float(rng.uniform(0.3, 1.2)), float(rng.uniform(0.4, 0.6))
         _drive(p, w, _Leg(_trapezoid(fdist, fv, 1.0, float(rng.uniform(0.5, 1.0))), steer=[(0.0, 0.0), (1.0, 0.0)]))
+    axis = aisle if kind == "parallel" else aisle - side * math.pi / 2      # the goal's heading (the front's)
+    wit, goal, gpoly, problems = _witness_and_goal(rng, p, v, w, aisle_node, kind, axis)
+    return v, p, which, wit, goal, gpoly, side, aisle, problems
+
+
+def _witness_and_goal(rng: np.random.Generator, p: Vehicle, v: dict, w: dict, aisle_node: int, kind: str,
+                      axis: float, more_checks=None):
+    """Steps 5-6 of one attempt: the driven witness `w` as arrays, the goal round its final
+    footprint along `axis`, and its problems (`_witness_problems`, then `more_checks(p, wit)`
+    where given, then the final footprint inside the goal)."""
     wit = {"t": np.array(w["t"]), "X": np.array(w["X"]), "U": np.array(w["U"]), "cusps": list(w["cusps"]),
            "aisle_node": aisle_node}
-    axis = aisle if kind == "parallel" else aisle - side * math.pi / 2      # the goal's heading (the front's)
     goal, gpoly = _goal_around(rng, p, wit["X"][-1], axis)
     problems = _witness_problems(p, v["max_speed"], wit, kind, axis, gpoly)
+    if more_checks is not None:
+        problems += more_checks(p, wit)
     if not all(gpoly.buffer(-GOAL_SPARE).contains(b) for b in body_polygons(p, wit["X"][-1])):
         problems.append("the witness's final footprint is not inside the goal")
-    return v, p, which, wit, goal, gpoly, side, aisle, problems
+    return wit, goal, gpoly, problems
 
 
 def _check_args(n_trailers, kind, vehicle=None) -> None:
