@@ -6,12 +6,13 @@ current speed, to the same goal, with any obstacles that have appeared since.
     warm start = the old plan's remainder (t >= T), shifted by the offset (fading to nothing at
                  its end), on nodes in proportion to its duration; cusps stay nodes
     plan       = Phase 6 (the whole vehicle, the barrier, the goal) from that warm start, then the
-                 dense check; when the warm plan is rejected: a reversing vehicle's pull-forward
-                 along the way driven, then reversing along the old plan (`pull_forward_path`)
-                 or, with new obstacles or where that pull does not fit, on a way searched anew
-                 from where the pull ends (`pull_forward_and_search`; Phases 2-6 from either,
-                 motion "any"), a cold plan of scenario' (Phases 1-6), and for a one-way
-                 scenario' a cold plan with motion "any" (scenario' then says so), in that order
+                 dense check; when the warm plan is rejected, in this order: with new obstacles,
+                 Phases 2-6 from the remainder as a Phase-1 path (`remainder_path`); a reversing
+                 vehicle's pull-forward along the way driven, then reversing along the old plan
+                 (`pull_forward_path`), then the same pull and a way searched anew from where it
+                 ends (`pull_forward_and_search`; Phases 2-6 from either, motion "any"); a cold
+                 plan of scenario' (Phases 1-6); for a one-way scenario' a cold plan with motion
+                 "any" (scenario' then says so)
 
 The remainder already avoids the obstacles and reaches the goal, so the refinement alone is
 enough where the offset is small: that is what makes a replan a fraction of a full plan.  A
@@ -154,6 +155,21 @@ def _pull_forward(scenario: Scenario, plan: PlanData, at: float, state: np.ndarr
     return X, sign, S, i_back
 
 
+def remainder_path(scenario: Scenario, plan: PlanData, at: float, state: np.ndarray) -> Path:
+    """The old plan's remainder from `at` as a Phase-1 path: re-simulated every PULL_STEP_S, the
+    offset (state - the plan's state at `at`) fading out to nothing at its end, `state` at node 0,
+    and the sign of every piece.  Where a new obstacle lies on the remainder, Phases 2-6 from it
+    (`runner.plan_from_path`) move it round the obstacle: their footprint phases start from the
+    penalty of the overlap, where the warm Phase 6's barrier has no finite value inside it."""
+    T = float(plan.t[-1])
+    ts = np.unique(np.concatenate([np.arange(at, T, PULL_STEP_S), [at, T]]))
+    S = resimulate(scenario, plan.t, plan.speed, plan.steer_command, ts)
+    S += np.linspace(1.0, 0.0, len(ts))[:, None] * (np.asarray(state, float) - S[0])[None, :]
+    S[0] = state
+    u = np.interp(ts, plan.t, plan.speed)
+    return _as_path(S, np.where(u[:-1] + u[1:] < 0.0, -1.0, 1.0))
+
+
 def _as_path(X: np.ndarray, sign: np.ndarray) -> Path:
     """A Phase-1 path through the states X (pieces of sign `sign`), repeated points dropped."""
     keep = np.concatenate([[True], np.hypot(*np.diff(X[:, :2], axis=0).T) > 1e-9])
@@ -231,20 +247,22 @@ def replan(scenario: Scenario, plan: PlanData, at: float, *, offset: Sequence[fl
     res = runner.plan_warm(moved, guess, points, budget_s=budget_s, progress=progress, cancel=cancel)
     if res.status == "ok" or res.stop is not None:
         return res
-    # The fallbacks, in order, each in the budget left.  A one-way scenario (motion "forward" or
-    # "reverse") can leave a displaced vehicle no way in: reversing trailers cannot take out a
-    # lateral error of the last axle in the few metres left.  A driver pulls forward along the
-    # way it came and reverses again, along the old plan where nothing new blocks it
-    # (`pull_forward_path`), else on a way searched from where the pull ends
-    # (`pull_forward_and_search`); those come first for a reversing vehicle, being a fraction of
-    # a cold plan's work.  Then the cold plan, and where the scenario is one-way, a cold plan
-    # with motion "any" (the moving scenario then says so).
+    # The fallbacks, in order, each in the budget left.  A new obstacle on the remainder: Phases
+    # 2-6 from the remainder itself (`remainder_path`), which move it round the obstacle.  A
+    # one-way scenario (motion "forward" or "reverse") can leave a displaced vehicle no way in:
+    # reversing trailers cannot take out a lateral error of the last axle in the few metres
+    # left.  A driver pulls forward along the way it came and reverses again, along the old plan
+    # (`pull_forward_path`; Phases 2-6 move it round any new obstacle), or on a way searched from
+    # where the pull ends (`pull_forward_and_search`); those come first for a reversing vehicle,
+    # being a fraction of a cold plan's work.  Then the cold plan, and where the scenario is
+    # one-way, a cold plan with motion "any" (the moving scenario then says so).
     both = moving_scenario(scenario, s, v, obstacles, motion="any") if moved.motion != "any" else moved
     tries: list[tuple[str, Scenario, Any]] = []
-    pull = pull_forward_path(scenario, plan, at, s, v) if not obstacles else None
-    if pull is not None:
+    if obstacles:
+        tries.append(("the remainder, round the new obstacles", moved, remainder_path(scenario, plan, at, s)))
+    if (pull := pull_forward_path(scenario, plan, at, s, v)) is not None:
         tries.append(("pull forward along the way driven", both, pull))
-    elif (pull_and_search := pull_forward_and_search(scenario, plan, at, s, v, both)) is not None:
+    if (pull_and_search := pull_forward_and_search(scenario, plan, at, s, v, both)) is not None:
         tries.append(("pull forward and search again", both, pull_and_search))
     tries.append(("cold plan", moved, None))
     if both is not moved:
