@@ -127,6 +127,27 @@ def test_the_pull_forward_path_stops_pulls_forward_along_the_way_driven_and_reve
     assert R.pull_forward_path(sc, plan, 0.0, plan.X[0], 0.0) is None
 
 
+def test_the_remainder_path_starts_at_the_state_and_fades_onto_the_old_plan(reverse_bay_plan):
+    """The remainder as a Phase-1 path (the fallback for a new obstacle): it starts at the
+    displaced state, its offset fades out linearly along it, so it ends on the old plan's last
+    state, and every piece reverses as the bay's plan does."""
+    from rtplan.verify import resimulate
+    sc, plan = reverse_bay_plan
+    at = 0.4 * float(plan.t[-1])
+    state, _ = R.state_at(sc, plan, at)
+    moved = R.displace(state, OFFSET)
+    path = R.remainder_path(sc, plan, at, moved)
+    np.testing.assert_allclose(path.states[0], moved)
+    np.testing.assert_allclose(path.states[-1], plan.X[-1], atol=1e-6)
+    assert np.all(path.direction == -1.0)
+    # halfway along (in time) the offset is half gone: against the verifier-style re-simulation
+    ts = np.unique(np.concatenate([np.arange(at, float(plan.t[-1]), R.PULL_STEP_S), [float(plan.t[-1])]]))
+    S = resimulate(sc, plan.t, plan.speed, plan.steer_command, ts)
+    k = len(ts) // 2
+    share = 1.0 - k / (len(ts) - 1)
+    np.testing.assert_allclose(path.states[k], S[k] + share * (moved - state), atol=1e-9)
+
+
 def test_a_displaced_reversing_trailer_replans_by_pulling_forward(reverse_bay_plan, tmp_path):
     """The warm replan cannot take out the last trailer's lateral error before the bay (the
     remainder is reverse only); the replan pulls forward and reverses again: ok, verified by
@@ -182,7 +203,11 @@ def test_a_reversing_trailer_blocked_by_a_new_obstacle_pulls_forward_and_searche
     res = R.replan(sc, plan, at, obstacles=[box.tolist()])
     assert res.status == "ok", res.message
     assert res.warm_started is False and res.scenario.motion == "any"
-    assert any(p["name"] == "pull forward and search again" for p in res.phases)
+    # the fallbacks in their order: the remainder round the box, the pull along the way driven,
+    # the pull and a new search (the one that is ok here)
+    names = [p["name"] for p in res.phases if p["phase"] == 1]
+    assert names == ["the remainder, round the new obstacles", "pull forward along the way driven",
+                     "pull forward and search again"]
     doc = runner.plan_document(res)
     u = np.array(doc["trajectory"]["speed"])
     assert u[0] == pytest.approx(speed) and u.max() > 0.1            # it does drive forward
