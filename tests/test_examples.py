@@ -69,7 +69,7 @@ def test_the_shared_verifier_accepts_the_plan_and_measures_what_the_dense_check_
 # and whether it enters the goal backwards
 REVERSING = {"car_parallel_park.toml": (1, 1.0, True), "three_point_turn.toml": (2, 1.0, False),
              "semi_trailer_dock.toml": (0, 15.0, True), "paper_reverse_bay.toml": (0, 10.0, True),
-             "semi_trailer_alley_dock.toml": (1, 15.0, True)}
+             "semi_trailer_alley_dock.toml": (1, 15.0, True), "three_trailers_reverse.toml": (0, 20.0, True)}
 
 
 def test_reversing_examples_show_their_manoeuvre(planned):
