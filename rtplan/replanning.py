@@ -75,6 +75,15 @@ def moving_scenario(scenario: Scenario, state: np.ndarray, speed: float,
     return parse_scenario(doc)
 
 
+def _offset_fading(X: np.ndarray, state: np.ndarray, fade: np.ndarray, ref: np.ndarray | None = None) -> np.ndarray:
+    """The states X shifted by the offset (state - ref, ref = X[0] unless given) times `fade` (1 at
+    node 0, falling to 0 at the end), `state` itself at node 0: how a displaced vehicle's path
+    rejoins the old plan."""
+    out = X + fade[:, None] * (np.asarray(state, float) - (X[0] if ref is None else ref))[None, :]
+    out[0] = state
+    return out
+
+
 def _remainder_segments(t: np.ndarray, u1: np.ndarray, n: int) -> tuple[np.ndarray, Segments | None]:
     """Node times of a warm start with about n nodes over the remainder (t from 0), keeping its
     cusps (interior nodes where u1 is 0 and changes sign) as nodes, and its Segments (None for
@@ -102,10 +111,7 @@ def warm_start(plan: PlanData, at: float, state: np.ndarray, n: int) -> tuple[P.
     u2 = np.concatenate([[np.interp(at, plan.t, plan.steer_command)], plan.steer_command[keep]])
     times, seg = _remainder_segments(t, u1, max(6, n))
     Xn = np.column_stack([np.interp(times, t, X[:, j]) for j in range(X.shape[1])])
-    delta = state - X[0]
-    fade = 1.0 - times / max(times[-1], 1e-12)
-    Xn += fade[:, None] * delta[None, :]
-    Xn[0] = state
+    Xn = _offset_fading(Xn, state, 1.0 - times / max(times[-1], 1e-12), ref=X[0])
     U = np.column_stack([np.interp(times, t, u1), np.interp(times, t, u2)])
     if seg is not None:
         U[seg.cusps(), 0] = 0.0
@@ -149,9 +155,7 @@ def _pull_forward(scenario: Scenario, plan: PlanData, at: float, state: np.ndarr
         return None
     idx = np.concatenate([np.arange(i_at, i_stop + 1), np.arange(i_stop - 1, i_back - 1, -1)])
     sign = np.concatenate([np.full(i_stop - i_at, -1.0), np.full(i_stop - i_back, 1.0)])
-    X = S[idx].copy()
-    X += np.linspace(1.0, 0.0, len(idx))[:, None] * (np.asarray(state, float) - S[i_at])[None, :]
-    X[0] = state
+    X = _offset_fading(S[idx], state, np.linspace(1.0, 0.0, len(idx)))
     return X, sign, S, i_back
 
 
@@ -164,8 +168,7 @@ def remainder_path(scenario: Scenario, plan: PlanData, at: float, state: np.ndar
     T = float(plan.t[-1])
     ts = np.unique(np.concatenate([np.arange(at, T, PULL_STEP_S), [at, T]]))
     S = resimulate(scenario, plan.t, plan.speed, plan.steer_command, ts)
-    S += np.linspace(1.0, 0.0, len(ts))[:, None] * (np.asarray(state, float) - S[0])[None, :]
-    S[0] = state
+    S = _offset_fading(S, state, np.linspace(1.0, 0.0, len(ts)))
     u = np.interp(ts, plan.t, plan.speed)
     return _as_path(S, np.where(u[:-1] + u[1:] < 0.0, -1.0, 1.0))
 

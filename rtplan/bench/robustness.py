@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scenarios.families import FAMILIES, UNKNOWN_MESSAGE, families_of, seed_of, trailers_of, yard
+from ..scenarios.families import FAMILIES, REVERSE_GENERATED, UNKNOWN_MESSAGE, families_of, seed_of, trailers_of, yard
 from ..scenarios.hard import SLOTS
 from ..scenarios.reverse import KINDS, VEHICLES
 from .harness import driving_figures
@@ -186,7 +186,7 @@ def summarise(rows: list[dict], count: int, seed: int, verifier: bool, **extra) 
             by_family[fam] = dict(_figures(sub), by_trailers=_by(sub, "trailers", range(4)))
             if fam == "hard":
                 by_family[fam]["by_slot"] = _by(sub, "slot", SLOTS)
-            if fam in ("reverse", "trailer-docks"):
+            if fam in REVERSE_GENERATED:
                 by_family[fam]["by_kind"] = _by(sub, "kind", KINDS)
                 by_family[fam]["by_vehicle"] = _by(sub, "vehicle", VEHICLES)
     return {

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 FAMILIES = ("kind", "hard", "reverse", "trailer-docks")
 ALL = ("kind", "hard", "reverse")        # "all": trailer-docks is a selection of reverse's generator
+REVERSE_GENERATED = ("reverse", "trailer-docks")   # the families of rtplan.scenarios.reverse (kind, vehicle)
 TRAILERS = {"kind": (0, 1, 2, 3), "hard": (0, 1, 2, 3), "reverse": (0, 1),   # the trailer counts, in turn
             "trailer-docks": (1, 2, 3, 1)}
 TRAILER_DOCK_VEHICLES = ("drawbar", "drawbar", "drawbar", "semi")           # trailer-docks: with TRAILERS
@@ -63,7 +64,7 @@ def yard(family: str, seed: int, n_trailers: int) -> tuple[dict, dict]:
         from .hard import hard_yard
         y = hard_yard(seed, n_trailers)
         return y.doc, {"family": "hard", "slot": y.slot, "feasible": y.forward_feasible}
-    if family in ("reverse", "trailer-docks"):
+    if family in REVERSE_GENERATED:
         from .reverse import reverse_yard
         if family == "reverse":
             if n_trailers not in TRAILERS["reverse"]:

@@ -63,7 +63,7 @@ from typing import Any
 import numpy as np
 
 from ..scenario import ScenarioError, read_document
-from ..scenarios.families import ALL, FAMILIES, LABEL, TRAILERS, seed_of, trailers_of, yard
+from ..scenarios.families import FAMILIES, LABEL, TRAILERS, families_of, seed_of, trailers_of, yard
 
 SCHEMA = "rtplan.study/1"
 SCENARIO_KEYS = ("name", "motion", "vehicle", "start", "goal", "workspace", "obstacles", "planner")
@@ -219,7 +219,7 @@ def _bases(base: dict, folder: Path) -> list[Base]:
         fam = r.get("family", "kind")
         _expect(fam in FAMILIES + ("all",), "base.random.family",
                 f"must be one of {', '.join(FAMILIES)}, all, got {fam!r}")
-        fams = ALL if fam == "all" else (fam,)
+        fams = families_of(fam)
         cyc = r.get("trailers")
         if cyc is not None:
             _expect(isinstance(cyc, list) and cyc and all(isinstance(n, int) and not isinstance(n, bool)
