@@ -164,6 +164,48 @@ def grid_graph(slack: np.ndarray, step: float, factor=None, should_stop: ShouldS
     return coo_matrix((w, (rows, cols)), shape=(nx * ny, nx * ny)).tocsr()
 
 
+def _clearances(clear: Clearance, pts: np.ndarray, should_stop: ShouldStop | None) -> np.ndarray:
+    """clear(pts), a CLEARANCE_CHUNK at a time between stop checks."""
+    dist = np.empty(len(pts))
+    for lo in range(0, len(pts), CLEARANCE_CHUNK):
+        check(should_stop, "phase 1 (path)")
+        dist[lo:lo + CLEARANCE_CHUNK] = clear(pts[lo:lo + CLEARANCE_CHUNK])
+    return dist
+
+
+def r0_cannot_reach_goal(scenario: Scenario, res: float = 0.25, should_stop: ShouldStop | None = None) -> bool:
+    """A proof that the scenario has no plan (True), or no verdict (False): R0 cannot get from
+    the start into the goal rectangle round the obstacles.
+
+    R0 keeps a sure clearance r = min(half width, rear overhang, front extent) of the truck (the
+    disc of radius r round R0 lies inside its rectangle), so along any plan R0 stays at least r
+    from every obstacle and the workspace border.  On a grid of step `res`, a point is free when
+    its clearance exceeds r - 0.71 res: every point R0 passes lies within half a cell diagonal of
+    a grid point, which is then free, and the cells a continuous curve passes through are
+    8-neighbours in turn.  The free grid's 8-connected components therefore over-approximate
+    R0's reachable set: no free grid point within 0.71 res of the goal rectangle in the start's
+    component means no plan.  (Without a workspace, `bounds_of` keeps 15 m of free ring round
+    everything, so no way round lies off the grid.)  The hybrid A* and the grid path are limited
+    by their resolution: that they ran out is not such a proof."""
+    v, g = scenario.vehicle, scenario.goal
+    r = min(0.5 * float(v.width[0]), -float(v.back[0]), float(v.front[0]))
+    pts, nx, ny = grid_points(scenario, res)
+    slack = _clearances(Clearance(scenario), pts, should_stop) - (r - 0.71 * res)
+    free = slack > 0
+    d0 = np.sum((pts - scenario.start[:2]) ** 2, axis=1)
+    src = int(np.argmin(np.where(free, d0, np.inf)))
+    if not free[src] or d0[src] > (0.71 * res) ** 2:
+        return False
+    G = grid_graph(slack.reshape(nx, ny), res, should_stop=should_stop)
+    check(should_stop, "phase 1 (path)")
+    dist = dijkstra(G, directed=False, indices=src)
+    e = np.array([math.cos(g.heading), math.sin(g.heading)])
+    rel = pts - np.array([g.x, g.y])
+    in_goal = ((np.abs(rel @ e) <= 0.5 * g.length + 0.71 * res)
+               & (np.abs(rel @ np.array([-e[1], e[0]])) <= 0.5 * g.width + 0.71 * res))
+    return not bool(np.any(np.isfinite(dist[in_goal & free])))
+
+
 def _segment_free(clear: Clearance, p, q, r, step) -> bool:
     n = max(2, int(math.ceil(np.hypot(*(q - p)) / step)) + 1)
     s = np.linspace(0.0, 1.0, n)[:, None]
@@ -180,10 +222,7 @@ def shortest_path(scenario: Scenario, kg: float = 5.0, margin: float = 0.3, w_cl
     half = 0.5 * float(np.max(scenario.vehicle.width))
     pts, nx, ny = grid_points(scenario, 1.0 / kg)
     clear = Clearance(scenario)
-    dist = np.empty(len(pts))
-    for lo in range(0, len(pts), CLEARANCE_CHUNK):
-        check(should_stop, where)
-        dist[lo:lo + CLEARANCE_CHUNK] = clear(pts[lo:lo + CLEARANCE_CHUNK])
+    dist = _clearances(clear, pts, should_stop)
     reasons = []
     for m in margins_to_try(margin):
         try:

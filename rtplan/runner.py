@@ -5,9 +5,11 @@
 Each phase warm-starts the next.  Phase 6 runs once and then again with more nodes, a larger
 obstacle margin and a higher SOLNP iteration cap while the dense check rejects its result (and
 Phase 5's own plan, checked only then, does not pass either), as long as the budget lasts.
-`status` is "ok" only for a plan that passed `verify.dense_check`; "infeasible" when the scenario
-admits no plan (blocked start footprint, no path; a goal too small is a ScenarioError); "failed"
-otherwise, with the phase and the cause in `message` and the best attempt kept.
+`status` is "ok" only for a plan that passed `verify.dense_check`; "infeasible" only when the
+scenario is shown to admit no plan (a blocked start footprint; a goal R0 cannot reach round the
+obstacles, `path.r0_cannot_reach_goal`; a goal too small is a ScenarioError); "failed" otherwise
+(a Phase 1 search that ran out included), with the phase and the cause in `message` and the best
+attempt kept.
 
 What is planned is decided by the scenario and by work counts (Phase 1's expansions, the
 solvers' iteration caps), never by the clock: the budget and a cancel only cut a run short, and
@@ -31,7 +33,7 @@ import shapely
 from . import phases as P
 from . import way_in
 from .hybrid_astar import search
-from .path import NoPath, Path as Phase1Path, shortest_path
+from .path import NoPath, Path as Phase1Path, r0_cannot_reach_goal, shortest_path
 from .scenario import Scenario
 from .settings import Settings
 from .solver import Solution
@@ -415,9 +417,18 @@ def _given_path(run: _Run, name: str, make) -> Phase1Path:
         path = make(run.should_stop) if callable(make) else make
     except NoPath as e:
         run.record(_phase_record(1, name, time.perf_counter() - t0, 0, None))
-        raise _Stop("infeasible", f"phase 1 ({name}): {e}") from None
+        raise _no_path(run, f"phase 1 ({name}): {e}") from None
     run.record(_path_record(name, time.perf_counter() - t0, path, False))
     return path
+
+
+def _no_path(run: _Run, why: str) -> _Stop:
+    """The verdict on a Phase 1 that found no path: `infeasible` only with a proof
+    (`path.r0_cannot_reach_goal`: R0 itself cannot reach the goal area), else `failed`, for a
+    search limited by its cells and primitives that ran out proves nothing."""
+    if r0_cannot_reach_goal(run.res.scenario, should_stop=run.should_stop):
+        return _Stop("infeasible", f"{why}; R0 cannot reach the goal area round the obstacles at all")
+    return _Stop("failed", f"{why}; that is no proof that no plan exists (the search is limited by its resolution)")
 
 
 def _path_record(name: str, seconds: float, path, via_exit: bool) -> dict:
@@ -475,7 +486,7 @@ def _first_path(run: _Run, scenario: Scenario, settings: Settings, expansions: i
             via_exit = stats.via_exit
     except NoPath as e:
         run.record(_phase_record(1, PHASE_NAMES[1], time.perf_counter() - t0, 0, None))
-        raise _Stop("infeasible", f"phase 1 (path): {e}") from None
+        raise _no_path(run, f"phase 1 (path): {e}") from None
     run.record(_path_record(name, time.perf_counter() - t0, path, via_exit))
     return path, via_exit
 

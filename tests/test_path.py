@@ -4,8 +4,9 @@ import tomllib
 import numpy as np
 import pytest
 import shapely
+from hypothesis import given, settings, strategies as st
 
-from conftest import EXAMPLES
+from conftest import EXAMPLES, REPO
 from rtplan.path import NoPath, r0_target, shortest_path
 from rtplan.scenario import parse_scenario
 
@@ -85,3 +86,54 @@ def test_a_gap_narrower_than_the_wished_margin_is_still_a_way_through(paper_like
     assert shapely.LineString(p.points).distance(obst) > 0.8 + p.margin - 0.2 / 2 ** 0.5 - 1e-9
     # the same scene at the margin it found gives the same path: the ladder only goes on when blocked
     np.testing.assert_array_equal(shortest_path(sc, kg=5, margin=p.margin).points, p.points)
+
+
+def _gap_scene(gap: float, at: float):
+    """A car (tiny_car.toml) in the left half of a 30 x 12 m workspace, its goal in the right half,
+    a wall at x = 15 with one gap of `gap` metres whose centre is `at` metres up."""
+    from dataclasses import replace
+    from rtplan.scenario import Goal, load_scenario
+    sc = load_scenario(REPO / "rtplan" / "data" / "tiny_car.toml")
+    lo, hi = at - gap / 2, at + gap / 2
+    wall = [np.array([[15.0, 0.0], [15.5, 0.0], [15.5, lo], [15.0, lo]]),
+            np.array([[15.0, hi], [15.5, hi], [15.5, 12.0], [15.0, 12.0]])]
+    start = sc.start.copy()
+    start[:4] = [5.0, 6.0, 0.0, 0.0]
+    return replace(sc, workspace=(0.0, 30.0, 0.0, 12.0), obstacles=[w for w in wall if np.ptp(w[:, 1]) > 0],
+                   start=start, goal=Goal(24.0, 6.0, 0.0, 6.0, 3.0, 0.3))
+
+
+def _shapely_reaches(sc) -> bool:
+    """The exact reference: is R0's start in the same piece as the goal rectangle of the workspace
+    less every obstacle grown by R0's sure clearance (the truck's half width, rear overhang or
+    front extent, the least)?"""
+    v, g = sc.vehicle, sc.goal
+    r = min(0.5 * v.width[0], -v.back[0], v.front[0])
+    x0, x1, y0, y1 = sc.workspace
+    free = shapely.box(x0, y0, x1, y1).buffer(-r).difference(
+        shapely.union_all([shapely.Polygon(o).buffer(r) for o in sc.obstacles]))
+    piece = next(p for p in getattr(free, "geoms", [free]) if p.covers(shapely.Point(sc.start[:2])))
+    e = np.array([np.cos(g.heading), np.sin(g.heading)])
+    n = np.array([-e[1], e[0]])
+    c = np.array([g.x, g.y])
+    box = shapely.Polygon([c + sa * g.length / 2 * e + sb * g.width / 2 * n for sa, sb in ((1, 1), (-1, 1), (-1, -1), (1, -1))])
+    return piece.intersects(box)
+
+
+@settings(max_examples=40, deadline=None)
+@given(gap=st.floats(0.3, 4.0), at=st.floats(2.5, 9.5))
+def test_the_proof_of_no_plan_is_sound_against_shapely(gap, at):
+    """r0_cannot_reach_goal says "no plan" only where the exact free space (shapely) has no way
+    from the start to the goal; and it does say so for every gap narrower than R0's sure
+    clearance allows by more than the grid's relaxation (1.42 cells of 0.25 m)."""
+    from rtplan.path import r0_cannot_reach_goal
+    sc = _gap_scene(gap, at)
+    v = sc.vehicle
+    r = min(0.5 * v.width[0], -v.back[0], v.front[0])
+    proved = r0_cannot_reach_goal(sc)
+    if proved:
+        assert not _shapely_reaches(sc)
+    if gap < 2 * r - 2 * 0.71 * 0.25 - 1e-6:
+        assert proved
+    if gap > 2 * r + 0.05:
+        assert not proved

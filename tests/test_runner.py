@@ -253,3 +253,19 @@ def test_a_fenced_off_slot_is_infeasible_never_a_plan():
     res = runner.plan(parse_scenario(doc))
     assert res.status == "infeasible" and res.message.startswith("phase 1 (path): hybrid A*: the goal area cannot")
     assert runner.plan_document(res)["verification"]["passed"] is False
+
+
+def test_a_search_that_runs_out_is_failed_not_infeasible():
+    """three_trailers_reverse.toml under motion "reverse": the hybrid A*'s open set runs out, yet
+    a reverse-only plan exists (R0 reaches the slot round the obstacles), so the run is
+    `failed`, saying the search proves nothing; never `infeasible`."""
+    from rtplan.path import r0_cannot_reach_goal
+    doc = tomllib.loads((EXAMPLES / "three_trailers_reverse.toml").read_text())
+    doc["motion"] = "reverse"
+    sc = parse_scenario(doc)
+    assert not r0_cannot_reach_goal(sc)
+    res = runner.plan(sc)
+    assert res.status == "failed", (res.status, res.message)
+    assert res.message.startswith("phase 1 (path): hybrid A*: the goal area cannot be reached")
+    assert "no proof that no plan exists" in res.message
+    assert _nlp_count(res) == 0
