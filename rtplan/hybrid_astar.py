@@ -367,7 +367,7 @@ def _primitives(scenario: Scenario, t: Tuning, dmax: float) -> _Primitives:
 # heuristic
 
 @dataclass
-class _DistanceMap:
+class DistanceMap:
     """2-D Dijkstra distance from the R0 target over a grid (inf where R0 cannot be)."""
 
     dist: np.ndarray
@@ -384,8 +384,8 @@ class _DistanceMap:
         return np.maximum(0.0, self.dist[i, j] - 0.7072 * self.res)
 
 
-def _distance_map(scenario: Scenario, radius: float, res: float, target: np.ndarray,
-                  should_stop: ShouldStop | None) -> _DistanceMap:
+def distance_map(scenario: Scenario, radius: float, res: float, target: np.ndarray,
+                  should_stop: ShouldStop | None) -> DistanceMap:
     x0, _, y0, _ = bounds_of(scenario)
     pts, nx, ny = grid_points(scenario, res)
     check(should_stop, WHERE)
@@ -399,7 +399,7 @@ def _distance_map(scenario: Scenario, radius: float, res: float, target: np.ndar
     check(should_stop, WHERE)
     dist = dijkstra(G, directed=False, indices=src).reshape(nx, ny)
     dist = dist + float(np.hypot(*(pts[src] - target)))       # from the target itself, not its grid point
-    return _DistanceMap(dist, float(x0), float(y0), float(res), nx * ny, int(fidx.size))
+    return DistanceMap(dist, float(x0), float(y0), float(res), nx * ny, int(fidx.size))
 
 
 def _last_axle(S: np.ndarray, a: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -417,8 +417,8 @@ class _Heuristic:
     trailer's 2-D distance map over its speed bound): the trailer's term tells the search that a
     trailer must get into a dock too, which the truck's terms alone cannot see."""
 
-    def __init__(self, scenario: Scenario, dmap: _DistanceMap, target: np.ndarray, radius: float,
-                 tmap: _DistanceMap | None, trailer_speed: float, t_target: np.ndarray, t_radius: float):
+    def __init__(self, scenario: Scenario, dmap: DistanceMap, target: np.ndarray, radius: float,
+                 tmap: DistanceMap | None, trailer_speed: float, t_target: np.ndarray, t_radius: float):
         self.motion = scenario.motion
         self.dmap, self.tmap, self.trailer_speed = dmap, tmap, trailer_speed
         self.ttx, self.tty, self.t_radius = float(t_target[0]), float(t_target[1]), t_radius
@@ -632,7 +632,7 @@ def expansion_aims(scenario: Scenario, t: Tuning, target: np.ndarray) -> list[tu
     return out
 
 
-def _path_to(nodes: _Nodes, i: int, start: np.ndarray, target: np.ndarray, dmap: _DistanceMap,
+def _path_to(nodes: _Nodes, i: int, start: np.ndarray, target: np.ndarray, dmap: DistanceMap,
              reached: bool) -> Path:
     chain = []
     while i > 0:
@@ -877,13 +877,13 @@ class _Search:
         self.prims = _primitives(scenario, t, dmax)
         self.target = target = r0_target(scenario)
         self.r_keep = min(0.5 * v.width[0], -v.back[0], v.front[0]) + margin      # R0's sure clearance
-        self.dmap = _distance_map(scenario, self.r_keep - 0.02, t.grid_resolution, target, should_stop)
+        self.dmap = distance_map(scenario, self.r_keep - 0.02, t.grid_resolution, target, should_stop)
         tmap, trailer_speed, t_target = None, 1.0, target
         if v.n_trailers:
             straight = np.concatenate([target, [0.0, g.heading], np.zeros(v.n_trailers)])
             t_target = _last_axle(straight[None, :], v.a, v.d)[0]
             r_trailer = min(0.5 * v.width[-1], -v.back[-1], v.front[-1]) + margin
-            tmap = _distance_map(scenario, r_trailer - 0.02, t.grid_resolution, t_target, should_stop)
+            tmap = distance_map(scenario, r_trailer - 0.02, t.grid_resolution, t_target, should_stop)
             trailer_speed = math.sqrt(1.0 + (float(np.max(np.abs(v.a))) * math.tan(dmax) / v.d0) ** 2)
         # the last trailer turns like a car of its own: about as tightly as its tightest steady turn
         # (transients turn it tighter for a while, so a fraction of that radius)

@@ -48,7 +48,8 @@ import numpy as np
 
 from . import dubins, reeds_shepp
 from . import kernels as K
-from .hybrid_astar import Tuning, expansion_aims, point_speed, resolve_tuning, trailer_radius, world_of, search
+from .hybrid_astar import (DistanceMap, Tuning, distance_map, expansion_aims, point_speed, resolve_tuning, search,
+                           trailer_radius, world_of)
 from .path import NoPath, Path, margins_to_try, r0_target
 from .scenario import Goal, Scenario
 from .stopping import ShouldStop, check
@@ -68,6 +69,7 @@ class WayInTuning:
     max_straight: float = 3.0                     # at most this many straightened lengths after the arc
     spacing: float = 0.05                         # of the way out's samples [m]
     max_staging: int = 12                         # staging poses tried
+    probe_share: int = 8                          # first pass: each with 1/probe_share of leg_expansions
     distinct_m: float = 2.0                       # a staging pose this near one tried is skipped
     distinct_rad: float = 0.3                     # (and turned less than this from it)
     leg_expansions: int = 2000                    # of the hybrid A* to each
@@ -234,7 +236,8 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
     def rough_cost(e: WayOut) -> float:
         # the way out, reversed, and the cheapest curve of R0 from the start to its staging pose
         # the leg may drive (obstacles aside), both by the search's cost rule: reversing metres
-        # times its reverse factor, each change of direction its switch penalty
+        # times its reverse factor, each change of direction its switch penalty; that curve no
+        # shorter than R0's way round the obstacles (both are lower bounds of the leg)
         s = e.states[-1]
         goal = (float(s[0]), float(s[1]), float(s[3]))
         if w.leg_motion == "forward":
@@ -247,37 +250,76 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
             switches = int(np.count_nonzero(np.diff(np.sign(lens[lens != 0]))))
             best = min(best, float(np.sum(np.where(lens < 0, t.reverse_factor, 1.0) * np.abs(lens)))
                        + t.switch_penalty * switches)
+        if arrival is not None:
+            best = max(best, float(arrival(s[None, :2])[0]))
         return t.reverse_factor * e.length + best
 
     leg_tuning = {**search_tuning, "art_goal_tol": w.art_tol}
-    tried: list[np.ndarray] = []
-    for ex in sorted(exits, key=rough_cost):
+    arrival = _arrival_map(scenario, margin, t, should_stop)
+    staging: list[WayOut] = []
+    for ex in sorted(exits, key=lambda e: (not _arrives_along(arrival, e.states[-1]), rough_cost(e))):
         end = ex.states[-1]
-        if any(math.hypot(*(end[:2] - q[:2])) < w.distinct_m and abs(math.remainder(end[3] - q[3], 2 * math.pi)) < w.distinct_rad
-               for q in tried):
+        if any(math.hypot(*(end[:2] - q.states[-1][:2])) < w.distinct_m
+               and abs(math.remainder(end[3] - q.states[-1][3], 2 * math.pi)) < w.distinct_rad for q in staging):
             continue
-        tried.append(end)
-        if len(tried) > w.max_staging:
-            return
-        rec = {"staging": len(tried), "ways_out": len(exits), "margin": margin, "expansions": 0,
-               "way_out_m": round(ex.length, 2)}
-        try:
-            leg, st = search(replace(_staging_scenario(scenario, ex.states[-1], w, t.goal_margin), motion=w.leg_motion),
-                             margin=margin, should_stop=should_stop,
-                             max_expansions=w.leg_expansions, **leg_tuning)
-        except NoPath as e:
-            yield None, {**rec, "reason": str(e)}
-            continue
-        rec["expansions"] = st.expansions
-        if not leg.reached:
-            yield None, {**rec, "reason": f"the search to the staging pose did not reach it in {st.expansions} "
-                                          f"expansions"}
-            continue
-        S = np.vstack([leg.states, _reversed(ex.states)])
-        direction = np.concatenate([leg.directions(1.0), np.full(len(ex.states) - 1, -1.0)])
-        P = np.ascontiguousarray(S[:, :2])
-        length = float(np.sum(np.hypot(*np.diff(P, axis=0).T)))
-        yield Path(P, length, r0_target(scenario), leg.grid_nodes, leg.free_nodes, S, direction, True, margin), rec
+        staging.append(ex)
+        if len(staging) == w.max_staging:
+            break
+    probe = max(1, w.leg_expansions // w.probe_share)
+    for expansions in (probe, w.leg_expansions):
+        for k, ex in enumerate(staging):
+            if ex is None:                                   # reached in the probe: handed out
+                continue
+            rec = {"staging": k + 1, "ways_out": len(exits), "margin": margin, "expansions": 0,
+                   "way_out_m": round(ex.length, 2), "leg_expansions": expansions}
+            try:
+                leg, st = search(replace(_staging_scenario(scenario, ex.states[-1], w, t.goal_margin),
+                                         motion=w.leg_motion),
+                                 margin=margin, should_stop=should_stop, max_expansions=expansions, **leg_tuning)
+            except NoPath as e:
+                staging[k] = None                           # no expansions would reach it
+                yield None, {**rec, "reason": str(e)}
+                continue
+            rec["expansions"] = st.expansions
+            if not leg.reached:
+                yield None, {**rec, "reason": f"the search to the staging pose did not reach it in {st.expansions} "
+                                              f"expansions"}
+                continue
+            staging[k] = None
+            S = np.vstack([leg.states, _reversed(ex.states)])
+            direction = np.concatenate([leg.directions(1.0), np.full(len(ex.states) - 1, -1.0)])
+            P = np.ascontiguousarray(S[:, :2])
+            length = float(np.sum(np.hypot(*np.diff(P, axis=0).T)))
+            yield Path(P, length, r0_target(scenario), leg.grid_nodes, leg.free_nodes, S, direction, True, margin), rec
+
+
+def _arrival_map(scenario: Scenario, margin: float, t: Tuning, should_stop: ShouldStop | None) -> DistanceMap | None:
+    """R0's 2-D distance round the obstacles from a point just ahead of the truck at the start,
+    with the start's own bodies as obstacles: the shortest way of a vehicle that drives off
+    forwards (`hybrid_astar.distance_map`); None where that point has no clearance."""
+    v, s0 = scenario.vehicle, scenario.start.astype(float)
+    r_keep = min(0.5 * v.width[0], -v.back[0], v.front[0]) + margin
+    e = np.array([math.cos(s0[3]), math.sin(s0[3])])
+    ahead = s0[:2] + (v.front[0] + r_keep + 0.3) * e
+    bodies = [np.asarray(r, float) for r in body_rectangles(scenario, s0[None, :])[0]]
+    blocked = replace(scenario, obstacles=list(scenario.obstacles) + bodies)
+    try:
+        dmap = distance_map(blocked, r_keep - 0.02, t.grid_resolution, ahead, should_stop)
+    except NoPath:
+        return None
+    return dmap if np.isfinite(dmap(ahead[None, :])[0]) and dmap(ahead[None, :])[0] < 1.0 else None
+
+
+def _arrives_along(arrival: DistanceMap | None, s: np.ndarray, step: float = 1.0) -> bool:
+    """Does the shortest way round the obstacles from the start arrive at staging state s driving
+    along its heading (the distance from the start grows along it)?  A staging pose that faces
+    the other way needs a turn on the spot, which a vehicle with trailers cannot make in an
+    aisle: such poses are tried after the others."""
+    if arrival is None:
+        return True
+    e = step * np.array([math.cos(s[3]), math.sin(s[3])])
+    behind, ahead = arrival(np.array([s[:2] - e, s[:2] + e]))
+    return bool(np.isfinite(behind) and ahead > behind)
 
 
 def way_in(scenario: Scenario, **kw) -> tuple[Path, dict]:

@@ -125,3 +125,41 @@ def test_a_vehicle_without_trailers_gets_no_way_in(yard):
     sc = parse_scenario(doc)
     assert not way_in.applies(sc)
     assert list(way_in.ways_in(sc)) == []
+
+
+def test_a_staging_pose_that_faces_back_at_the_start_is_tried_after_those_that_face_on(yard):
+    """`_arrives_along` on the reverse yard: a staging pose on the straight line ahead of the
+    truck, facing on, is reached driving along its heading; the same pose turned round (a turn
+    on the spot for a vehicle with trailers) is not."""
+    sc = parse_scenario(yard.doc)
+    t = resolve_tuning(sc, {})
+    arrival = way_in._arrival_map(sc, 0.2, t, None)
+    assert arrival is not None
+    s0 = sc.start.astype(float)
+    e = np.array([math.cos(s0[3]), math.sin(s0[3])])
+    # the farthest pose ahead of the truck, along its heading, whose R0 the map reaches
+    ahead = next(s0[:2] + k * e for k in (12.0, 9.0, 6.0, 4.0) if np.isfinite(arrival((s0[:2] + k * e)[None])[0]))
+    on = np.concatenate([ahead, [0.0, s0[3]]])
+    back = np.concatenate([ahead, [0.0, s0[3] + math.pi]])
+    assert way_in._arrives_along(arrival, on) and not way_in._arrives_along(arrival, back)
+
+
+def test_every_staging_pose_is_probed_before_any_gets_the_full_leg_search():
+    """Trailer-docks yard 9 (two drawbar trailers): the first pass gives every staging pose
+    1/probe_share of the leg's expansions, in order; the way in is found there (staging pose
+    10 needs 84 expansions), where searching the first poses with all their expansions found
+    nothing in 12 of them."""
+    from rtplan.scenarios import families as F
+    doc, meta = F.yard("trailer-docks", F.seed_of(0, 9), F.trailers_of("trailer-docks", 9))
+    assert meta["feasible"]
+    w = way_in.WayInTuning()
+    recs = []
+    for path, rec in way_in.ways_in(parse_scenario(doc), tuning=w):
+        recs.append(rec)
+        if path is not None:
+            break
+    assert path is not None and path.reached
+    probe = w.leg_expansions // w.probe_share
+    assert [r["leg_expansions"] for r in recs] == [probe] * len(recs)
+    assert [r["staging"] for r in recs] == list(range(1, len(recs) + 1)) and len(recs) > 1
+    assert recs[-1]["expansions"] <= probe
