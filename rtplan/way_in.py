@@ -23,10 +23,17 @@ goal, played backwards, is a reverse into it: the servo aside, time-reversible (
 2. Staging (`_staging_scenario`): the end of a way out is where the reverse begins.  The same
    yard, its goal the rectangle round every body's footprint there (`slack` beyond the search's
    goal margin), and the articulations within `art_tol`: the hybrid A* (`leg_expansions`) finds
-   the leg before the cusp.  Staging poses are tried in order of a rough cost (twice the way
-   out's length, the search's reverse factor, plus the cheapest Reeds-Shepp curve from the start
-   by the search's cost rule, obstacles aside), at most `max_staging`, each `distinct_m` or
-   `distinct_rad` from those tried.
+   the leg before the cusp.  At most `max_staging` staging poses, each `distinct_m` or
+   `distinct_rad` from those kept, in order: first those that the shortest way round the
+   obstacles from the truck's front reaches driving along their heading (`_arrives_along`; one
+   facing back needs a turn on the spot that trailers cannot make in an aisle), then the others;
+   within each by a rough cost (twice the way out's length, the search's reverse factor, plus
+   the cheapest Dubins curve from the start by the search's cost rule, no shorter than R0's 2-D
+   way round the obstacles).  Two passes: every staging pose with 1/`probe_share` of
+   `leg_expansions` (a leg that is easy to find is found whichever pose the order put first),
+   then those not reached with all of them.  On trailer-docks yards 9 and 13 (two trailers),
+   which had no way in after 12 full leg searches, the way in is now found in the first pass
+   (yard 9, 84 expansions) and in the second (yard 13).
 3. The reverse leg: the way out's states in reverse order (`_reversed`), exact for the driftless
    model; the leg's end differs from the staging pose by at most the goal's slack and `art_tol`
    per articulation, a gap Phases 2-6 close.  (Following the way out's last-axle trace with the
