@@ -31,6 +31,7 @@ import numpy as np
 import shapely
 
 from . import phases as P
+from . import reshoot
 from . import way_in
 from .hybrid_astar import search
 from .path import NoPath, Path as Phase1Path, r0_cannot_reach_goal, shortest_path
@@ -512,6 +513,8 @@ def _refine(run: _Run, ctx: P.Context, traj5: P.Trajectory, cost5: float):
         cand = _candidate(scenario, traj6, float(sol6.fun), run.should_stop)
         run.res.phases[-1].update(margin_m=margin, dense_check="passed" if cand else "rejected")
         run.emit({"phase": 6, "name": "dense check", "passed": cand is not None})
+        if cand is None and reshoot.reverses_with_trailers(scenario, traj6):
+            cand = _reshot(run, scenario, traj6, float(sol6.fun))
         if cand is not None:
             return cand
         traj = traj6
@@ -567,6 +570,19 @@ def compile_kernels(progress: Progress | None = None) -> float:
         if progress is not None:
             progress({"phase": 0, "name": name, "seconds": round(seconds, 3)})
         return seconds
+
+
+def _reshot(run: _Run, scenario: Scenario, traj: P.Trajectory, cost: float):
+    """A rejected Phase-6 plan that reverses with trailers, re-shot closed-loop (`rtplan.reshoot`:
+    the reverse amplified its transcription's error) and dense-checked: (trajectory, cost,
+    verdict) when that passes, else None; the Phase-6 record says which."""
+    t0 = time.perf_counter()
+    shot = reshoot.reshoot(scenario, traj)
+    cand = None if shot is None else _candidate(scenario, shot, cost, run.should_stop)
+    run.res.phases[-1].update(reshoot="passed" if cand else "rejected" if shot is not None else "no rest",
+                              reshoot_seconds=round(time.perf_counter() - t0, 4))
+    run.emit({"phase": 6, "name": "re-shot closed-loop, dense check", "passed": cand is not None})
+    return cand
 
 
 def _candidate(scenario: Scenario, traj: P.Trajectory, cost: float, should_stop=None, phase: int = 6):
