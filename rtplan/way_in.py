@@ -15,7 +15,10 @@ goal, played backwards, is a reverse into it: the servo aside, time-reversible (
    (`hybrid_astar.expansion_aims`, the foremost first), forward curves of R0: a straight of L1, an
    arc of curvature k through an angle A, and a straight on until the trailers have straightened
    (every articulation below `art_tol`, at most `max_straight` straightened lengths), then on by
-   `extend_shares` more (each end another staging pose).  L1 in `lead_shares` of the straightened
+   `extend_shares` more (each end another staging pose).  While fewer than `min_exits` are
+   found, the same family again with each of `looser_tols`: in a short aisle a semi-trailer
+   meets the border before it is straight to 0.05 rad (trailer-docks yard 27 had no way out);
+   the staging leg then arrives within that tolerance, a gap Phases 2-6 close.  L1 in `lead_shares` of the straightened
    length, k in `steer_shares` of the search's tightest steering, both sides, A in `turns`.  Every
    sample of every body is checked exactly (`kernels.follow`: obstacles, workspace,
    self-collision, the articulation below `art_fraction` of its bound) at the margin, which walks
@@ -72,6 +75,8 @@ class WayInTuning:
     turns: tuple = (math.pi / 3, math.pi / 2, 2 * math.pi / 3)   # the arc's angle [rad]
     art_fraction: float = 0.75                    # of vehicle.max_articulation, along a way out
     art_tol: float = 0.05                         # straightened: every articulation below [rad]
+    looser_tols: tuple = (0.1, 0.15)              # ... or below these, while fewer than min_exits are found
+    min_exits: int = 4
     extend_shares: tuple = (0.5, 0.5)             # then on by these shares, each a staging pose
     max_straight: float = 3.0                     # at most this many straightened lengths after the arc
     spacing: float = 0.05                         # of the way out's samples [m]
@@ -92,6 +97,7 @@ class WayOut:
 
     states: np.ndarray
     length: float
+    art_tol: float = 0.05          # the articulations at its end are below this [rad]
 
 
 def _straightened(scenario: Scenario, x: float, y: float, heading: float) -> np.ndarray:
@@ -228,7 +234,10 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
     # the margin is a wish (as in the search): a goal too tight for it is left at a smaller one
     exits: list[WayOut] = []
     for m in margins_to_try(margin):
-        exits = ways_out(scenario, m, t, w, should_stop)
+        for tol in (w.art_tol,) + w.looser_tols:
+            if len(exits) >= w.min_exits:
+                break
+            exits += [replace(e, art_tol=tol) for e in ways_out(scenario, m, t, replace(w, art_tol=tol), should_stop)]
         if exits:
             margin = m
             break
@@ -261,10 +270,10 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
             best = max(best, float(arrival(s[None, :2])[0]))
         return t.reverse_factor * e.length + best
 
-    leg_tuning = {**search_tuning, "art_goal_tol": w.art_tol}
+    leg_tuning = dict(search_tuning)
     arrival = _arrival_map(scenario, margin, t, should_stop)
     staging: list[WayOut] = []
-    for ex in sorted(exits, key=lambda e: (not _arrives_along(arrival, e.states[-1]), rough_cost(e))):
+    for ex in sorted(exits, key=lambda e: (not _arrives_along(arrival, e.states[-1]), e.art_tol, rough_cost(e))):
         end = ex.states[-1]
         if any(math.hypot(*(end[:2] - q.states[-1][:2])) < w.distinct_m
                and abs(math.remainder(end[3] - q.states[-1][3], 2 * math.pi)) < w.distinct_rad for q in staging):
@@ -282,7 +291,8 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
             try:
                 leg, st = search(replace(_staging_scenario(scenario, ex.states[-1], w, t.goal_margin),
                                          motion=w.leg_motion),
-                                 margin=margin, should_stop=should_stop, max_expansions=expansions, **leg_tuning)
+                                 margin=margin, should_stop=should_stop, max_expansions=expansions,
+                                 **leg_tuning, art_goal_tol=ex.art_tol)
             except NoPath as e:
                 staging[k] = None                           # no expansions would reach it
                 yield None, {**rec, "reason": str(e)}

@@ -163,3 +163,19 @@ def test_every_staging_pose_is_probed_before_any_gets_the_full_leg_search():
     assert [r["leg_expansions"] for r in recs] == [probe] * len(recs)
     assert [r["staging"] for r in recs] == list(range(1, len(recs) + 1)) and len(recs) > 1
     assert recs[-1]["expansions"] <= probe
+
+
+def test_a_yard_too_short_to_straighten_in_gets_ways_out_that_end_less_straight():
+    """Trailer-docks yard 27 (a semi in a 13 m aisle): no way out straightens the trailer to
+    art_tol (0.05 rad) before the yard's border, so the looser tolerances are asked; the way in
+    then reaches the goal, its cusp state within the looser tolerance of straight."""
+    from rtplan.scenarios import families as F
+    doc, meta = F.yard("trailer-docks", F.seed_of(0, 27), 1)
+    assert meta["feasible"] and meta["vehicle"] == "semi"
+    sc = parse_scenario(doc)
+    w = way_in.WayInTuning()
+    assert way_in.ways_out(sc, 0.2, resolve_tuning(sc, {}), w) == []
+    path = next(p for p, _ in way_in.ways_in(sc, tuning=w) if p is not None)
+    assert path.reached
+    cusp = int(np.flatnonzero(np.diff(path.direction) != 0)[0]) + 1
+    assert 0.05 <= np.max(np.abs(path.states[cusp, 4:])) <= max(w.looser_tols) + 0.05
