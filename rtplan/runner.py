@@ -544,14 +544,16 @@ def warm_up() -> float:
     """Plan the tiny built-in cases once, which compiles (or loads from the Numba cache) every
     kernel the planner uses: `tiny.toml` forward (grid path, Phases 2-6, the dense check),
     `tiny_reverse.toml` (the hybrid A* with Dubins curves, the reversing trailer's closed-loop
-    primitives and tracking expansion) and `tiny_car.toml` (Reeds-Shepp, the search from a
-    tight goal outwards, a cusp in the phases).  Whether each plans `ok` does not matter; that
+    primitives and tracking expansion; its plan is also re-shot, `rtplan.reshoot`) and
+    `tiny_car.toml` (Reeds-Shepp, the search from a tight goal outwards, a cusp in the phases).  Whether each plans `ok` does not matter; that
     every kernel ran does.  Returns the seconds it took."""
     global _compiled
     from .scenario import load_scenario
     t0 = time.perf_counter()
     for name, settings in WARM_UP_CASES:
-        _plan(load_scenario(Path(__file__).with_name("data") / name), settings, None, lambda rec: None, (), None)
+        res = _plan(load_scenario(Path(__file__).with_name("data") / name), settings, None, lambda rec: None, (), None)
+        if res.trajectory is not None and res.scenario.vehicle.n_trailers:
+            reshoot.reshoot(res.scenario, res.trajectory)      # its kernels, whether or not a plan needs it
     _compiled = True
     return time.perf_counter() - t0
 
