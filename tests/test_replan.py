@@ -166,11 +166,12 @@ def test_a_displaced_reversing_trailer_replans_by_pulling_forward(reverse_bay_pl
 def test_a_reversing_trailer_blocked_by_a_new_obstacle_pulls_forward_and_searches_again(reverse_bay_plan, tmp_path):
     """30 % into the reverse bay a box appears on the remaining path (where the drive puts one:
     `drive.place_obstacle`).  The remainder runs through it and the old plan cannot be rejoined
-    past it; the replan stops, pulls forward along the way driven and searches anew from there:
-    the joined path reverses (the stop), drives forward at least PULL_MIN_M and at most the
-    straightened length, then goes on to the goal with every body clear of the box (shapely);
-    the plan from it is ok and the shared verifier accepts it against the moving scenario,
-    box included."""
+    past it.  The pull forward along the way driven with a new search from there: the joined
+    path reverses (the stop), drives forward at least PULL_MIN_M and at most the straightened
+    length, then goes on to the goal with every body clear of the box (shapely).  The replan's
+    fallbacks run in their order until one is ok; that plan, and the plan from the pull with a
+    new search on its own, are ok and the shared verifier accepts both against the moving
+    scenario, box included."""
     import shapely
     from rtplan import drive as D
     from rtplan.tracker import Reference
@@ -203,16 +204,22 @@ def test_a_reversing_trailer_blocked_by_a_new_obstacle_pulls_forward_and_searche
     res = R.replan(sc, plan, at, obstacles=[box.tolist()])
     assert res.status == "ok", res.message
     assert res.warm_started is False and res.scenario.motion == "any"
-    # the fallbacks in their order: the remainder round the box, the pull along the way driven,
-    # the pull and a new search (the one that is ok here)
+    # the fallbacks in their order, up to the first that is ok: the remainder round the box, the
+    # pull along the way driven (ok here since a rejected reverse is re-shot, rtplan.reshoot),
+    # the pull and a new search
     names = [p["name"] for p in res.phases if p["phase"] == 1]
-    assert names == ["the remainder, round the new obstacles", "pull forward along the way driven",
-                     "pull forward and search again"]
-    doc = runner.plan_document(res)
-    u = np.array(doc["trajectory"]["speed"])
-    assert u[0] == pytest.approx(speed) and u.max() > 0.1            # it does drive forward
-    rep = shared_verdict(res.scenario.source, doc, tmp_path)
-    assert rep["executable"], rep["problems"]
+    order = ["the remainder, round the new obstacles", "pull forward along the way driven",
+             "pull forward and search again"]
+    assert len(names) >= 2 and names == order[:len(names)], names
+    # and the pull with a new search plans ok on its own
+    again = runner.plan_from_path(moved, find, "pull forward and search again")
+    assert again.status == "ok", again.message
+    for r in (res, again):
+        doc = runner.plan_document(r)
+        u = np.array(doc["trajectory"]["speed"])
+        assert u[0] == pytest.approx(speed) and u.max() > 0.1            # it does drive forward
+        rep = shared_verdict(r.scenario.source, doc, tmp_path)
+        assert rep["executable"], rep["problems"]
 
 
 def test_the_drive_hook_follows_its_answers_within_a_run_and_starts_again_at_the_next(monkeypatch):
