@@ -81,7 +81,8 @@ from scipy.sparse.csgraph import dijkstra
 from . import dubins, reeds_shepp
 from . import kernels as K
 from .kernels.search import vehicle_clearance
-from .path import NoPath, Path, Clearance, bounds_of, grid_graph, grid_points, margins_to_try, r0_target
+from .path import (NoPath, Path, Clearance, bounds_of, grid_graph, grid_points, margins_to_try, r0_target,
+                   sure_clearance)
 from .scenario import Scenario, pack_obstacles
 from .settings import Settings
 from .stopping import ShouldStop, check
@@ -876,13 +877,13 @@ class _Search:
         self.W = world_of(scenario, margin, t)
         self.prims = _primitives(scenario, t, dmax)
         self.target = target = r0_target(scenario)
-        self.r_keep = min(0.5 * v.width[0], -v.back[0], v.front[0]) + margin      # R0's sure clearance
+        self.r_keep = sure_clearance(v) + margin      # R0's sure clearance
         self.dmap = distance_map(scenario, self.r_keep - 0.02, t.grid_resolution, target, should_stop)
         tmap, trailer_speed, t_target = None, 1.0, target
         if v.n_trailers:
             straight = np.concatenate([target, [0.0, g.heading], np.zeros(v.n_trailers)])
             t_target = _last_axle(straight[None, :], v.a, v.d)[0]
-            r_trailer = min(0.5 * v.width[-1], -v.back[-1], v.front[-1]) + margin
+            r_trailer = sure_clearance(v, -1) + margin
             tmap = distance_map(scenario, r_trailer - 0.02, t.grid_resolution, t_target, should_stop)
             trailer_speed = math.sqrt(1.0 + (float(np.max(np.abs(v.a))) * math.tan(dmax) / v.d0) ** 2)
         # the last trailer turns like a car of its own: about as tightly as its tightest steady turn

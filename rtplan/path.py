@@ -164,6 +164,13 @@ def grid_graph(slack: np.ndarray, step: float, factor=None, should_stop: ShouldS
     return coo_matrix((w, (rows, cols)), shape=(nx * ny, nx * ny)).tocsr()
 
 
+def sure_clearance(vehicle, body: int = 0) -> float:
+    """The radius of the disc round body `body`'s reference point (R0 for the truck, the axle of a
+    trailer) that lies inside its rectangle: min(half width, rear overhang, front extent).  A
+    collision-free body keeps its reference point at least this far from every obstacle."""
+    return min(0.5 * float(vehicle.width[body]), -float(vehicle.back[body]), float(vehicle.front[body]))
+
+
 def _clearances(clear: Clearance, pts: np.ndarray, should_stop: ShouldStop | None) -> np.ndarray:
     """clear(pts), a CLEARANCE_CHUNK at a time between stop checks."""
     dist = np.empty(len(pts))
@@ -177,8 +184,8 @@ def r0_cannot_reach_goal(scenario: Scenario, res: float = 0.25, should_stop: Sho
     """A proof that the scenario has no plan (True), or no verdict (False): R0 cannot get from
     the start into the goal rectangle round the obstacles.
 
-    R0 keeps a sure clearance r = min(half width, rear overhang, front extent) of the truck (the
-    disc of radius r round R0 lies inside its rectangle), so along any plan R0 stays at least r
+    R0 keeps a sure clearance r (`sure_clearance`: the disc of radius r round R0 lies inside the
+    truck's rectangle), so along any plan R0 stays at least r
     from every obstacle and the workspace border.  On a grid of step `res`, a point is free when
     its clearance exceeds r - 0.71 res: every point R0 passes lies within half a cell diagonal of
     a grid point, which is then free, and the cells a continuous curve passes through are
@@ -187,8 +194,8 @@ def r0_cannot_reach_goal(scenario: Scenario, res: float = 0.25, should_stop: Sho
     component means no plan.  (Without a workspace, `bounds_of` keeps 15 m of free ring round
     everything, so no way round lies off the grid.)  The hybrid A* and the grid path are limited
     by their resolution: that they ran out is not such a proof."""
-    v, g = scenario.vehicle, scenario.goal
-    r = min(0.5 * float(v.width[0]), -float(v.back[0]), float(v.front[0]))
+    g = scenario.goal
+    r = sure_clearance(scenario.vehicle)
     pts, nx, ny = grid_points(scenario, res)
     slack = _clearances(Clearance(scenario), pts, should_stop) - (r - 0.71 * res)
     free = slack > 0

@@ -545,14 +545,14 @@ def warm_up() -> float:
     kernel the planner uses: `tiny.toml` forward (grid path, Phases 2-6, the dense check),
     `tiny_reverse.toml` (the hybrid A* with Dubins curves, the reversing trailer's closed-loop
     primitives and tracking expansion; its plan is also re-shot, `rtplan.reshoot`) and
-    `tiny_car.toml` (Reeds-Shepp, the search from a tight goal outwards, a cusp in the phases).  Whether each plans `ok` does not matter; that
-    every kernel ran does.  Returns the seconds it took."""
+    `tiny_car.toml` (Reeds-Shepp, the search from a tight goal outwards, a cusp in the phases).
+    Whether each plans `ok` does not matter; that every kernel ran does.  Returns the seconds it took."""
     global _compiled
     from .scenario import load_scenario
     t0 = time.perf_counter()
     for name, settings in WARM_UP_CASES:
         res = _plan(load_scenario(Path(__file__).with_name("data") / name), settings, None, lambda rec: None, (), None)
-        if res.trajectory is not None and res.scenario.vehicle.n_trailers:
+        if name == "tiny_reverse.toml" and res.trajectory is not None:
             reshoot.reshoot(res.scenario, res.trajectory)      # its kernels, whether or not a plan needs it
     _compiled = True
     return time.perf_counter() - t0
@@ -579,9 +579,8 @@ def _reshot(run: _Run, scenario: Scenario, traj: P.Trajectory, cost: float):
     the reverse amplified its transcription's error) and dense-checked: (trajectory, cost,
     verdict) when that passes, else None; the Phase-6 record says which."""
     t0 = time.perf_counter()
-    shot = reshoot.reshoot(scenario, traj)
-    cand = None if shot is None else _candidate(scenario, shot, cost, run.should_stop)
-    run.res.phases[-1].update(reshoot="passed" if cand else "rejected" if shot is not None else "no rest",
+    cand = _candidate(scenario, reshoot.reshoot(scenario, traj), cost, run.should_stop)
+    run.res.phases[-1].update(reshoot="passed" if cand else "rejected",
                               reshoot_seconds=round(time.perf_counter() - t0, 4))
     run.emit({"phase": 6, "name": "re-shot closed-loop, dense check", "passed": cand is not None})
     return cand

@@ -60,7 +60,7 @@ from . import dubins, reeds_shepp
 from . import kernels as K
 from .hybrid_astar import (DistanceMap, Tuning, distance_map, expansion_aims, point_speed, resolve_tuning, search,
                            trailer_radius, world_of)
-from .path import NoPath, Path, margins_to_try, r0_target
+from .path import NoPath, Path, margins_to_try, r0_target, sure_clearance
 from .scenario import Goal, Scenario
 from .stopping import ShouldStop, check
 from .verify import body_rectangles
@@ -248,6 +248,7 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
     radius = max(v.d0 / math.tan(t.steer_fraction * v.max_steer),
                  trailer_radius(v, t.eq_art_fraction * t.steer_fraction * v.max_steer))
     pose0 = (float(start[0]), float(start[1]), float(start[3]))
+    arrival = _arrival_map(scenario, margin, t, should_stop)
 
     def rough_cost(e: WayOut) -> float:
         # the way out, reversed, and the cheapest curve of R0 from the start to its staging pose
@@ -270,8 +271,6 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
             best = max(best, float(arrival(s[None, :2])[0]))
         return t.reverse_factor * e.length + best
 
-    leg_tuning = dict(search_tuning)
-    arrival = _arrival_map(scenario, margin, t, should_stop)
     staging: list[WayOut] = []
     for ex in sorted(exits, key=lambda e: (not _arrives_along(arrival, e.states[-1]), e.art_tol, rough_cost(e))):
         end = ex.states[-1]
@@ -292,7 +291,7 @@ def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop 
                 leg, st = search(replace(_staging_scenario(scenario, ex.states[-1], w, t.goal_margin),
                                          motion=w.leg_motion),
                                  margin=margin, should_stop=should_stop, max_expansions=expansions,
-                                 **leg_tuning, art_goal_tol=ex.art_tol)
+                                 **search_tuning, art_goal_tol=ex.art_tol)
             except NoPath as e:
                 staging[k] = None                           # no expansions would reach it
                 yield None, {**rec, "reason": str(e)}
@@ -315,7 +314,7 @@ def _arrival_map(scenario: Scenario, margin: float, t: Tuning, should_stop: Shou
     with the start's own bodies as obstacles: the shortest way of a vehicle that drives off
     forwards (`hybrid_astar.distance_map`); None where that point has no clearance."""
     v, s0 = scenario.vehicle, scenario.start.astype(float)
-    r_keep = min(0.5 * v.width[0], -v.back[0], v.front[0]) + margin
+    r_keep = sure_clearance(v) + margin
     e = np.array([math.cos(s0[3]), math.sin(s0[3])])
     ahead = s0[:2] + (v.front[0] + r_keep + 0.3) * e
     bodies = [np.asarray(r, float) for r in body_rectangles(scenario, s0[None, :])[0]]
@@ -324,7 +323,8 @@ def _arrival_map(scenario: Scenario, margin: float, t: Tuning, should_stop: Shou
         dmap = distance_map(blocked, r_keep - 0.02, t.grid_resolution, ahead, should_stop)
     except NoPath:
         return None
-    return dmap if np.isfinite(dmap(ahead[None, :])[0]) and dmap(ahead[None, :])[0] < 1.0 else None
+    at_source = float(dmap(ahead[None, :])[0])
+    return dmap if at_source < 1.0 else None
 
 
 def _arrives_along(arrival: DistanceMap | None, s: np.ndarray, step: float = 1.0) -> bool:
