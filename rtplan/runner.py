@@ -451,17 +451,19 @@ def _phase1(run: _Run, scenario: Scenario, settings: Settings):
     `infeasible` scenario; a search that ran out of its budget hands on its best attempt.
 
     A vehicle with trailers that may change direction, whose goal cannot be driven into forwards
-    (`way_in.reverse_entry`, a dock): first the hybrid A* with a quarter of its expansions (a
-    vehicle that starts near its way in reaches the goal within them, without a cusp it does
-    not need), then the way in (`rtplan.way_in`), and the search with all its expansions only
-    when neither gave a path.  Fixed by the work counts, never by the clock."""
+    (`way_in.reverse_entry`, a dock): first, if the goal lies behind the start
+    (`way_in.goal_behind`), the hybrid A* with a quarter of its expansions (a vehicle that starts
+    near its way in reaches the goal within them, without a cusp it does not need), then the way
+    in (`rtplan.way_in`), and the search with all its expansions only when neither gave a path.
+    Fixed by the scenario and the work counts, never by the clock."""
     if way_in.applies(scenario) and way_in.reverse_entry(scenario):
-        path, via_exit = _first_path(run, scenario, settings, settings.search_expansions // FIRST_SHARE,
-                                     f"path (hybrid A*, 1/{FIRST_SHARE} of its expansions)")
-        if path.reached:
-            run.via_exit = via_exit
-            run.check_budget("phase 1")
-            return path
+        if way_in.goal_behind(scenario):
+            path, via_exit = _first_path(run, scenario, settings, settings.search_expansions // FIRST_SHARE,
+                                         f"path (hybrid A*, 1/{FIRST_SHARE} of its expansions)")
+            if path.reached:
+                run.via_exit = via_exit
+                run.check_budget("phase 1")
+                return path
         path = next(_ways_in(run, scenario, settings), None)
         if path is not None:
             run.way_in_first = True

@@ -219,6 +219,23 @@ def reverse_entry(scenario: Scenario) -> bool:
     return False
 
 
+BEHIND_SHARE = 0.5     # `goal_behind`: by at least this share of the straightened length
+
+
+def goal_behind(scenario: Scenario) -> bool:
+    """Does the goal lie behind the start, so that the vehicle might reverse into it without a
+    cusp: is the goal's R0 target at least BEHIND_SHARE of the straightened length behind R0,
+    along the start's heading?  `runner._phase1` gives the hybrid A* its first try only then.
+    Measured (docs/performance.md): on the 30 traced trailer-docks yards, whose goals lie ahead
+    of or beside the start, the search's first try never reached, and it was half of the planning
+    time; semi_trailer_dock and three_trailers_reverse, whose docks lie 22-24 m behind, reach in
+    it without a cusp."""
+    s = scenario.start
+    rear, front = scenario.vehicle.straight_extent()
+    ahead = float((r0_target(scenario) - s[:2]) @ np.array([math.cos(s[3]), math.sin(s[3])]))
+    return ahead <= -BEHIND_SHARE * (rear + front)
+
+
 def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop | None = None,
             tuning: WayInTuning | None = None, **search_tuning) -> Iterator[tuple[Path | None, dict]]:
     """The paths of the module docstring, one per staging pose tried, in order: (path, record), or

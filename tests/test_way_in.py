@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import subprocess
+from dataclasses import replace
 import sys
 from pathlib import Path
 
@@ -16,13 +17,14 @@ import shapely
 
 from rtplan import runner, way_in
 from rtplan.hybrid_astar import resolve_tuning
-from rtplan.scenario import parse_scenario
+from rtplan.scenario import load_scenario, parse_scenario
 from rtplan.scenarios.reverse import reverse_yard
 from rtplan.verify import body_polygons
 
 from reference import rhs
 
 VERIFIER = Path(__file__).resolve().parents[2] / "shared" / "tools" / "verify_plan.py"
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 @pytest.fixture(scope="module")
@@ -46,6 +48,24 @@ def test_the_goal_of_a_dock_is_entered_in_reverse_and_a_forward_goal_is_not(yard
     g["heading"] = g["heading"] + math.pi
     turned = parse_scenario(doc)
     assert not way_in.reverse_entry(turned)
+
+
+def test_the_goal_lies_behind_the_start_only_where_the_vehicle_could_reverse_straight_in(yard):
+    """`goal_behind` by the start's heading and the goal's R0 target: the examples whose docks lie
+    behind the start (they reach without a cusp) and the alley dock, which lies ahead."""
+    def behind(name):
+        return way_in.goal_behind(load_scenario(EXAMPLES / f"{name}.toml"))
+    assert behind("semi_trailer_dock") and behind("three_trailers_reverse")
+    assert not behind("semi_trailer_alley_dock")
+    # the yard's start (beside its dock) moved along its own heading by one straightened length:
+    # forward, the dock lies behind it; backward, ahead
+    sc = parse_scenario(yard.doc)
+    rear, front = sc.vehicle.straight_extent()
+    e = np.array([math.cos(sc.start[3]), math.sin(sc.start[3])])
+    assert not way_in.goal_behind(sc)
+    for by, want in ((1.0, True), (-1.0, False), (0.3, False)):
+        x, y = (np.array([sc.start[0], sc.start[1]]) + by * (rear + front) * e).tolist()
+        assert way_in.goal_behind(replace(sc, start=np.array([x, y, *sc.start[2:]]))) is want
 
 
 def test_every_way_out_is_free_of_every_obstacle_by_shapely(yard):
@@ -109,8 +129,9 @@ def test_the_runner_asks_for_the_way_in_first_and_the_verifier_accepts_the_plan(
     res = runner.plan(sc)
     assert res.status == "ok", res.message
     names = [p["name"] for p in res.phases if p["phase"] == 1]
-    assert names[0] == f"path (hybrid A*, 1/{runner.FIRST_SHARE} of its expansions)"   # did not reach
-    assert names[1].startswith("path (way in, staging pose ")
+    # the dock lies ahead of the start: no first try of the hybrid A*, the way in straight away
+    assert not way_in.goal_behind(sc)
+    assert names[0].startswith("path (way in, staging pose ")
     if not VERIFIER.exists():
         pytest.skip("../shared/tools/verify_plan.py is absent")
     (tmp_path / "s.json").write_text(json.dumps(yard.doc))
