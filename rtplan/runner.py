@@ -118,7 +118,7 @@ class _Run:
     emit: Progress
     via_exit: bool = False            # Phase 1's search ended through a way out of a tight goal
     way_in_first: bool = False        # Phase 1's path came from `way_in` (a goal entered in reverse)
-    ways_in: object = None            # the iterator of `way_in.ways_in`, once asked
+    ways_in: dict = field(default_factory=dict)   # the iterators of `way_in.ways_in`, by variant, once asked
 
     def record(self, rec: dict) -> None:
         self.res.phases.append(rec)
@@ -342,7 +342,8 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
     (set by the scenario and the work counts, never by the clock, which only cuts the attempts
     short); each search is recorded as a Phase 1:
 
-    * after a way in (`rtplan.way_in`): the ways in from its other staging poses;
+    * after a way in (`rtplan.way_in`): the ways in from its other staging poses, then those of
+      the other WAY_IN_VARIANTS in turn;
     * after the grid path (motion "forward") or the ways in: the hybrid A*'s path (the whole
       vehicle checked against every obstacle), which may take another way around the obstacles
       (another homotopy class) and comes with trailer angles that fit;
@@ -357,18 +358,21 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
     tried = [path.points]
     searched = path.states is not None and not run.way_in_first     # the first path was the search's
     reached = searched and path.reached
-    steps: list = ["ways in"] if run.way_in_first else []
+    ways_in = [("ways in", variant) for variant in WAY_IN_VARIANTS]
+    steps: list = list(ways_in) if run.way_in_first else []
     if not searched:
         steps.append(("after the way in's plans failed" if run.way_in_first else "after the grid path's plan failed",
                       {}))
     elif run.via_exit:
         steps.append(("without the way out of the goal, after that plan failed", {"escape": False}))
     if searched and way_in.applies(scenario):
-        steps.append("ways in")
+        steps += ways_in
     steps += [(f"from a margin of {m:g} m, after that plan failed", {"margin": m}) for m in ALT_MARGINS]
     for step in steps:
-        if step == "ways in":
-            for found in _ways_in(run, scenario, settings):
+        if step[0] == "ways in":
+            for found in _ways_in(run, scenario, settings, step[1]):
+                if any(np.array_equal(p, found.points) for p in tried):
+                    continue
                 tried.append(found.points)
                 yield found
             continue
@@ -390,16 +394,35 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
         yield found
 
 
-def _ways_in(run: _Run, scenario: Scenario, settings: Settings):
-    """The paths of `way_in.ways_in` not yet handed out, each staging pose recorded as a Phase 1
-    (with its reason when it leads nowhere); one iterator per run, so Phase 1 and `_more_paths`
-    share it.  Each staging search has a tenth of the planner's search expansions."""
-    if run.ways_in is None:
-        run.ways_in = way_in.ways_in(scenario, should_stop=run.should_stop,
-                                     tuning=way_in.WayInTuning(leg_expansions=max(100, settings.search_expansions // 10)))
+# The ways in the runner asks for, in turn, as (margin [m], staging goal's slack [m]): the default,
+# then other margins (other ways out and other legs; trailer-docks yards 0 and 97: every plan from
+# the default's ways in touched an obstacle, the first at 0.35 m and at 0.1 m passed), then a
+# staging goal 0.5 m round the footprint instead of 0.15 m, a gap Phases 2-6 close (yards 49, 79
+# and 96: no staging pose reached at 0.15 m, a plan at 0.5 m).
+WAY_IN_VARIANTS = ((way_in.MARGIN, way_in.WayInTuning.slack), (0.35, way_in.WayInTuning.slack),
+                   (0.1, way_in.WayInTuning.slack), (way_in.MARGIN, 0.5))
+
+
+def _ways_in_label(margin: float, slack: float) -> str:
+    """How a variant's ways in are named in the phase records: "" for the default."""
+    at = "" if margin == way_in.MARGIN else f" from a margin of {margin:g} m"
+    return at + ("" if slack == way_in.WayInTuning.slack else f" to a staging goal {slack:g} m round")
+
+
+def _ways_in(run: _Run, scenario: Scenario, settings: Settings, variant: tuple[float, float] = WAY_IN_VARIANTS[0]):
+    """The paths of `way_in.ways_in` at one of WAY_IN_VARIANTS not yet handed out, each staging
+    pose recorded as a Phase 1 (with its reason when it leads nowhere); one iterator per variant
+    and run, so Phase 1 and `_more_paths` share it.  Each staging search has a tenth of the
+    planner's search expansions."""
+    margin, slack = variant
+    if variant not in run.ways_in:
+        run.ways_in[variant] = way_in.ways_in(
+            scenario, margin=margin, should_stop=run.should_stop,
+            tuning=way_in.WayInTuning(leg_expansions=max(100, settings.search_expansions // 10), slack=slack))
+    at = _ways_in_label(margin, slack)
     t0 = time.perf_counter()
-    for found, rec in run.ways_in:
-        name = f"path (way in, staging pose {rec['staging']})"
+    for found, rec in run.ways_in[variant]:
+        name = f"path (way in{at}, staging pose {rec['staging']})"
         seconds = time.perf_counter() - t0
         if found is None:
             run.record(_phase_record(1, name, seconds, 0, None, reached=False, **rec))
@@ -454,7 +477,8 @@ def _phase1(run: _Run, scenario: Scenario, settings: Settings):
     (`way_in.reverse_entry`, a dock): first, if the goal lies behind the start
     (`way_in.goal_behind`), the hybrid A* with a quarter of its expansions (a vehicle that starts
     near its way in reaches the goal within them, without a cusp it does not need), then the way
-    in (`rtplan.way_in`), and the search with all its expansions only when neither gave a path.
+    in (`rtplan.way_in`, each of WAY_IN_VARIANTS in turn until one gives a path), and the search
+    with all its expansions only when neither gave a path.
     Fixed by the scenario and the work counts, never by the clock."""
     if way_in.applies(scenario) and way_in.reverse_entry(scenario):
         if way_in.goal_behind(scenario):
@@ -464,7 +488,7 @@ def _phase1(run: _Run, scenario: Scenario, settings: Settings):
                 run.via_exit = via_exit
                 run.check_budget("phase 1")
                 return path
-        path = next(_ways_in(run, scenario, settings), None)
+        path = next((p for variant in WAY_IN_VARIANTS for p in _ways_in(run, scenario, settings, variant)), None)
         if path is not None:
             run.way_in_first = True
             run.check_budget("phase 1")

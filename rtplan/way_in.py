@@ -68,6 +68,9 @@ from .verify import body_rectangles
 WHERE = "phase 1 (way in)"
 
 
+MARGIN = 0.2          # the default margin of the ways out and the legs, the search's own [m]
+
+
 @dataclass(frozen=True)
 class WayInTuning:
     lead_shares: tuple = (0.1, 0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.6)    # straight out of the goal, of the straightened length
@@ -236,7 +239,7 @@ def goal_behind(scenario: Scenario) -> bool:
     return ahead <= -BEHIND_SHARE * (rear + front)
 
 
-def ways_in(scenario: Scenario, *, margin: float = 0.2, should_stop: ShouldStop | None = None,
+def ways_in(scenario: Scenario, *, margin: float = MARGIN, should_stop: ShouldStop | None = None,
             tuning: WayInTuning | None = None, **search_tuning) -> Iterator[tuple[Path | None, dict]]:
     """The paths of the module docstring, one per staging pose tried, in order: (path, record), or
     (None, record) when that staging pose leads nowhere; the record says what was done and why

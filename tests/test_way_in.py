@@ -200,3 +200,30 @@ def test_a_yard_too_short_to_straighten_in_gets_ways_out_that_end_less_straight(
     assert path.reached
     cusp = int(np.flatnonzero(np.diff(path.direction) != 0)[0]) + 1
     assert 0.05 <= np.max(np.abs(path.states[cusp, 4:])) <= max(w.looser_tols) + 0.05
+
+
+def test_after_the_default_ways_in_are_rejected_the_runner_asks_for_the_other_variants_in_turn(yard, monkeypatch):
+    """Every plan rejected: the runner hands Phases 2-6 the default's ways in, then those of each
+    other entry of WAY_IN_VARIANTS in order (other margins, then a looser staging goal), never
+    going back; it is stopped at the first path of the last variant.  (Fails if the runner
+    stops after the default's ways in, or asks for the variants out of order.)"""
+    sc = parse_scenario(yard.doc)
+    labels = [runner._ways_in_label(*v) for v in runner.WAY_IN_VARIANTS]
+    handed = []
+    real = runner._optimise_path
+
+    def reject(run, scenario, settings, path, skip_phases):
+        if scenario is not sc:                   # the warm-up's own plans
+            return real(run, scenario, settings, path, skip_phases)
+        name = [p["name"] for p in run.res.phases if p["phase"] == 1][-1]
+        k = max((i for i, lab in enumerate(labels) if name.startswith(f"path (way in{lab}, staging pose ")), default=None)
+        assert k is not None, name
+        handed.append(k)
+        raise runner._Stop("failed", "stopped by the test" if k == len(labels) - 1 else "rejected by the test",
+                           rejected=k < len(labels) - 1)
+    monkeypatch.setattr(runner, "_optimise_path", reject)
+    res = runner.plan(sc)
+    assert res.status == "failed"
+    assert handed[0] == 0 and handed[-1] == len(labels) - 1
+    # in order, never back (on this yard the 0.1 m ways in repeat paths already tried: skipped)
+    assert handed == sorted(handed) and len(set(handed)) >= 3, handed
