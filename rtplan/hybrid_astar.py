@@ -81,7 +81,7 @@ from scipy.sparse.csgraph import dijkstra
 from . import dubins, reeds_shepp
 from . import kernels as K
 from .kernels.search import vehicle_clearance
-from .path import (NoPath, Path, Clearance, bounds_of, grid_graph, grid_points, margins_to_try, r0_target,
+from .path import (NoPath, Path, Clearance, bounds_of, continued, grid_graph, grid_points, margins_to_try, r0_target,
                    sure_clearance)
 from .scenario import Scenario, pack_obstacles
 from .settings import Settings
@@ -974,7 +974,7 @@ class _Search:
             sdir = np.concatenate([np.full(n, 1.0 if ln > 0 else -1.0) for ln, n in zip(lens, n_o)])
             runs = runs_of(lens)
             if ex is not None:
-                buf, sdir = np.vstack([buf, ex.states]), np.concatenate([sdir, ex.sdir])
+                buf, sdir = np.vstack([buf, continued(ex.states, buf[-1, 3])]), np.concatenate([sdir, ex.sdir])
                 runs = runs_of([sg * ln for sg, ln in runs + ex.runs])
             if not self.in_goal(buf[-1]):
                 continue

@@ -80,6 +80,18 @@ class Path:
         return np.column_stack([np.interp(q, s, self.points[:, 0]), np.interp(q, s, self.points[:, 1])])
 
 
+def continued(S: np.ndarray, heading: float) -> np.ndarray:
+    """States S (rows [x, y, steer, heading, ...]) with their headings moved by the whole turns
+    (2 pi k) that bring the first one nearest `heading`, so that a path joined from pieces found
+    from different ends has one continuous heading.  Phases 2-6 read a path's states as one
+    motion: a jump of 2 pi where a way out of the goal (its heading continuous from the goal's)
+    meets a leg from the start made their guess and their goal heading a full turn apart
+    (trailer-docks yards 15, 23, 29 and 99 stalled on every attempt from such ways in)."""
+    out = np.array(S, float)
+    out[:, 3] += 2 * math.pi * round((heading - float(out[0, 3])) / (2 * math.pi))
+    return out
+
+
 def margins_to_try(margin: float, smallest: float = MIN_MARGIN) -> list[float]:
     """The margins of the ladder, largest first: margin, its half, its quarter, then `smallest`."""
     out = [m for m in (margin, 0.5 * margin, 0.25 * margin) if m > smallest + 1e-9]

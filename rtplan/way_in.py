@@ -60,7 +60,7 @@ from . import dubins, reeds_shepp
 from . import kernels as K
 from .hybrid_astar import (DistanceMap, Tuning, distance_map, expansion_aims, point_speed, resolve_tuning, search,
                            trailer_radius, world_of)
-from .path import NoPath, Path, margins_to_try, r0_target, sure_clearance
+from .path import NoPath, Path, continued, margins_to_try, r0_target, sure_clearance
 from .scenario import Goal, Scenario
 from .stopping import ShouldStop, check
 from .verify import body_rectangles
@@ -322,7 +322,8 @@ def ways_in(scenario: Scenario, *, margin: float = MARGIN, should_stop: ShouldSt
                                               f"expansions"}
                 continue
             staging[k] = None
-            S = np.vstack([leg.states, _reversed(ex.states)])
+            # one continuous heading: the leg's runs on from the start's, the way out's from the goal's
+            S = np.vstack([leg.states, continued(_reversed(ex.states), leg.states[-1, 3])])
             direction = np.concatenate([leg.directions(1.0), np.full(len(ex.states) - 1, -1.0)])
             P = np.ascontiguousarray(S[:, :2])
             length = float(np.sum(np.hypot(*np.diff(P, axis=0).T)))

@@ -1,4 +1,5 @@
 """Phase 1: the grid path is collision-free at its clearance and fails cleanly when blocked."""
+import math
 import tomllib
 
 import numpy as np
@@ -137,3 +138,18 @@ def test_the_proof_of_no_plan_is_sound_against_shapely(gap, at):
         assert proved
     if gap > 2 * r + 0.05:
         assert not proved
+
+
+@given(st.floats(-10.0, 10.0), st.floats(-3.1, 3.1), st.integers(-3, 3))
+@settings(max_examples=50, deadline=None)
+def test_continued_moves_headings_by_whole_turns_to_the_nearest(heading, offset, turns):
+    """`path.continued`: every row moved by the same 2 pi k, the first heading within pi of the
+    given one, and nothing else changed."""
+    from rtplan.path import continued
+    S = np.array([[1.0, 2.0, 0.1, heading + offset + 2 * math.pi * turns, 0.2],
+                  [1.5, 2.1, 0.0, heading + offset + 2 * math.pi * turns + 0.05, 0.1]])
+    out = continued(S, heading)
+    shift = out[:, 3] - S[:, 3]
+    assert np.allclose(shift, shift[0]) and abs(shift[0] / (2 * math.pi) - round(shift[0] / (2 * math.pi))) < 1e-9
+    assert abs(out[0, 3] - heading) <= math.pi + 1e-9
+    assert np.array_equal(np.delete(out, 3, axis=1), np.delete(S, 3, axis=1))

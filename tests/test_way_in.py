@@ -227,3 +227,19 @@ def test_after_the_default_ways_in_are_rejected_the_runner_asks_for_the_other_va
     assert handed[0] == 0 and handed[-1] == len(labels) - 1
     # in order, never back (on this yard the 0.1 m ways in repeat paths already tried: skipped)
     assert handed == sorted(handed) and len(set(handed)) >= 3, handed
+
+
+def test_a_way_in_has_one_continuous_heading_where_its_way_out_meets_its_leg():
+    """Trailer-docks yard 15 (a semi): the leg's heading runs on from the start's, the way out's
+    from the goal's, a whole turn apart; joined, no step between samples 0.05 m apart turns the
+    vehicle by more than a few degrees, and the path ends at the goal's heading up to whole
+    turns.  (Before, a step of 2 pi there made Phases 2-6 stall or loop round on every attempt.)"""
+    from rtplan.scenarios import families as F
+    doc, meta = F.yard("trailer-docks", F.seed_of(0, 15), F.trailers_of("trailer-docks", 15))
+    sc = parse_scenario(doc)
+    path = next(p for p, _ in way_in.ways_in(sc) if p is not None)
+    steps = np.abs(np.diff(path.states[:, 3]))
+    assert steps.max() < 0.3, steps.max()
+    assert abs(math.remainder(path.states[-1, 3] - sc.goal.heading, 2 * math.pi)) < sc.goal.heading_tolerance
+    res = runner.plan_from_path(sc, path, "way in")
+    assert res.status == "ok", res.message
