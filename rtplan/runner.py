@@ -25,7 +25,7 @@ import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 import shapely
@@ -394,32 +394,42 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
         yield found
 
 
-# The ways in the runner asks for, in turn, as (margin [m], staging goal's slack [m]): the default,
-# then other margins (other ways out and other legs; trailer-docks yards 0 and 97: every plan from
-# the default's ways in touched an obstacle, the first at 0.35 m and at 0.1 m passed), then a
-# staging goal 0.5 m round the footprint instead of 0.15 m, a gap Phases 2-6 close (yards 49, 79
-# and 96: no staging pose reached at 0.15 m, a plan at 0.5 m).
-WAY_IN_VARIANTS = ((way_in.MARGIN, way_in.WayInTuning.slack), (0.35, way_in.WayInTuning.slack),
-                   (0.1, way_in.WayInTuning.slack), (way_in.MARGIN, 0.5))
+class WayInVariant(NamedTuple):
+    """One way of asking `way_in.ways_in`: the margin [m], the staging goal's slack round the
+    footprint [m] and the ways out's articulation share of its bound (WayInTuning's)."""
+
+    margin: float = way_in.MARGIN
+    slack: float = way_in.WayInTuning.slack
+    art_fraction: float = way_in.WayInTuning.art_fraction
+
+    def label(self) -> str:
+        """How its ways in are named in the phase records: "" for the default."""
+        d = WayInVariant()
+        return ("" if self.margin == d.margin else f" from a margin of {self.margin:g} m") + \
+            ("" if self.slack == d.slack else f" to a staging goal {self.slack:g} m round") + \
+            ("" if self.art_fraction == d.art_fraction else f" with articulations to {self.art_fraction:g} of the bound")
 
 
-def _ways_in_label(margin: float, slack: float) -> str:
-    """How a variant's ways in are named in the phase records: "" for the default."""
-    at = "" if margin == way_in.MARGIN else f" from a margin of {margin:g} m"
-    return at + ("" if slack == way_in.WayInTuning.slack else f" to a staging goal {slack:g} m round")
+# The ways in the runner asks for, in turn (measured on the trailer-docks yards at 60f8f84, whose
+# five failures had no way in): the default; a staging goal 0.5 m round the footprint instead of
+# 0.15 m, a gap Phases 2-6 close (yards 49, 79 and 96 reach a staging pose only so); ways out
+# whose articulations reach 0.9 of the bound instead of 0.75 (yards 17, 69 and 84: a turn out of
+# the dock as tight as the yard's own witness made); then other margins, other ways out and legs.
+WAY_IN_VARIANTS = (WayInVariant(), WayInVariant(slack=0.5), WayInVariant(art_fraction=0.9),
+                   WayInVariant(margin=0.35), WayInVariant(margin=0.1))
 
 
-def _ways_in(run: _Run, scenario: Scenario, settings: Settings, variant: tuple[float, float] = WAY_IN_VARIANTS[0]):
-    """The paths of `way_in.ways_in` at one of WAY_IN_VARIANTS not yet handed out, each staging
+def _ways_in(run: _Run, scenario: Scenario, settings: Settings, variant: WayInVariant = WAY_IN_VARIANTS[0]):
+    """The paths of `way_in.ways_in` for one of WAY_IN_VARIANTS not yet handed out, each staging
     pose recorded as a Phase 1 (with its reason when it leads nowhere); one iterator per variant
     and run, so Phase 1 and `_more_paths` share it.  Each staging search has a tenth of the
     planner's search expansions."""
-    margin, slack = variant
     if variant not in run.ways_in:
         run.ways_in[variant] = way_in.ways_in(
-            scenario, margin=margin, should_stop=run.should_stop,
-            tuning=way_in.WayInTuning(leg_expansions=max(100, settings.search_expansions // 10), slack=slack))
-    at = _ways_in_label(margin, slack)
+            scenario, margin=variant.margin, should_stop=run.should_stop,
+            tuning=way_in.WayInTuning(leg_expansions=max(100, settings.search_expansions // 10),
+                                      slack=variant.slack, art_fraction=variant.art_fraction))
+    at = variant.label()
     t0 = time.perf_counter()
     for found, rec in run.ways_in[variant]:
         name = f"path (way in{at}, staging pose {rec['staging']})"

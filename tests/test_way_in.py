@@ -203,14 +203,16 @@ def test_a_yard_too_short_to_straighten_in_gets_ways_out_that_end_less_straight(
 
 
 def test_after_the_default_ways_in_are_rejected_the_runner_asks_for_the_other_variants_in_turn(yard, monkeypatch):
-    """Every plan rejected: the runner hands Phases 2-6 the default's ways in, then those of each
-    other entry of WAY_IN_VARIANTS in order (other margins, then a looser staging goal), never
-    going back; it is stopped at the first path of the last variant.  (Fails if the runner
-    stops after the default's ways in, or asks for the variants out of order.)"""
+    """Every plan rejected: the runner hands Phases 2-6 the default's ways in, then those of the
+    next entries of WAY_IN_VARIANTS in order (a looser staging goal, then the others), never
+    going back; the test stops it at the first path of any variant after the second (on this
+    yard the third's paths repeat ones tried: skipped).  (Fails if the runner stops after the
+    default's ways in, or asks out of order.)"""
     sc = parse_scenario(yard.doc)
-    labels = [runner._ways_in_label(*v) for v in runner.WAY_IN_VARIANTS]
+    labels = [v.label() for v in runner.WAY_IN_VARIANTS]
     handed = []
     real = runner._optimise_path
+    last = 2
 
     def reject(run, scenario, settings, path, skip_phases):
         if scenario is not sc:                   # the warm-up's own plans
@@ -219,14 +221,12 @@ def test_after_the_default_ways_in_are_rejected_the_runner_asks_for_the_other_va
         k = max((i for i, lab in enumerate(labels) if name.startswith(f"path (way in{lab}, staging pose ")), default=None)
         assert k is not None, name
         handed.append(k)
-        raise runner._Stop("failed", "stopped by the test" if k == len(labels) - 1 else "rejected by the test",
-                           rejected=k < len(labels) - 1)
+        raise runner._Stop("failed", "stopped by the test" if k >= last else "rejected by the test", rejected=k < last)
     monkeypatch.setattr(runner, "_optimise_path", reject)
     res = runner.plan(sc)
     assert res.status == "failed"
-    assert handed[0] == 0 and handed[-1] == len(labels) - 1
-    # in order, never back (on this yard the 0.1 m ways in repeat paths already tried: skipped)
-    assert handed == sorted(handed) and len(set(handed)) >= 3, handed
+    assert handed[0] == 0 and handed[-1] >= last
+    assert handed == sorted(handed) and {0, 1} <= set(handed), handed
 
 
 def test_a_way_in_has_one_continuous_heading_where_its_way_out_meets_its_leg():
