@@ -89,6 +89,7 @@ from .stopping import ShouldStop, check
 
 WHERE = "phase 1 (hybrid A*)"
 STOP_EVERY = 64            # expansions between should_stop() calls (and clock reads)
+MARGIN = 0.2              # the default clearance margin of the search [m]
 
 
 @dataclass(frozen=True)
@@ -153,7 +154,7 @@ class Stats:
     via_exit: bool = False         # the returned path ends by one of them
 
 
-def hybrid_astar(scenario: Scenario, *, margin: float = 0.2, budget_s: float | None = None,
+def hybrid_astar(scenario: Scenario, *, margin: float = MARGIN, budget_s: float | None = None,
                  should_stop: ShouldStop | None = None, **tuning) -> Path:
     """Phase 1 for motion with cusps: a path of whole-vehicle states from the start into the
     goal area (see the module docstring).  `tuning` takes the fields of `Tuning`.
@@ -777,7 +778,7 @@ def _exit_of(i, states, parent, gcost, dirs, samples) -> _Exit:
     return _Exit(R[0].copy(), R[1:], sdir, float(gcost[chain[-1]]), float(sdir[0]), runs_of(sdir * ds))
 
 
-def search(scenario: Scenario, *, margin: float = 0.2, budget_s: float | None = None,
+def search(scenario: Scenario, *, margin: float = MARGIN, budget_s: float | None = None,
            should_stop: ShouldStop | None = None, **tuning) -> tuple[Path, Stats]:
     """`hybrid_astar`, also returning what the search did (`Stats`).
 

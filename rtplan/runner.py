@@ -33,7 +33,7 @@ import shapely
 from . import phases as P
 from . import reshoot
 from . import way_in
-from .hybrid_astar import search
+from .hybrid_astar import MARGIN, search
 from .path import NoPath, Path as Phase1Path, r0_cannot_reach_goal, shortest_path
 from .scenario import Scenario
 from .settings import Settings
@@ -356,6 +356,9 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
 
     A path that does not reach the goal, or repeats one tried, is skipped."""
     tried = [path.points]
+
+    def new(found) -> bool:
+        return not any(np.array_equal(p, found.points) for p in tried)
     searched = path.states is not None and not run.way_in_first     # the first path was the search's
     reached = searched and path.reached
     ways_in = [("ways in", variant) for variant in WAY_IN_VARIANTS]
@@ -370,9 +373,7 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
     steps += [(f"from a margin of {m:g} m, after that plan failed", {"margin": m}) for m in ALT_MARGINS]
     for step in steps:
         if step[0] == "ways in":
-            for found in _ways_in(run, scenario, settings, step[1]):
-                if any(np.array_equal(p, found.points) for p in tried):
-                    continue
+            for found in filter(new, _ways_in(run, scenario, settings, step[1])):
                 tried.append(found.points)
                 yield found
             continue
@@ -388,7 +389,7 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
         run.record(_path_record(f"path (hybrid A*, {why})", time.perf_counter() - t0, found, False))
         if not tuning:                        # the search after the grid path: does it reach at all?
             reached = found.reached
-        if not found.reached or any(np.array_equal(p, found.points) for p in tried):
+        if not found.reached or not new(found):
             continue
         tried.append(found.points)
         yield found
@@ -398,7 +399,7 @@ class WayInVariant(NamedTuple):
     """One way of asking `way_in.ways_in`: the margin [m], the staging goal's slack round the
     footprint [m] and the ways out's articulation share of its bound (WayInTuning's)."""
 
-    margin: float = way_in.MARGIN
+    margin: float = MARGIN
     slack: float = way_in.WayInTuning.slack
     art_fraction: float = way_in.WayInTuning.art_fraction
 

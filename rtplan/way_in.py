@@ -42,7 +42,9 @@ goal, played backwards, is a reverse into it: the servo aside, time-reversible (
    per articulation, a gap Phases 2-6 close.  (Following the way out's last-axle trace with the
    search's reversing law, `kernels.track_reverse`, instead left the trace by 0.7-0.9 m from the
    staging pose itself: its feed-forward is the steady turn, and a way out is a transient.)
-4. The path: both legs joined, one cusp more (`rtplan.path.Path`, states and directions).
+4. The path: both legs joined, one cusp more (`rtplan.path.Path`, states and directions), with
+   one continuous heading (`path.continued`: the way out's runs on from the goal's).  The
+   margin is the search's own by default (`hybrid_astar.MARGIN`).
 
 Bounded by work: the ways out are a fixed family, each leg has its expansions; `should_stop`
 only cuts it short.  `runner._phase1` asks for it where `reverse_entry` holds; the runner's
@@ -58,17 +60,14 @@ import numpy as np
 
 from . import dubins, reeds_shepp
 from . import kernels as K
-from .hybrid_astar import (DistanceMap, Tuning, distance_map, expansion_aims, point_speed, resolve_tuning, search,
-                           trailer_radius, world_of)
+from .hybrid_astar import (MARGIN, DistanceMap, Tuning, distance_map, expansion_aims, point_speed, resolve_tuning,
+                           search, trailer_radius, world_of)
 from .path import NoPath, Path, continued, margins_to_try, r0_target, sure_clearance
 from .scenario import Goal, Scenario
 from .stopping import ShouldStop, check
 from .verify import body_rectangles
 
 WHERE = "phase 1 (way in)"
-
-
-MARGIN = 0.2          # the default margin of the ways out and the legs, the search's own [m]
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,8 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-from dataclasses import replace
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -64,8 +64,9 @@ def test_the_goal_lies_behind_the_start_only_where_the_vehicle_could_reverse_str
     e = np.array([math.cos(sc.start[3]), math.sin(sc.start[3])])
     assert not way_in.goal_behind(sc)
     for by, want in ((1.0, True), (-1.0, False), (0.3, False)):
-        x, y = (np.array([sc.start[0], sc.start[1]]) + by * (rear + front) * e).tolist()
-        assert way_in.goal_behind(replace(sc, start=np.array([x, y, *sc.start[2:]]))) is want
+        moved = sc.start.copy()
+        moved[:2] += by * (rear + front) * e
+        assert way_in.goal_behind(replace(sc, start=moved)) is want
 
 
 def test_every_way_out_is_free_of_every_obstacle_by_shapely(yard):
