@@ -29,7 +29,7 @@ from rtplan.scenarios.reverse import KINDS, reverse_scenario, reverse_scenarios,
 
 # (seed, trailers, kind): every kind, trailer count and vehicle (asserted below), one with two cusps
 CASES = [(0, 0, "dock"), (4, 0, "dock"), (0, 0, "parallel"), (4, 0, "parallel"),
-         (0, 1, "dock"), (1, 1, "dock"), (4, 1, "dock"), (5, 1, "dock"), (0, 2, "dock"), (4, 2, "dock")]
+         (0, 1, "dock"), (1, 1, "dock"), (4, 1, "dock"), (5, 1, "dock"), (0, 2, "dock"), (4, 2, "dock"), (1, 3, "dock")]
 KEYS = {"": {"schema", "name", "motion", "vehicle", "start", "goal", "workspace", "obstacles"},
         "vehicle": {"steer_time_constant", "max_steer", "max_speed", "max_articulation", "truck", "trailers"},
         "truck": {"wheelbase", "hitch_offset", "front_overhang", "rear_overhang", "width"},
@@ -161,7 +161,10 @@ def test_the_witness_has_a_cusp_and_reverses_into_the_goal(seed, n, kind):
     assert all(goal.buffer(-0.1).contains(b) for b in _bodies(y.doc, X[-1]))   # everything in it, 0.1 m to spare
     if kind == "dock":                        # the last leg is the reverse one, turning into the dock
         assert len(cusps) == 1 and U[-2, 0] < 0
-        assert abs(math.remainder(X[-1, 3] - X[cusps[0], 3], 2 * math.pi)) > 0.9
+        # a dock square to the aisle, or with 3 trailers a sawtooth dock (reverse.WAY_OUT): the
+        # reverse turns by the way out's turn, less the final heading's spare
+        least = reverse.WAY_OUT[n].turn[0] - reverse.HEADING_SPARE if n >= 2 else 0.9
+        assert abs(math.remainder(X[-1, 3] - X[cusps[0], 3], 2 * math.pi)) > least
     else:                                     # backwards along the kerb with an S: sideways by more than a width
         side = abs(float((X[-1, :2] - X[cusps[0], :2]) @ nrm))
         assert side > y.doc["vehicle"]["truck"]["width"] + 0.8
@@ -214,23 +217,23 @@ def test_the_witness_follows_the_model_of_formats_md():
             assert np.allclose(s, X[k + 1], atol=1e-7)
 
 
-def test_a_reverse_no_verifier_can_replay_is_redrawn():
-    """With 3 drawbar trailers the dock reverses of the first seeds amplify an articulation error
-    far beyond what a re-simulation survives, so their yards are marked infeasible with that
-    reason; and the reason is real: the shared verifier re-simulates the last draw's witness
-    into a jackknife (or a collision) and rejects it.  A 2-trailer witness that passes the check
-    is accepted (the parametrised verifier test above)."""
+def test_a_reverse_no_verifier_can_replay_is_redrawn(monkeypatch):
+    """With 3 drawbar trailers, a way out square to the aisle (the 2-trailer shape) makes a
+    reverse that amplifies an articulation error far beyond what a re-simulation survives, so
+    the draw is refused with that reason; and the reason is real: the shared verifier
+    re-simulates its witness into a jackknife (or a collision) and rejects it.  The sawtooth
+    docks that 3-trailer yards get instead pass the check, and the verifier accepts their
+    witnesses (the parametrised verifier test above, case (1, 3))."""
     require_verifier()
     spec = importlib.util.spec_from_file_location("shared_verify_plan", VERIFIER)
     vp = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(vp)
-    for seed in range(12):
-        y = _yard(seed, 3, "dock")
-        if any("amplifies" in p for p in y.problems):
-            break
-    else:
-        pytest.fail("no 3-trailer yard of seeds 0-11 was redrawn for its reverse's amplification")
-    assert not y.feasible and y.attempts == 20
+    monkeypatch.setitem(reverse.WAY_OUT, 3, reverse.WAY_OUT[3]._replace(turn=reverse.WAY_OUT[2].turn,
+                                                                         settle=reverse.WAY_OUT[2].settle))
+    monkeypatch.setattr(reverse, "ATTEMPTS", 1)
+    y = reverse_yard(0, 3, "dock")
+    assert not y.feasible and y.attempts == 1
+    assert any("amplifies" in p for p in y.problems), y.problems
     rep = vp.verify(json.loads(json.dumps(y.doc)), json.loads(json.dumps(witness_plan(y))), dt=0.05)
     assert not rep["executable"] and rep["max_node_drift_m"] < 0.3     # R0 replays, the trailers do not
     assert any("articulation" in p or "hits" in p or "overlap" in p or "goal" in p for p in rep["problems"])

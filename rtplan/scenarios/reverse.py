@@ -38,17 +38,21 @@ motion = "any").  Like the hard family (rtplan.scenarios.hard, whose helpers thi
    With 2 or 3 trailers (drawbar, `n_trailers` 2-3, docks only; `_draw_by_way_out`), the
    articulation law above does not stabilise the chain.  The reverse leg is then the LQ tracker
    of rtplan.tracker (`Reference.from_states`, `Tracker`) following a reference that is itself a
-   motion of the model: a way out of the dock driven forwards (`_way_out`: a straight of 0.3-0.7
-   straightened lengths, a quarter circle onto the aisle at 1.0-1.3 times the least radius with
-   steady articulations below 0.6 rad, a straight until every articulation is below 0.12 rad),
-   played backwards (`_played_backwards`; the kinematics are driftless, the servo is inverted)
-   and placed so that it ends where the forward leg, here without its swing and with an aisle
-   straight long enough to pass the dock, has stopped.  The reverse is integrated with 100 RK4
-   steps per node, and a witness whose reverse amplifies a 1e-6 rad articulation error more
-   than 1e5 times is redrawn (`_replay_problems`): every verifier re-simulates a plan from its
-   start, and such a reverse jackknifes in any re-simulation (measured: the shortest dock
-   reverses with 3 drawbar trailers of 2.2-4.5 m amplify it 5e6 times, and the shared verifier
-   rejects them).
+   motion of the model: a way out of the dock driven forwards (`_way_out`, shaped by `WAY_OUT`
+   for the trailer count).  With 2 trailers: a straight of 0.3-0.7 straightened lengths, a quarter
+   circle onto the aisle at 1.0-1.3 times the least radius with steady articulations below
+   0.6 rad, a straight until every articulation is below 0.12 rad.  With 3: the dock is a
+   sawtooth dock, its axis 0.42-0.55 rad off the aisle's direction, and the way out a straight
+   of 0.3-0.4 straightened lengths, a turn of that angle onto the aisle, a straight until every
+   articulation is below 0.06 rad.  The way out is played backwards (`_played_backwards`; the
+   kinematics are driftless, the servo is inverted) and placed so that it ends where the forward
+   leg, here without its swing and with an aisle straight long enough to pass the dock, has
+   stopped.  The reverse is integrated with 100 RK4 steps per node, and a witness whose reverse
+   amplifies a 1e-6 rad articulation error more than 1e5 times is redrawn (`_replay_problems`):
+   every verifier re-simulates a plan from its start, and such a reverse jackknifes in any
+   re-simulation.  Measured: the 3-trailer reverses into square docks amplify it 3e6-6e6 times
+   (2e7-2e8 with a 1e-10 rad kick), and the shared verifier rejects them; into the sawtooth
+   docks, 5e4-9e4 times, and it accepts them.
 5. Checks on the witness: steering, commands and speed within their bounds, articulation 0.05 rad
    inside its bound, no two bodies closer than 0.05 m at any node (a fifth-wheel trailer and its
    tractor excepted), speed 0 at the start, at every cusp and at the end, at least one cusp, the
@@ -64,11 +68,12 @@ motion = "any").  Like the hard family (rtplan.scenarios.hard, whose helpers thi
    c_narrow (0.4-0.7 m): no obstacle may touch it, nor the goal rectangle grown by 0.1 m.
 8. Obstacles, all convex, each pushed away from the corridor (the least offset that clears it) and
    dropped when that takes too far; the pieces of the structure may touch each other:
-     * "dock", in the goal's frame: a back wall (a building face along the row of docks) just
-       behind the goal, the dock's two side walls, each in 2-3 pieces (so the mouth may flare where
-       the swept path is wider), parked boxes in 0-2 neighbouring bays on each side, and the far
-       side of the aisle, a kerb in three pieces laid on the aisle's line (where the forward leg
-       drove along it) and pushed away from the docks until clear, so it always lies beyond the path;
+     * "dock", in the goal's frame: a back wall (a building face along the row of docks, or where
+       that would cross the swept path the dock's own end) just behind the goal, the dock's two
+       side walls, each in 2-3 pieces (so the mouth may flare where the swept path is wider),
+       parked boxes in 0-2 neighbouring bays on each side, and the far side of the aisle, a kerb
+       in three pieces laid on the aisle's line (where the forward leg drove along it) and pushed
+       away from the docks until clear, so it always lies beyond the path;
      * "parallel": a kerb strip along the slot's outer side, one or two parked boxes ahead of the
        slot and one or two behind it (pushed along the kerb, away from the slot), and the road's
        far kerb (laid on the road lane's line, pushed away from the slot);
@@ -96,7 +101,9 @@ import shapely.affinity
 
 from .. import kernels as K
 from ..scenario import Vehicle
-from ..tracker import Reference, Tracker
+from typing import NamedTuple
+
+from ..tracker import Reference, Tracker, Weights
 from .hard import (ART_SPARE, ATTEMPTS, DT_NODE, GOAL_SPARE, SELF_GAP, body_polygons, drawbar_vehicle, rect,
                    rk4_interval, scatter_clutter, self_clear, shift_to_origin, vehicle_model, witness_corridor,
                    witness_plan, workspace_around, yard_document)
@@ -411,10 +418,34 @@ def _reverse_reference(rng: np.random.Generator, p: Vehicle, kind: str, s: np.nd
 # ---------------------------------------------------------------------------------------------
 # 3-4 with 2-3 trailers: the way out of the dock, played backwards, followed by the LQ tracker
 
-EXIT_ART = 0.12         # the way out drives on until every articulation is below this [rad]
 REPLAY_KICK = 1e-6      # articulation error at the cusp ... [rad]
 REPLAY_TOL = 0.1        # ... may grow to at most this over the reverse [rad] (`_replay_problems`)
 EXIT_MAX_ART = 0.6      # the steady articulations of the way out's turn stay below this [rad]
+
+
+class WayOut(NamedTuple):
+    """How the witness's way out of the dock is drawn, by trailer count (`WAY_OUT`)."""
+
+    turn: tuple[float, float]      # the turn from the dock's axis onto the aisle [rad], drawn in this range
+    settle: tuple[float, float]    # the straight out of the dock, a share of the straightened length
+    exit_art: float                # then a straight until every articulation is below this [rad]
+    weights: Weights               # the witness's tracker along it, played backwards
+
+
+# With 2 trailers, a dock square to the aisle.  With 3, a reverse as long amplifies an
+# articulation error 2e7-2e8 times (a 1e-10 rad kick; the witness's 100 RK4 steps per node and
+# DOP853 at 1e-9 then part by whole radians), so the dock is a sawtooth dock, its axis 0.42-0.55
+# rad (24-32 deg) off the aisle's direction, and the way out is short: the reverse is 21-31 m and
+# amplifies an error 5e4-9e4 times.  Road trains with three drawbar trailers are not backed into
+# square docks, for the same reason.  The way out then ends straighter (0.06 rad against 0.12:
+# the tracker starts closer to its reference), and its tracker is softer (0.3 m, 0.3 rad; with
+# the default weights a 0.1 rad articulation left at the cusp drove the steering to full lock
+# while at rest, and the chain jackknifed within 5 s).
+WAY_OUT = {
+    2: WayOut((math.pi / 2, math.pi / 2), (0.3, 0.7), 0.12, Weights()),
+    3: WayOut((0.42, 0.55), (0.3, 0.4), 0.06,
+              Weights(lateral=1.0 / 0.3 ** 2, heading=1.0 / 0.3 ** 2, articulation=1.0 / 0.3 ** 2)),
+}
 
 
 def _steady_articulations(p: Vehicle, radius: float) -> np.ndarray | None:
@@ -445,21 +476,24 @@ def _exit_radius(p: Vehicle, rng: np.random.Generator) -> float:
     return float(r * rng.uniform(1.0, 1.3))
 
 
-def _way_out(rng: np.random.Generator, p: Vehicle, side: float, v: float, length: float) -> dict:
+def _way_out(rng: np.random.Generator, p: Vehicle, side: float, v: float, length: float, how: WayOut) -> dict:
     """A way out of the dock, driven forwards (stable: the trailers follow), in the frame where
     the aisle runs along +x and the dock lies on `side` of it: from the straightened vehicle at
-    the origin facing out of the dock (heading -side pi/2), a straight until the whole vehicle is
-    out (0.3-0.7 of its straightened length), a turn of a quarter circle onto the aisle
-    (`_exit_radius`), and a straight until every articulation is below EXIT_ART (found by a
-    first drive; at most 1.5 straightened lengths), then to rest.  The witness dict of `_drive`.
-    Short, because a reverse with 2-3 trailers is only as long as its re-simulation from the
-    start stays faithful (`_replay_problems`)."""
-    s0 = np.array([0.0, 0.0, 0.0, -side * math.pi / 2] + [0.0] * len(p.d))
-    settle = length * float(rng.uniform(0.3, 0.7))
+    the origin facing out of the dock (heading -side turn, with the turn drawn from `how.turn`:
+    pi/2 for a dock square to the aisle), a straight until the whole vehicle is out (`how.settle`
+    of its straightened length), a turn onto the aisle (`_exit_radius`), and a straight until
+    every articulation is below `how.exit_art` (found by a first drive; at most 1.5 straightened
+    lengths), then to rest.  The witness dict of `_drive`.  Short, because a reverse with 2-3
+    trailers is only as long as its re-simulation from the start stays faithful
+    (`_replay_problems`)."""
+    lo, hi = how.turn
+    turn = lo if lo == hi else float(rng.uniform(lo, hi))
+    s0 = np.array([0.0, 0.0, 0.0, -side * turn] + [0.0] * len(p.d))
+    settle = length * float(rng.uniform(*how.settle))
     radius = _exit_radius(p, rng)
     ramp, s_ramp = float(rng.uniform(1.2, 2.0)), float(rng.uniform(1.0, 2.0))
     delta = math.copysign(math.atan(p.d0 / radius), side)
-    hold = max(0.0, (math.pi / 2) * p.d0 / (v * abs(math.tan(delta))) - s_ramp)
+    hold = max(0.0, turn * p.d0 / (v * abs(math.tan(delta))) - s_ramp)
     t_turn = ramp / 2 + settle / v
     t_out = t_turn + 2 * s_ramp + hold                       # the turn ends
     steer = [(0.0, 0.0), (t_turn, 0.0), (t_turn + s_ramp, delta), (t_turn + s_ramp + hold, delta),
@@ -473,7 +507,7 @@ def _way_out(rng: np.random.Generator, p: Vehicle, side: float, v: float, length
 
     first = drive(1.5 * length)
     after = first["t"] >= t_out
-    straight = after & (np.max(np.abs(first["X"][:, 4:]), axis=1) < EXIT_ART)
+    straight = after & (np.max(np.abs(first["X"][:, 4:]), axis=1) < how.exit_art)
     k = int(np.argmax(straight)) if straight.any() else len(first["t"]) - 1
     return drive(max(v * (first["t"][k] - t_out), 0.25 * length) + float(rng.uniform(0.3, 1.0)))
 
@@ -546,7 +580,8 @@ def _draw_by_way_out(rng: np.random.Generator, n: int, kind: str):
     v = drawbar_vehicle(rng, n)
     p, length, s0, side = _rig_and_start(rng, v, n)
     v_r = float(rng.uniform(0.5, 1.0))
-    way = _way_out(rng, p, side, v_r, length)
+    how = WAY_OUT[n]
+    way = _way_out(rng, p, side, v_r, length, how)
     along = float(way["X"][-1, 0])                           # the way out's reach along the aisle
     fwd, t_aisle = _forward_leg(rng, p, kind, length, side, aisle_m=along + length + float(rng.uniform(2.0, 6.0)))
     w = _start_witness(s0)
@@ -555,7 +590,7 @@ def _draw_by_way_out(rng: np.random.Generator, n: int, kind: str):
     cusp = w["X"][-1]
     aisle = float(cusp[3])
     placed = _placed(way, cusp)
-    ref = Reference.from_states(p, *_played_backwards(p, placed, float(rng.uniform(0.6, 1.5))))
+    ref = Reference.from_states(p, *_played_backwards(p, placed, float(rng.uniform(0.6, 1.5))), weights=how.weights)
     _follow(p, w, Tracker.for_vehicle(ref, p, blend=1.0), ref.duration + 20.0)
     axis = float(placed["X"][0, 3])                          # the goal's heading: the way out's start
     wit, goal, gpoly, problems = _witness_and_goal(rng, p, v, w, aisle_node, kind, axis, _replay_problems)
@@ -633,8 +668,10 @@ def _dock_obstacles(rng, goal: dict, aisle_dir: np.ndarray, aisle_point: np.ndar
     nb = [int(rng.integers(0, 3)), int(rng.integers(0, 3))]
     span = goal["width"] + 2 * pitch * max(nb) + 4.0
     depth = goal["length"]
-    back = rect(g - e * (hl + 0.15 + 0.6), n, span, 1.2)
-    out.append((back, (-e,), 3.0))
+    # the building face along the row of docks, or where that would cross the swept path (a
+    # sawtooth dock, reverse.WAY_OUT: the aisle passes close behind the row), the dock's own end
+    back = [rect(g - e * (hl + 0.15 + 0.6), n, w, 1.2) for w in (span, goal["width"] + 2 * t_wall + 0.3)]
+    out.append((tuple(back), (-e,), 3.0))
     pieces = int(rng.integers(2, 4))
     run = depth - float(rng.uniform(0.0, 1.0))
     for sgn in (1, -1):
@@ -703,13 +740,14 @@ def _push_first_clear(poly: shapely.Polygon, direction, keep: shapely.Geometry, 
 
 def _place(candidates: list, keep: shapely.Geometry) -> list:
     """Each candidate pushed along the first of its directions that clears `keep` within its
-    limit (`_push_first_clear`); dropped if none does.  Pieces of the structure may touch each
-    other (a dock's walls join)."""
+    limit (`_push_first_clear`); dropped if none does.  A candidate may be a tuple of polygons,
+    alternatives in turn (the first that can be placed is).  Pieces of the structure may touch
+    each other (a dock's walls join)."""
     shapely.prepare(keep)
     placed = []
-    for poly, directions, limit in candidates:
-        for direction in directions:
-            q = _push_first_clear(poly, direction, keep, limit)
+    for polys, directions, limit in candidates:
+        for poly in polys if isinstance(polys, tuple) else (polys,):
+            q = next((q for d in directions if (q := _push_first_clear(poly, d, keep, limit)) is not None), None)
             if q is not None:
                 placed.append(q)
                 break
