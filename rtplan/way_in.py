@@ -74,7 +74,7 @@ WHERE = "phase 1 (way in)"
 class WayInTuning:
     lead_shares: tuple = (0.1, 0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.6)    # straight out of the goal, of the straightened length
     steer_shares: tuple = (0.95, 0.8, 0.65, 0.5, 0.35)      # the arc's steering, of the search's tightest
-    turns: tuple = (math.pi / 3, math.pi / 2, 2 * math.pi / 3)   # the arc's angle [rad]
+    turns: tuple = (math.pi / 6, math.pi / 4, math.pi / 3, math.pi / 2, 2 * math.pi / 3)   # the arc's angle [rad]
     art_fraction: float = 0.75                    # of vehicle.max_articulation, along a way out
     art_tol: float = 0.05                         # straightened: every articulation below [rad]
     looser_tols: tuple = (0.1, 0.15)              # ... or below these, while fewer than min_exits are found
