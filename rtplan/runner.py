@@ -397,38 +397,43 @@ def _more_paths(run: _Run, scenario: Scenario, settings: Settings, path):
 
 class WayInVariant(NamedTuple):
     """One way of asking `way_in.ways_in`: the margin [m], the staging goal's slack round the
-    footprint [m] and the ways out's articulation share of its bound (WayInTuning's)."""
+    footprint [m], the ways out's articulation share of its bound (WayInTuning's) and the leg
+    searches' expansions, as a multiple of the default's."""
 
     margin: float = MARGIN
     slack: float = way_in.WayInTuning.slack
     art_fraction: float = way_in.WayInTuning.art_fraction
+    legs: float = 1.0
 
     def label(self) -> str:
         """How its ways in are named in the phase records: "" for the default."""
         d = WayInVariant()
         return ("" if self.margin == d.margin else f" from a margin of {self.margin:g} m") + \
             ("" if self.slack == d.slack else f" to a staging goal {self.slack:g} m round") + \
-            ("" if self.art_fraction == d.art_fraction else f" with articulations to {self.art_fraction:g} of the bound")
+            ("" if self.art_fraction == d.art_fraction else f" with articulations to {self.art_fraction:g} of the bound") + \
+            ("" if self.legs == d.legs else f" with {self.legs:g} times the leg's expansions")
 
 
 # The ways in the runner asks for, in turn (measured on the trailer-docks yards at 60f8f84, whose
 # five failures had no way in): the default; a staging goal 0.5 m round the footprint instead of
 # 0.15 m, a gap Phases 2-6 close (yards 49, 79 and 96 reach a staging pose only so); ways out
 # whose articulations reach 0.9 of the bound instead of 0.75 (yards 17, 69 and 84: a turn out of
-# the dock as tight as the yard's own witness made); then other margins, other ways out and legs.
+# the dock as tight as the yard's own witness made); then other margins, other ways out and legs;
+# last, legs with four times the expansions (three drawbar trailers down a long aisle: yard 34's
+# leg reached its staging pose in 5560).
 WAY_IN_VARIANTS = (WayInVariant(), WayInVariant(slack=0.5), WayInVariant(art_fraction=0.9),
-                   WayInVariant(margin=0.35), WayInVariant(margin=0.1))
+                   WayInVariant(margin=0.35), WayInVariant(margin=0.1), WayInVariant(legs=4.0))
 
 
 def _ways_in(run: _Run, scenario: Scenario, settings: Settings, variant: WayInVariant = WAY_IN_VARIANTS[0]):
     """The paths of `way_in.ways_in` for one of WAY_IN_VARIANTS not yet handed out, each staging
     pose recorded as a Phase 1 (with its reason when it leads nowhere); one iterator per variant
     and run, so Phase 1 and `_more_paths` share it.  Each staging search has a tenth of the
-    planner's search expansions."""
+    planner's search expansions, times the variant's `legs`."""
     if variant not in run.ways_in:
         run.ways_in[variant] = way_in.ways_in(
             scenario, margin=variant.margin, should_stop=run.should_stop,
-            tuning=way_in.WayInTuning(leg_expansions=max(100, settings.search_expansions // 10),
+            tuning=way_in.WayInTuning(leg_expansions=max(100, round(variant.legs * settings.search_expansions / 10)),
                                       slack=variant.slack, art_fraction=variant.art_fraction))
     at = variant.label()
     t0 = time.perf_counter()

@@ -75,6 +75,7 @@ class WayInTuning:
     lead_shares: tuple = (0.1, 0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.6)    # straight out of the goal, of the straightened length
     steer_shares: tuple = (0.95, 0.8, 0.65, 0.5, 0.35)      # the arc's steering, of the search's tightest
     turns: tuple = (math.pi / 6, math.pi / 4, math.pi / 3, math.pi / 2, 2 * math.pi / 3)   # the arc's angle [rad]
+    shallow_turn: float = 1.0                     # ways out that turn less come after the others
     art_fraction: float = 0.75                    # of vehicle.max_articulation, along a way out
     art_tol: float = 0.05                         # straightened: every articulation below [rad]
     looser_tols: tuple = (0.1, 0.15)              # ... or below these, while fewer than min_exits are found
@@ -100,6 +101,7 @@ class WayOut:
     states: np.ndarray
     length: float
     art_tol: float = 0.05          # the articulations at its end are below this [rad]
+    turn: float = math.pi / 2      # its arc's angle [rad]
 
 
 def _straightened(scenario: Scenario, x: float, y: float, heading: float) -> np.ndarray:
@@ -169,7 +171,7 @@ def ways_out(scenario: Scenario, margin: float, t: Tuning, w: WayInTuning,
                                 S = S + [more]
                             states = np.vstack(S)
                             ds = np.hypot(*np.diff(states[:, :2], axis=0).T)
-                            found.append(WayOut(states, float(ds.sum())))
+                            found.append(WayOut(states, float(ds.sum()), turn=turn))
         if found:
             break
     found.sort(key=lambda e: e.length)
@@ -291,7 +293,8 @@ def ways_in(scenario: Scenario, *, margin: float = MARGIN, should_stop: ShouldSt
         return t.reverse_factor * e.length + best
 
     staging: list[WayOut] = []
-    for ex in sorted(exits, key=lambda e: (not _arrives_along(arrival, e.states[-1]), e.art_tol, rough_cost(e))):
+    for ex in sorted(exits, key=lambda e: (not _arrives_along(arrival, e.states[-1]), e.art_tol,
+                                           e.turn < w.shallow_turn, rough_cost(e))):
         end = ex.states[-1]
         if any(math.hypot(*(end[:2] - q.states[-1][:2])) < w.distinct_m
                and abs(math.remainder(end[3] - q.states[-1][3], 2 * math.pi)) < w.distinct_rad for q in staging):
