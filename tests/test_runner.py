@@ -133,9 +133,11 @@ def test_a_rejected_minimum_time_plan_is_planned_again_under_the_paper_objective
 
 
 def test_unconverged_last_phase_is_named(paper_like, monkeypatch):
+    """One path only (the candidates after it are the tests above'): the failure names Phase 6."""
     from rtplan.settings import SolverSettings
     from rtplan.verify import Verdict
     monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
+    monkeypatch.setattr(runner, "_more_paths", lambda *a, **k: iter(()))
     res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14,), objective="paper",
                                            solver=SolverSettings(max_major_iter=1, max_minor_iter=1, delta=1e-5,
                                                                  tolerance=1e-12)))

@@ -42,7 +42,7 @@ def warmed():
     return before
 
 
-@pytest.mark.parametrize("name", ["paper_reverse_bay.toml", "semi_trailer_dock.toml", "car_parallel_park.toml",
+@pytest.mark.parametrize("name", ["paper_reverse_bay.toml", "semi_trailer_alley_dock.toml", "car_parallel_park.toml",
                                   "three_point_turn.toml", "paper_like.toml"])
 def test_after_the_warm_up_a_request_compiles_nothing_new(warmed, name):
     runner.plan(_small(name, search_expansions=3000))

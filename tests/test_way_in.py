@@ -244,3 +244,28 @@ def test_a_way_in_has_one_continuous_heading_where_its_way_out_meets_its_leg():
     assert abs(math.remainder(path.states[-1, 3] - sc.goal.heading, 2 * math.pi)) < sc.goal.heading_tolerance
     res = runner.plan_from_path(sc, path, "way in")
     assert res.status == "ok", res.message
+
+
+def test_three_trailers_back_into_a_sawtooth_dock_through_a_shallow_way_out(tmp_path):
+    """Reverse family seed 1 with three drawbar trailers: its dock's axis lies 0.42-0.55 rad off
+    the aisle (rtplan.scenarios.reverse.WAY_OUT).  The way in that plans turns the vehicle by less
+    than the pi/3 that was the shallowest way out before; the runner's plan is ok, every body
+    ends in the goal, and the shared verifier accepts it (a reverse with three trailers that it
+    can re-simulate)."""
+    y = reverse_yard(1, 3, "dock")
+    assert y.feasible
+    sc = parse_scenario(y.doc)
+    res = runner.plan(sc)
+    assert res.status == "ok", res.message
+    X = res.trajectory.X
+    rev = np.flatnonzero(res.trajectory.U[:, 0] < -1e-6)
+    turned = abs(math.remainder(X[-1, 3] - X[rev[0], 3], 2 * math.pi))
+    assert turned < math.pi / 3 - 0.1, turned
+    assert np.all(shapely.within(body_polygons(sc, X[-1:])[0], _goal_polygon(sc)))
+    if not VERIFIER.exists():
+        pytest.skip("../shared/tools/verify_plan.py is absent")
+    (tmp_path / "s.json").write_text(json.dumps(y.doc))
+    (tmp_path / "p.json").write_text(json.dumps(runner.plan_document(res)))
+    out = subprocess.run([sys.executable, str(VERIFIER), str(tmp_path / "s.json"), str(tmp_path / "p.json")],
+                         capture_output=True, text=True)
+    assert out.returncode == 0 and json.loads(out.stdout.strip().splitlines()[-1])["executable"], out.stdout
