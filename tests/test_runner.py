@@ -16,6 +16,14 @@ FAST = Settings(nodes=12, refine_nodes=(16,))
 
 
 @pytest.fixture
+def car():
+    """The candidate-path tests' scenario: zero_trailers, whose searches take a tenth of a second
+    (paper_like's took 7 s each, 90 % of those tests; the runner's candidate order is the same)."""
+    from rtplan.scenario import load_scenario
+    return load_scenario(EXAMPLES / "zero_trailers.toml")
+
+
+@pytest.fixture
 def doc():
     return tomllib.loads((EXAMPLES / "paper_like.toml").read_text())
 
@@ -72,13 +80,13 @@ def test_nan_in_a_kernel_fails_that_phase(paper_like, monkeypatch, backend):
     assert [p["phase"] for p in res.phases] == [1, 2, 3]
 
 
-def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
+def test_never_ok_without_the_dense_check(car, monkeypatch):
     """Every plan rejected: the runner goes through every candidate path in its fixed order (the
     grid path, the hybrid A*'s, the hybrid A*'s from the other margins), every refinement round
     of each, and ends failed with every attempt's reason, keeping the best attempt."""
     from rtplan.verify import Verdict
     monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
-    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16), objective="paper"))
+    res = runner.plan(car, Settings(nodes=12, refine_nodes=(14, 16), objective="paper"))
     assert res.status == "failed" and "rejected for the test" in res.message
     names = [p["name"] for p in res.phases if p["phase"] == 1]
     assert names == ["path", "path (hybrid A*, after the grid path's plan failed)"] + [
@@ -93,7 +101,7 @@ def test_never_ok_without_the_dense_check(paper_like, monkeypatch):
     assert doc["status"] == "failed" and "trajectory" in doc      # the best attempt is kept
 
 
-def test_a_later_candidate_path_can_succeed(paper_like, monkeypatch):
+def test_a_later_candidate_path_can_succeed(car, monkeypatch):
     """The runner does not stop after one or two rejected paths: with every plan from the first
     three paths rejected, the fourth (the hybrid A* from the larger margin) is planned and ok."""
     real = runner.dense_check
@@ -113,18 +121,18 @@ def test_a_later_candidate_path_can_succeed(paper_like, monkeypatch):
         return out
     monkeypatch.setattr(runner, "_new_run", remember)
     monkeypatch.setattr(runner, "dense_check", reject_until_the_last_path)
-    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16), objective="paper"))
+    res = runner.plan(car, Settings(nodes=12, refine_nodes=(14, 16), objective="paper"))
     assert res.status == "ok", res.message
     assert sorted(set(seen)) == [1, 2, 3, 4]                    # plans from every path were checked
     assert [p["name"] for p in res.phases if p["phase"] == 1][-1].startswith("path (hybrid A*, from a margin of 0.3 m")
 
 
-def test_a_rejected_minimum_time_plan_is_planned_again_under_the_paper_objective(paper_like, monkeypatch):
+def test_a_rejected_minimum_time_plan_is_planned_again_under_the_paper_objective(car, monkeypatch):
     """Under objective "time" each path gets a second attempt under "paper" (the paper's slower
     T) before the runner moves on to the next path: twice the refinement rounds of the test above."""
     from rtplan.verify import Verdict
     monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
-    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14, 16)))
+    res = runner.plan(car, Settings(nodes=12, refine_nodes=(14, 16)))
     assert res.status == "failed"
     paths = sum(1 for p in res.phases if p["phase"] == 1)
     assert paths == 2 + len(runner.ALT_MARGINS)
@@ -132,13 +140,13 @@ def test_a_rejected_minimum_time_plan_is_planned_again_under_the_paper_objective
     assert res.message.count("objective time: ") == paths and res.message.count("; again with objective paper: ") == paths
 
 
-def test_unconverged_last_phase_is_named(paper_like, monkeypatch):
+def test_unconverged_last_phase_is_named(car, monkeypatch):
     """One path only (the candidates after it are the tests above'): the failure names Phase 6."""
     from rtplan.settings import SolverSettings
     from rtplan.verify import Verdict
     monkeypatch.setattr(runner, "dense_check", lambda *a, **k: Verdict(False, ["rejected for the test"]))
     monkeypatch.setattr(runner, "_more_paths", lambda *a, **k: iter(()))
-    res = runner.plan(paper_like, Settings(nodes=12, refine_nodes=(14,), objective="paper",
+    res = runner.plan(car, Settings(nodes=12, refine_nodes=(14,), objective="paper",
                                            solver=SolverSettings(max_major_iter=1, max_minor_iter=1, delta=1e-5,
                                                                  tolerance=1e-12)))
     assert res.status == "failed"
