@@ -94,6 +94,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import shapely
@@ -101,8 +102,6 @@ import shapely.affinity
 
 from .. import kernels as K
 from ..scenario import Vehicle
-from typing import NamedTuple
-
 from ..tracker import Reference, Tracker, Weights
 from .hard import (ART_SPARE, ATTEMPTS, DT_NODE, GOAL_SPARE, SELF_GAP, body_polygons, drawbar_vehicle, rect,
                    rk4_interval, scatter_clutter, self_clear, shift_to_origin, vehicle_model, witness_corridor,
@@ -423,7 +422,7 @@ REPLAY_TOL = 0.1        # ... may grow to at most this over the reverse [rad] (`
 EXIT_MAX_ART = 0.6      # the steady articulations of the way out's turn stay below this [rad]
 
 
-class WayOut(NamedTuple):
+class WayOutShape(NamedTuple):
     """How the witness's way out of the dock is drawn, by trailer count (`WAY_OUT`)."""
 
     turn: tuple[float, float]      # the turn from the dock's axis onto the aisle [rad], drawn in this range
@@ -442,8 +441,8 @@ class WayOut(NamedTuple):
 # the default weights a 0.1 rad articulation left at the cusp drove the steering to full lock
 # while at rest, and the chain jackknifed within 5 s).
 WAY_OUT = {
-    2: WayOut((math.pi / 2, math.pi / 2), (0.3, 0.7), 0.12, Weights()),
-    3: WayOut((0.42, 0.55), (0.3, 0.4), 0.06,
+    2: WayOutShape((math.pi / 2, math.pi / 2), (0.3, 0.7), 0.12, Weights()),
+    3: WayOutShape((0.42, 0.55), (0.3, 0.4), 0.06,
               Weights(lateral=1.0 / 0.3 ** 2, heading=1.0 / 0.3 ** 2, articulation=1.0 / 0.3 ** 2)),
 }
 
@@ -476,7 +475,7 @@ def _exit_radius(p: Vehicle, rng: np.random.Generator) -> float:
     return float(r * rng.uniform(1.0, 1.3))
 
 
-def _way_out(rng: np.random.Generator, p: Vehicle, side: float, v: float, length: float, how: WayOut) -> dict:
+def _way_out(rng: np.random.Generator, p: Vehicle, side: float, v: float, length: float, how: WayOutShape) -> dict:
     """A way out of the dock, driven forwards (stable: the trailers follow), in the frame where
     the aisle runs along +x and the dock lies on `side` of it: from the straightened vehicle at
     the origin facing out of the dock (heading -side turn, with the turn drawn from `how.turn`:
