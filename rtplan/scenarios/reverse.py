@@ -52,7 +52,7 @@ motion = "any").  Like the hard family (rtplan.scenarios.hard, whose helpers thi
    every verifier re-simulates a plan from its start, and such a reverse jackknifes in any
    re-simulation.  Measured: the 3-trailer reverses into square docks amplify it 3e6-6e6 times
    (2e7-2e8 with a 1e-10 rad kick), and the shared verifier rejects them; into the sawtooth
-   docks, 5e4-9e4 times, and it accepts them.
+   docks (25 yards), 4.6e4-9.9e4 times, and it accepts all 25.
 5. Checks on the witness: steering, commands and speed within their bounds, articulation 0.05 rad
    inside its bound, no two bodies closer than 0.05 m at any node (a fifth-wheel trailer and its
    tractor excepted), speed 0 at the start, at every cusp and at the end, at least one cusp, the
@@ -434,8 +434,8 @@ class WayOutShape(NamedTuple):
 # With 2 trailers, a dock square to the aisle.  With 3, a reverse as long amplifies an
 # articulation error 2e7-2e8 times (a 1e-10 rad kick; the witness's 100 RK4 steps per node and
 # DOP853 at 1e-9 then part by whole radians), so the dock is a sawtooth dock, its axis 0.42-0.55
-# rad (24-32 deg) off the aisle's direction, and the way out is short: the reverse is 21-31 m and
-# amplifies an error 5e4-9e4 times.  Road trains with three drawbar trailers are not backed into
+# rad (24-32 deg) off the aisle's direction, and the way out is short: the reverse is 23-32 m and
+# amplifies an error 4.6e4-9.9e4 times (a 1e-6 rad kick, over the 25 yards).  Road trains with three drawbar trailers are not backed into
 # square docks, for the same reason.  The way out then ends straighter (0.06 rad against 0.12:
 # the tracker starts closer to its reference), and its tracker is softer (0.3 m, 0.3 rad; with
 # the default weights a 0.1 rad articulation left at the cusp drove the steering to full lock
