@@ -35,6 +35,19 @@ def yard():
     return y
 
 
+def _shared_verdict(doc: dict, res, tmp_path) -> dict:
+    """The shared verifier's report on the plan of `res` in scenario `doc` (skips if it is absent)."""
+    if not VERIFIER.exists():
+        pytest.skip("../shared/tools/verify_plan.py is absent")
+    (tmp_path / "s.json").write_text(json.dumps(doc))
+    (tmp_path / "p.json").write_text(json.dumps(runner.plan_document(res)))
+    out = subprocess.run([sys.executable, str(VERIFIER), str(tmp_path / "s.json"), str(tmp_path / "p.json")],
+                         capture_output=True, text=True)
+    rep = json.loads(out.stdout.strip().splitlines()[-1])
+    assert out.returncode == (0 if rep["executable"] else 1), out.stdout
+    return rep
+
+
 def _goal_polygon(sc):
     return shapely.Polygon(sc.goal.polygon())
 
@@ -133,13 +146,8 @@ def test_the_runner_asks_for_the_way_in_first_and_the_verifier_accepts_the_plan(
     # the dock lies ahead of the start: no first try of the hybrid A*, the way in straight away
     assert not way_in.goal_behind(sc)
     assert names[0].startswith("path (way in, staging pose ")
-    if not VERIFIER.exists():
-        pytest.skip("../shared/tools/verify_plan.py is absent")
-    (tmp_path / "s.json").write_text(json.dumps(yard.doc))
-    (tmp_path / "p.json").write_text(json.dumps(runner.plan_document(res)))
-    out = subprocess.run([sys.executable, str(VERIFIER), str(tmp_path / "s.json"), str(tmp_path / "p.json")],
-                         capture_output=True, text=True)
-    assert out.returncode == 0 and json.loads(out.stdout.strip().splitlines()[-1])["status"] == "ok", out.stdout
+    rep = _shared_verdict(yard.doc, res, tmp_path)
+    assert rep["executable"] and rep["status"] == "ok", rep
 
 
 def test_a_vehicle_without_trailers_gets_no_way_in(yard):
@@ -262,10 +270,5 @@ def test_three_trailers_back_into_a_sawtooth_dock_through_a_shallow_way_out(tmp_
     turned = abs(math.remainder(X[-1, 3] - X[rev[0], 3], 2 * math.pi))
     assert turned < math.pi / 3 - 0.1, turned
     assert np.all(shapely.within(body_polygons(sc, X[-1:])[0], _goal_polygon(sc)))
-    if not VERIFIER.exists():
-        pytest.skip("../shared/tools/verify_plan.py is absent")
-    (tmp_path / "s.json").write_text(json.dumps(y.doc))
-    (tmp_path / "p.json").write_text(json.dumps(runner.plan_document(res)))
-    out = subprocess.run([sys.executable, str(VERIFIER), str(tmp_path / "s.json"), str(tmp_path / "p.json")],
-                         capture_output=True, text=True)
-    assert out.returncode == 0 and json.loads(out.stdout.strip().splitlines()[-1])["executable"], out.stdout
+    rep = _shared_verdict(y.doc, res, tmp_path)
+    assert rep["executable"], rep["problems"]
