@@ -33,9 +33,9 @@ goal, played backwards, is a reverse into it: the servo aside, time-reversible (
    within each, the straighter ways out first, then those whose arc turns `shallow_turn` or
    more before the shallower ones (the pi/6 and pi/4 arcs are for sawtooth docks, whose axis
    lies at a slant to the aisle; ranked with the others by cost they took a square dock's
-   staging slots: trailer-docks yard 96), then by a rough cost (twice the way out's length, the search's reverse factor, plus
-   the cheapest Dubins curve from the start by the search's cost rule, no shorter than R0's 2-D
-   way round the obstacles).  Two passes: every staging pose with 1/`probe_share` of
+   staging slots: trailer-docks yard 96), then by a rough cost (twice the way out's length,
+   the search's reverse factor, plus the cheapest Dubins curve from the start by the search's
+   cost rule, no shorter than R0's 2-D way round the obstacles).  Two passes: every staging pose with 1/`probe_share` of
    `leg_expansions` (a leg that is easy to find is found whichever pose the order put first),
    then those not reached with all of them.  On trailer-docks yards 9 and 13 (two trailers),
    which had no way in after 12 full leg searches, the way in is now found in the first pass

@@ -435,15 +435,15 @@ class WayOutShape(NamedTuple):
 # articulation error 2e7-2e8 times (a 1e-10 rad kick; the witness's 100 RK4 steps per node and
 # DOP853 at 1e-9 then part by whole radians), so the dock is a sawtooth dock, its axis 0.42-0.55
 # rad (24-32 deg) off the aisle's direction, and the way out is short: the reverse is 23-32 m and
-# amplifies an error 4.6e4-9.9e4 times (a 1e-6 rad kick, over the 25 yards).  Road trains with three drawbar trailers are not backed into
-# square docks, for the same reason.  The way out then ends straighter (0.06 rad against 0.12:
+# amplifies an error 4.6e4-9.9e4 times (a 1e-6 rad kick, over the 25 yards).  Road trains with
+# three drawbar trailers are not backed into square docks, for the same reason.  The way out then ends straighter (0.06 rad against 0.12:
 # the tracker starts closer to its reference), and its tracker is softer (0.3 m, 0.3 rad; with
 # the default weights a 0.1 rad articulation left at the cusp drove the steering to full lock
 # while at rest, and the chain jackknifed within 5 s).
 WAY_OUT = {
     2: WayOutShape((math.pi / 2, math.pi / 2), (0.3, 0.7), 0.12, Weights()),
     3: WayOutShape((0.42, 0.55), (0.3, 0.4), 0.06,
-              Weights(lateral=1.0 / 0.3 ** 2, heading=1.0 / 0.3 ** 2, articulation=1.0 / 0.3 ** 2)),
+                   Weights(lateral=1.0 / 0.3 ** 2, heading=1.0 / 0.3 ** 2, articulation=1.0 / 0.3 ** 2)),
 }
 
 
@@ -486,7 +486,7 @@ def _way_out(rng: np.random.Generator, p: Vehicle, side: float, v: float, length
     trailers is only as long as its re-simulation from the start stays faithful
     (`_replay_problems`)."""
     lo, hi = how.turn
-    turn = lo if lo == hi else float(rng.uniform(lo, hi))
+    turn = lo if lo == hi else float(rng.uniform(lo, hi))    # a fixed turn draws nothing (2 trailers)
     s0 = np.array([0.0, 0.0, 0.0, -side * turn] + [0.0] * len(p.d))
     settle = length * float(rng.uniform(*how.settle))
     radius = _exit_radius(p, rng)
@@ -743,10 +743,17 @@ def _place(candidates: list, keep: shapely.Geometry) -> list:
     alternatives in turn (the first that can be placed is).  Pieces of the structure may touch
     each other (a dock's walls join)."""
     shapely.prepare(keep)
+
+    def pushed(poly, directions, limit):
+        for d in directions:
+            q = _push_first_clear(poly, d, keep, limit)
+            if q is not None:
+                return q
+        return None
     placed = []
     for polys, directions, limit in candidates:
         for poly in polys if isinstance(polys, tuple) else (polys,):
-            q = next((q for d in directions if (q := _push_first_clear(poly, d, keep, limit)) is not None), None)
+            q = pushed(poly, directions, limit)
             if q is not None:
                 placed.append(q)
                 break
